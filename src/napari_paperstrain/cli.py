@@ -1,0 +1,232 @@
+"""The ``paperstrain`` command line: analyze, verify, demo.
+
+The flags, file names and CSV columns of ``analyze`` are a contract other tools rely
+on; see :mod:`napari_paperstrain.engine.results` for the files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .engine.frames import FrameError, open_sequence
+from .engine.params import Parameters
+from .engine.pipeline import Analysis, iter_analyze
+from .engine.results import write_results
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """Bad input: reported as one line on stderr with exit status 2."""
+
+
+def parse_roi(text: str) -> np.ndarray:
+    """``Y0,X0,Y1,X1,Y2,X2,Y3,X3`` to a (4, 2) array of (row, col)."""
+    try:
+        values = [float(v) for v in text.replace(";", ",").split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(
+            f"--roi {text!r}: not numbers; give 8 comma-separated pixel values "
+            "Y0,X0,Y1,X1,Y2,X2,Y3,X3 (row, col of the four corner dots)"
+        ) from None
+    if len(values) != 8:
+        raise UsageError(
+            f"--roi needs 8 values (row, col of 4 corner dots), got {len(values)}; "
+            "example: --roi 40,52,40,310,402,310,402,52"
+        )
+    return np.array(values).reshape(4, 2)
+
+
+def _run_with_progress(frames, corners, params, label: str, quiet: bool = False) -> Analysis:
+    gen = iter_analyze(frames, corners, params)
+    with tqdm(
+        total=len(frames), desc=label, unit="frame", file=sys.stderr, disable=quiet, leave=False
+    ) as bar:
+        while True:
+            try:
+                done, _ = next(gen)
+            except StopIteration as stop:
+                return stop.value
+            bar.update(done - bar.n)
+
+
+def _print_summary(a: Analysis, out: Path | None) -> None:
+    fit = a.fit
+    print(
+        f"frames {a.n_frames}, grid {a.grid_shape[0]} x {a.grid_shape[1]} dots, "
+        f"{int(a.valid[0].sum())} found in frame 0, {int(a.valid[-1].sum())} valid in the last"
+    )
+    print(
+        f"RES {a.scale_px_per_mm:.3f} px/mm (detection {a.first.res_px_per_mm:.3f}), "
+        f"dot {a.first.dot_mm:.3f} mm, threshold {a.first.threshold:.4g}"
+    )
+    print(
+        f"final mean strains: Sx {a.strain.mean_x[-1]:+.6f}, Sy {a.strain.mean_y[-1]:+.6f}, "
+        f"nu {a.poisson[-1]:.4f}"
+    )
+    if np.isfinite(fit.intercept):
+        print(
+            f"Poisson fit over {len(fit.frames)} frames: nu0 = {fit.intercept:.4f} "
+            f"(slope {fit.slope:+.3f}, R^2 {fit.r_squared:.3f})"
+        )
+    if out is not None:
+        print(f"results in {out}")
+
+
+def cmd_analyze(args) -> int:
+    try:
+        frames = open_sequence(args.frames if len(args.frames) > 1 else args.frames[0])
+    except FrameError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        params = Parameters(
+            args.res,
+            args.pitch_mm,
+            args.dot_mm,
+            args.threshold,
+            args.base_m,
+            args.min_strain_fraction,
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    corners = parse_roi(args.roi)
+    analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet)
+    write_results(analysis, args.out, [p.name for p in frames.paths])
+    _print_summary(analysis, Path(args.out))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .engine import synth
+
+    t0 = time.perf_counter()
+    seq = synth.demo_sequence()
+    if not args.quiet:
+        print(
+            f"generated a {len(seq.frames)}-frame tensile sequence "
+            f"({seq.frames[0].shape[1]}x{seq.frames[0].shape[0]} px, strain 0 to 4 %, "
+            f"Poisson's ratio {seq.poisson}) in {time.perf_counter() - t0:.1f} s"
+        )
+    params = Parameters(pitch_mm=seq.pitch_mm)
+    a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet)
+    out = Path(args.out)
+    write_results(a, out, [f"demo_{i:03d}" for i in range(len(seq.frames))])
+    _print_summary(a, out)
+    err_y = np.abs(a.strain.mean_y - seq.true_strain_y).max()
+    err_x = np.abs(a.strain.mean_x - seq.true_strain_x).max()
+    big = np.abs(seq.true_strain_y) >= 0.01
+    nu_err = np.abs(a.poisson[big] - seq.poisson).max()
+    print("measured vs truth:")
+    print(f"  RES        {a.scale_px_per_mm:9.4f} px/mm  truth {seq.res_px_per_mm:.4f}")
+    print(f"  dot        {a.first.dot_mm:9.4f} mm     truth {seq.dot_mm:.4f}")
+    print(f"  Sy (last)  {a.strain.mean_y[-1]:+9.6f}      truth {seq.true_strain_y[-1]:+.6f}")
+    print(f"  Sx (last)  {a.strain.mean_x[-1]:+9.6f}      truth {seq.true_strain_x[-1]:+.6f}")
+    print(f"  nu0 (fit)  {a.fit.intercept:9.4f}        truth {seq.poisson:.4f}")
+    print(
+        f"  max |Sy error| {err_y * 1e6:.1f} microstrain, max |Sx error| {err_x * 1e6:.1f}, "
+        f"max |nu error| where Sy >= 1 %: {nu_err:.4f}"
+    )
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .engine import verify
+
+    t0 = time.perf_counter()
+    rows = verify.table1(n_frames=args.frames)
+    print(
+        "Std of marker displacement error (px), as Table 1 of the paper; CRB x = error / "
+        "Cramer-Rao bound of one marker's displacement between two frames"
+    )
+    print(verify.format_table(rows))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table1.txt").write_text(verify.format_table(rows) + "\n")
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="paperstrain",
+        description="Paper strain and Poisson's ratio from photographs of a printed dot grid.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    a = sub.add_parser("analyze", help="track a sequence and write strains")
+    a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
+    a.add_argument(
+        "--roi",
+        required=True,
+        metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3",
+        help="row,col of the 4 corner dots in the first frame, around the ROI",
+    )
+    a.add_argument(
+        "--res",
+        type=float,
+        default=None,
+        metavar="PX_PER_MM",
+        help="resolution in px/mm (default: estimated from the grid)",
+    )
+    a.add_argument("--pitch-mm", type=float, default=1.0, help="dot pitch in mm (1.0)")
+    a.add_argument(
+        "--dot-mm",
+        type=float,
+        default=None,
+        metavar="D",
+        help="dot diameter in mm (default: estimated)",
+    )
+    a.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        metavar="T",
+        help="threshold on the filtered image (default: automatic)",
+    )
+    a.add_argument(
+        "--base-m", type=int, default=2, metavar="M", help="strain base of 2M pitches (2)"
+    )
+    a.add_argument(
+        "--min-strain-fraction",
+        type=float,
+        default=0.3,
+        help="Poisson fit over frames with |Sy| >= this * max |Sy| (0.3)",
+    )
+    a.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.set_defaults(func=cmd_analyze)
+    d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")
+    d.add_argument("--out", default="paperstrain-demo", metavar="DIR")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=cmd_demo)
+    v = sub.add_parser("verify", help="reproduce Table 1 of the paper on generated sequences")
+    v.add_argument("--out", default=None, metavar="DIR")
+    v.add_argument("--frames", type=int, default=6, help="frames per sequence (6)")
+    v.set_defaults(func=cmd_verify)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``paperstrain`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (UsageError, FrameError, ValueError, OSError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"paperstrain {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"paperstrain {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,295 @@
+"""The region of interest and the first-frame grid assignment (section 2.2, Fig. 2c, 2f).
+
+The user gives four corner dots of the printed grid, roughly (within a quarter pitch).
+They span a theoretical square grid; each node of it takes the nearest detected dot
+closer than half a pitch, so that fibres, dust and dots outside the quadrilateral are
+discarded. A node with no dot is reported missing, never invented.
+
+The theoretical grid is first the bilinear patch between the corners. Lens distortion
+and perspective bend the real grid away from it, so after a first assignment the nodes
+are re-predicted from a smooth (quadratic) fit to the dots already assigned and the
+assignment is repeated: this keeps every node within a small fraction of a pitch of its
+dot even on grids of 30 x 50 dots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "Corrections",
+    "GridAssignment",
+    "assign_grid",
+    "grid_nodes",
+    "grid_shape",
+    "order_corners",
+    "snap_corners",
+]
+
+
+@dataclass(frozen=True)
+class Corrections:
+    """The user's manual corrections of the first-frame grid.
+
+    Attributes
+    ----------
+    deleted : tuple of (grid_row, grid_col)
+        Nodes whose detected dot is wrong (a fibre, a smudge): never tracked.
+    forced : tuple of (grid_row, grid_col, y_px, x_px)
+        Nodes whose dot the user placed by hand (a missed dot, or one moved onto the
+        right dot); refinement starts from the given point.
+    """
+
+    deleted: tuple[tuple[int, int], ...] = ()
+    forced: tuple[tuple[int, int, float, float], ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "deleted", tuple((int(r), int(c)) for r, c in self.deleted))
+        object.__setattr__(
+            self,
+            "forced",
+            tuple((int(r), int(c), float(y), float(x)) for r, c, y, x in self.forced),
+        )
+
+    def is_empty(self) -> bool:
+        return not self.deleted and not self.forced
+
+
+def order_corners(corners: np.ndarray) -> np.ndarray:
+    """Order four corner points as top-left, top-right, bottom-right, bottom-left.
+
+    Parameters
+    ----------
+    corners : array-like of shape (4, 2)
+        (row, col) of the four corner dots, in any order.
+
+    Returns
+    -------
+    ndarray of shape (4, 2)
+
+    Raises
+    ------
+    ValueError
+        If the points do not form a convex quadrilateral of some size.
+    """
+    pts = np.asarray(corners, dtype=float)
+    if pts.shape != (4, 2) or not np.isfinite(pts).all():
+        raise ValueError(
+            f"the ROI needs exactly 4 corner points (row, col); got an array of shape {pts.shape}"
+        )
+    centre = pts.mean(axis=0)
+    # With rows pointing down, increasing atan2(row, col) runs clockwise on screen.
+    angle = np.arctan2(pts[:, 0] - centre[0], pts[:, 1] - centre[1])
+    pts = pts[np.argsort(angle)]
+    first = int(np.argmin(pts.sum(axis=1)))
+    pts = np.roll(pts, -first, axis=0)
+    edges = np.roll(pts, -1, axis=0) - pts
+    cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1]
+    cross -= edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    area = 0.5 * abs(
+        np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - pts[:, 1] * np.roll(pts[:, 0], -1))
+    )
+    span = np.max(np.linalg.norm(pts[:, None] - pts[None], axis=-1))
+    if area < 0.02 * span**2 or not (np.all(cross > 0) or np.all(cross < 0)):
+        raise ValueError(
+            "the 4 ROI corners do not form a convex quadrilateral (collinear, repeated or "
+            "crossed points); click the four corner dots of the grid"
+        )
+    return pts
+
+
+def _edge_gaps(a: np.ndarray, b: np.ndarray, positions: np.ndarray, pitch_px: float) -> int:
+    """Number of grid gaps between dots ``a`` and ``b``, counted on the dots along the edge.
+
+    A projective view keeps the edge straight, so its dots lie on the segment; their
+    spacing shrinks with perspective, so each gap is measured against its neighbours'
+    median, which also counts a missing dot as two gaps.
+    """
+    edge = b - a
+    length = np.linalg.norm(edge)
+    if len(positions) == 0 or length == 0:
+        return int(round(length / pitch_px))
+    u = edge / length
+    rel = positions - a
+    along = rel @ u
+    across = np.abs(rel @ np.array([-u[1], u[0]]))
+    keep = (
+        (across < 0.3 * pitch_px) & (along > -0.3 * pitch_px) & (along < length + 0.3 * pitch_px)
+    )
+    t = np.sort(along[keep])
+    if len(t) < 2:
+        return int(round(length / pitch_px))
+    # Drop near-duplicates (a fibre beside a dot) before measuring gaps.
+    kept = [t[0]]
+    for v in t[1:]:
+        if v - kept[-1] > 0.4 * pitch_px:
+            kept.append(v)
+    gaps = np.diff(kept)
+    if len(gaps) == 0:
+        return int(round(length / pitch_px))
+    typical = np.median(gaps)
+    return int(max(1, np.sum(np.maximum(np.round(gaps / typical), 1))))
+
+
+def grid_shape(
+    corners: np.ndarray, pitch_px: float, positions: np.ndarray | None = None
+) -> tuple[int, int]:
+    """Rows and columns of dots the ordered corners span.
+
+    With the detected ``positions``, the dots along each edge are counted, which holds
+    under strong perspective where the pitch differs between the two directions;
+    without them the edge lengths are divided by the pitch.
+    """
+    tl, tr, br, bl = np.asarray(corners, dtype=float)
+    if positions is None:
+        width = 0.5 * (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl))
+        height = 0.5 * (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr))
+        return int(round(height / pitch_px)) + 1, int(round(width / pitch_px)) + 1
+    pos = np.asarray(positions, dtype=float)
+    cols = max(_edge_gaps(tl, tr, pos, pitch_px), _edge_gaps(bl, br, pos, pitch_px))
+    rows = max(_edge_gaps(tl, bl, pos, pitch_px), _edge_gaps(tr, br, pos, pitch_px))
+    return rows + 1, cols + 1
+
+
+def grid_nodes(corners: np.ndarray, n_rows: int, n_cols: int) -> np.ndarray:
+    """Nodes of the bilinear patch between the ordered corners, shape (n_rows, n_cols, 2)."""
+    tl, tr, br, bl = np.asarray(corners, dtype=float)
+    v = np.linspace(0, 1, n_rows)[:, None, None]
+    u = np.linspace(0, 1, n_cols)[None, :, None]
+    return (1 - v) * ((1 - u) * tl + u * tr) + v * ((1 - u) * bl + u * br)
+
+
+def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) -> np.ndarray:
+    """Move each ordered corner onto the nearest detected dot closer than half a pitch.
+
+    Raises
+    ------
+    ValueError
+        If a corner has no dot within half a pitch: the click was not on a dot.
+    """
+    if len(positions) == 0:
+        raise ValueError("no dots were detected near the ROI; lower the threshold or check RES")
+    dist, idx = cKDTree(positions).query(corners)
+    bad = np.flatnonzero(dist > 0.5 * pitch_px)
+    if len(bad):
+        names = ("top-left", "top-right", "bottom-right", "bottom-left")
+        k = int(bad[0])
+        y, x = corners[k]
+        raise ValueError(
+            f"ROI {names[k]} corner at (row {y:.1f}, col {x:.1f}) is not on a dot (nearest "
+            f"dot {dist[k]:.1f} px away, pitch {pitch_px:.1f} px); "
+            "click the centre of a corner dot"
+        )
+    return positions[idx]
+
+
+def _quadratic_design(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    return np.stack([np.ones_like(rows), rows, cols, rows * rows, rows * cols, cols * cols], -1)
+
+
+def _nearest_unique(nodes: np.ndarray, positions: np.ndarray, radius: float) -> np.ndarray:
+    """For each node, the index of the nearest position within ``radius`` (-1: none).
+
+    A position claimed by several nodes goes to the nearest of them only.
+    """
+    owner = np.full(len(nodes), -1)
+    if len(positions) == 0:
+        return owner
+    dist, idx = cKDTree(positions).query(nodes, distance_upper_bound=radius)
+    found = np.isfinite(dist)
+    order = np.argsort(np.where(found, dist, np.inf))
+    taken = np.zeros(len(positions), dtype=bool)
+    for node in order[: int(found.sum())]:
+        if not taken[idx[node]]:
+            taken[idx[node]] = True
+            owner[node] = idx[node]
+    return owner
+
+
+@dataclass(frozen=True)
+class GridAssignment:
+    """The grid found in the first frame.
+
+    Attributes
+    ----------
+    positions : ndarray of shape (R, C, 2)
+        Dot centre of each node, NaN where no dot was found (or it was deleted).
+    valid : ndarray of shape (R, C), bool
+    nodes : ndarray of shape (R, C, 2)
+        The theoretical (predicted) node positions the dots were matched to.
+    """
+
+    positions: np.ndarray
+    valid: np.ndarray
+    nodes: np.ndarray
+
+    @property
+    def missing(self) -> list[tuple[int, int]]:
+        return [tuple(map(int, rc)) for rc in np.argwhere(~self.valid)]
+
+
+def assign_grid(
+    corners: np.ndarray,
+    positions: np.ndarray,
+    pitch_px: float,
+    corrections: Corrections | None = None,
+    forced_positions: np.ndarray | None = None,
+) -> GridAssignment:
+    """Assign detected dots to the nodes of the grid spanned by the ROI corners.
+
+    Parameters
+    ----------
+    corners : ndarray of shape (4, 2)
+        Ordered corners (:func:`order_corners`), already snapped onto dots.
+    positions : ndarray of shape (K, 2)
+        Sub-pixel dot centres detected in the first frame.
+    pitch_px : float
+        Grid pitch in px.
+    corrections : Corrections, optional
+        Deleted nodes are left empty; forced nodes take ``forced_positions``.
+    forced_positions : ndarray of shape (len(corrections.forced), 2), optional
+        The refined positions of the forced nodes (the caller refines them on the image).
+
+    Returns
+    -------
+    GridAssignment
+    """
+    corrections = corrections or Corrections()
+    n_rows, n_cols = grid_shape(corners, pitch_px, positions)
+    if n_rows < 2 or n_cols < 2:
+        raise ValueError(
+            f"the ROI spans {n_rows} x {n_cols} dots at a pitch of {pitch_px:.1f} px; "
+            "pick four corner dots of a grid at least 2 x 2 (check RES and pitch)"
+        )
+    nodes = grid_nodes(corners, n_rows, n_cols).reshape(-1, 2)
+    rr, cc = np.divmod(np.arange(n_rows * n_cols), n_cols)
+    design = _quadratic_design(rr / max(n_rows - 1, 1), cc / max(n_cols - 1, 1))
+    for _ in range(3):
+        owner = _nearest_unique(nodes, positions, 0.5 * pitch_px)
+        hit = owner >= 0
+        if hit.sum() < 2 * design.shape[1]:
+            break
+        coef, *_ = np.linalg.lstsq(design[hit], positions[owner[hit]], rcond=None)
+        nodes = design @ coef
+    owner = _nearest_unique(nodes, positions, 0.5 * pitch_px)
+    grid = np.full((n_rows * n_cols, 2), np.nan)
+    grid[owner >= 0] = positions[owner[owner >= 0]]
+    grid = grid.reshape(n_rows, n_cols, 2)
+    for r, c in corrections.deleted:
+        if 0 <= r < n_rows and 0 <= c < n_cols:
+            grid[r, c] = np.nan
+    if corrections.forced:
+        fp = np.asarray(
+            forced_positions
+            if forced_positions is not None
+            else [(y, x) for _, _, y, x in corrections.forced],
+            dtype=float,
+        )
+        for (r, c, _, _), p in zip(corrections.forced, fp, strict=True):
+            if 0 <= r < n_rows and 0 <= c < n_cols:
+                grid[r, c] = p
+    valid = np.isfinite(grid).all(axis=-1)
+    return GridAssignment(grid, valid, nodes.reshape(n_rows, n_cols, 2))

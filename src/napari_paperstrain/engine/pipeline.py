@@ -1,0 +1,260 @@
+"""The method chained over a sequence: first frame, tracking, analysis.
+
+:func:`iter_analyze` is a generator so that callers own the progress display: the CLI
+drives a text progress bar with it, the napari plugin a ``thread_worker``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from skimage.draw import polygon
+
+from .dots import detect_dots, refine_subpixel
+from .grid import Corrections, GridAssignment, assign_grid, order_corners, snap_corners
+from .params import Parameters
+from .poisson import PoissonFit, fit_poisson, jaw_slip, poisson_ratio, strain_profiles
+from .resolution import estimate_dot_diameter, estimate_resolution
+from .strain import StrainResult, scale_from_grid
+from .track import TrackState, track_frame
+
+__all__ = ["Analysis", "FirstFrame", "analyze", "iter_analyze", "setup_first_frame"]
+
+
+@dataclass(frozen=True)
+class FirstFrame:
+    """What the first frame fixes for the whole sequence."""
+
+    corners: np.ndarray
+    res_px_per_mm: float
+    dot_mm: float
+    threshold: float
+    assignment: GridAssignment
+    strength: np.ndarray
+    res_estimated: bool
+    dot_estimated: bool
+
+    @property
+    def pitch_px(self) -> float:
+        return self.res_px_per_mm * self._pitch_mm
+
+    _pitch_mm: float = 1.0
+
+
+def roi_mask(shape: tuple[int, int], corners: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Boolean mask of the quadrilateral ``corners`` grown by ``margin`` px."""
+    c = np.asarray(corners, float)
+    centre = c.mean(axis=0)
+    grown = centre + (c - centre) * (1 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1))
+    mask = np.zeros(shape, bool)
+    rr, cc = polygon(grown[:, 0], grown[:, 1], shape)
+    mask[rr, cc] = True
+    return mask
+
+
+def _check_corners_inside(corners: np.ndarray, shape: tuple[int, int]) -> None:
+    c = np.asarray(corners, float)
+    if c.shape != (4, 2):
+        raise ValueError(f"the ROI needs 4 corners (row, col), got {c.shape[0]} points")
+    out = (c[:, 0] < 0) | (c[:, 0] > shape[0] - 1) | (c[:, 1] < 0) | (c[:, 1] > shape[1] - 1)
+    if out.any():
+        y, x = c[np.flatnonzero(out)[0]]
+        raise ValueError(
+            f"ROI corner (row {y:.1f}, col {x:.1f}) is outside the {shape[0]}x{shape[1]} "
+            "image; give corners in pixel (row, col) of the first frame"
+        )
+
+
+def setup_first_frame(
+    image: np.ndarray,
+    corners: np.ndarray,
+    params: Parameters = Parameters(),
+    corrections: Corrections | None = None,
+) -> FirstFrame:
+    """Steps 2 to 6 on the first frame: RES, dot size, detection and grid assignment."""
+    _check_corners_inside(corners, image.shape)
+    ordered = order_corners(corners)
+    span = np.linalg.norm(ordered - ordered.mean(axis=0), axis=1).max()
+    mask = roi_mask(image.shape, ordered, margin=0.05 * span + 5)
+    res = params.res_px_per_mm
+    if res is None:
+        res = estimate_resolution(image, params.pitch_mm, mask=mask)
+    pitch_px = res * params.pitch_mm
+    dot_mm = params.dot_mm
+    if dot_mm is None:
+        dot_mm = estimate_dot_diameter(image, pitch_px, mask=mask) / res
+        dot_mm = float(np.clip(dot_mm, 0.08 * params.pitch_mm, 0.65 * params.pitch_mm))
+    lo = ordered.min(axis=0) - pitch_px
+    hi = ordered.max(axis=0) + pitch_px
+    det = detect_dots(image, res, dot_mm, params.pitch_mm, params.threshold, (*lo, *hi))
+    snapped = snap_corners(ordered, det.positions, pitch_px)
+    corrections = corrections or Corrections()
+    forced = None
+    if corrections.forced:
+        starts = np.array([(y, x) for _, _, y, x in corrections.forced])
+        refined, ok, _ = refine_subpixel(image, starts, 0.5 * dot_mm * res, pitch_px)
+        # The user placed these by hand: keep the click where refinement cannot converge.
+        forced = np.where(ok[:, None], refined, starts)
+    assignment = assign_grid(snapped, det.positions, pitch_px, corrections, forced)
+    n_rows, n_cols = assignment.valid.shape
+    m = params.base_m
+    if n_rows <= 2 * m or n_cols <= 2 * m:
+        raise ValueError(
+            f"the ROI holds {n_rows} x {n_cols} dots, too few for a strain base of 2m = {2 * m}"
+            f" pitches (need more than {2 * m} rows and columns); enlarge the ROI or lower "
+            "--base-m"
+        )
+    flat = assignment.positions.reshape(-1, 2)
+    strength = np.full(len(flat), np.nan)
+    good = assignment.valid.ravel()
+    if good.any():
+        _, _, st = refine_subpixel(image, flat[good], 0.5 * dot_mm * res, pitch_px)
+        strength[good] = st
+    return FirstFrame(
+        corners=snapped,
+        res_px_per_mm=float(res),
+        dot_mm=float(dot_mm),
+        threshold=float(det.threshold),
+        assignment=assignment,
+        strength=strength.reshape(n_rows, n_cols),
+        res_estimated=params.res_px_per_mm is None,
+        dot_estimated=params.dot_mm is None,
+        _pitch_mm=params.pitch_mm,
+    )
+
+
+@dataclass
+class Analysis:
+    """The result of a whole sequence."""
+
+    params: Parameters
+    first: FirstFrame
+    positions: np.ndarray
+    valid: np.ndarray
+    strength: np.ndarray
+    scale_px_per_mm: float
+    strain: StrainResult
+    poisson: np.ndarray
+    fit: PoissonFit
+    slip_mm: np.ndarray
+    profile_distance_mm: np.ndarray
+    profile_y: np.ndarray
+    profile_x: np.ndarray
+    corrections: Corrections = field(default_factory=Corrections)
+
+    @property
+    def n_frames(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        return self.positions.shape[1:3]
+
+
+def analyze_tracks(
+    positions: np.ndarray,
+    valid: np.ndarray,
+    strength: np.ndarray,
+    first: FirstFrame,
+    params: Parameters,
+    corrections: Corrections | None = None,
+) -> Analysis:
+    """Step 8 on tracked positions: mm, displacements, strains, Poisson's ratio."""
+    pos = np.where(valid[..., None], positions, np.nan)
+    scale = params.res_px_per_mm or scale_from_grid(pos[0], params.pitch_mm)
+    origin = first.corners[0]
+    strain = StrainResult.compute(pos, scale, origin, params.base_m)
+    nu = poisson_ratio(strain.mean_x, strain.mean_y)
+    fit = fit_poisson(strain.mean_y, nu, params.min_strain_fraction)
+    slip = jaw_slip(strain.displacement_mm, valid)
+    distance, prof_y = strain_profiles(strain.eps_y, strain.positions_mm)
+    _, prof_x = strain_profiles(strain.eps_x, strain.positions_mm)
+    return Analysis(
+        params,
+        first,
+        pos,
+        valid,
+        strength,
+        float(scale),
+        strain,
+        nu,
+        fit,
+        slip,
+        distance,
+        prof_y,
+        prof_x,
+        corrections or Corrections(),
+    )
+
+
+def iter_analyze(
+    frames: Sequence[np.ndarray],
+    corners: np.ndarray,
+    params: Parameters = Parameters(),
+    corrections: Corrections | None = None,
+) -> Generator[tuple[int, int], None, Analysis]:
+    """Analyse a sequence, yielding ``(frames_done, n_frames)`` after each frame.
+
+    Parameters
+    ----------
+    frames : sequence of ndarray (M, N)
+        Grey frames; a lazy :class:`~.frames.FrameSequence` is read one frame at a time.
+    corners : ndarray of shape (4, 2)
+        The four ROI corner dots (row, col) in the first frame, in any order.
+    params : Parameters
+    corrections : Corrections, optional
+        Manual corrections of the first-frame grid.
+
+    Returns
+    -------
+    Analysis
+        As the generator's return value (``StopIteration.value``); see :func:`analyze`.
+    """
+    n = len(frames)
+    if n == 0:
+        raise ValueError("the sequence holds no frames")
+    image0 = np.asarray(frames[0])
+    first = setup_first_frame(image0, corners, params, corrections)
+    shape0 = image0.shape
+    del image0  # keep one frame in memory at a time
+    shape = first.assignment.valid.shape
+    positions = np.full((n, *shape, 2), np.nan)
+    valid = np.zeros((n, *shape), bool)
+    strength = np.zeros((n, *shape))
+    positions[0] = first.assignment.positions
+    valid[0] = first.assignment.valid
+    strength[0] = first.strength
+    yield 1, n
+    state = TrackState(positions[0], None, first.strength, first.threshold)
+    for i in range(1, n):
+        frame = np.asarray(frames[i])
+        if frame.shape != shape0:
+            raise ValueError(
+                f"frame {i} is {frame.shape[0]}x{frame.shape[1]} px but the first frame is "
+                f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
+            )
+        pos, ok, st = track_frame(frame, state, first.res_px_per_mm, first.dot_mm, params.pitch_mm)
+        positions[i], valid[i], strength[i] = pos, ok, st
+        state = TrackState(pos, state.previous, first.strength, first.threshold)
+        yield i + 1, n
+    return analyze_tracks(positions, valid, strength, first, params, corrections)
+
+
+def analyze(
+    frames: Sequence[np.ndarray],
+    corners: np.ndarray,
+    params: Parameters = Parameters(),
+    corrections: Corrections | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Analysis:
+    """Analyse a whole sequence; ``progress(done, total)`` is called after each frame."""
+    gen = iter_analyze(frames, corners, params, corrections)
+    while True:
+        try:
+            done, total = next(gen)
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None:
+            progress(done, total)

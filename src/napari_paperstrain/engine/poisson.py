@@ -1,0 +1,115 @@
+"""Poisson's ratio (eq. 9), its fit against strain (Fig. 6), jaw slip and strain profiles.
+
+The tensile direction is y (the rows of the image), as in the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PoissonFit", "fit_poisson", "jaw_slip", "poisson_ratio", "strain_profiles"]
+
+
+def poisson_ratio(mean_x: np.ndarray, mean_y: np.ndarray) -> np.ndarray:
+    """Eq. 9: ``nu(n) = -Sx(n) / Sy(n)``; NaN where Sy is zero (the first frame)."""
+    sx, sy = np.asarray(mean_x, float), np.asarray(mean_y, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = -sx / sy
+    return np.where(sy != 0, nu, np.nan)
+
+
+@dataclass(frozen=True)
+class PoissonFit:
+    """The linear fit ``nu = intercept + slope * Sy`` over the frames used (Fig. 6).
+
+    ``intercept`` is Poisson's ratio extrapolated to zero strain.
+    """
+
+    intercept: float
+    slope: float
+    frames: np.ndarray
+    r_squared: float
+    intercept_stderr: float
+
+
+def fit_poisson(
+    mean_y: np.ndarray, nu: np.ndarray, min_strain_fraction: float = 0.3
+) -> PoissonFit:
+    """Fit nu against the mean tensile strain over the frames of large enough strain.
+
+    Early frames have tiny strains, so ``-Sx/Sy`` divides noise by almost nothing; the
+    paper keeps the frames whose strain is at least 30 % of the largest (at break).
+
+    Parameters
+    ----------
+    mean_y : ndarray of shape (F,)
+        Mean tensile strain Sy(n).
+    nu : ndarray of shape (F,)
+        Poisson's ratio of each frame.
+    min_strain_fraction : float
+        Keep frames with ``|Sy| >= min_strain_fraction * max |Sy|``.
+
+    Returns
+    -------
+    PoissonFit
+        NaN coefficients when fewer than two frames qualify.
+    """
+    sy = np.asarray(mean_y, float)
+    nu = np.asarray(nu, float)
+    finite = np.isfinite(sy) & np.isfinite(nu)
+    if not finite.any():
+        return PoissonFit(np.nan, np.nan, np.array([], int), np.nan, np.nan)
+    peak = np.nanmax(np.abs(sy[finite]))
+    use = finite & (np.abs(sy) >= min_strain_fraction * peak) & (peak > 0)
+    frames = np.flatnonzero(use)
+    if len(frames) < 2:
+        return PoissonFit(np.nan, np.nan, frames, np.nan, np.nan)
+    x, y = sy[use], nu[use]
+    a = np.stack([np.ones_like(x), x], axis=1)
+    (intercept, slope), *_ = np.linalg.lstsq(a, y, rcond=None)
+    resid = y - a @ (intercept, slope)
+    ss_tot = np.sum((y - y.mean()) ** 2)
+    r2 = 1.0 - np.sum(resid**2) / ss_tot if ss_tot > 0 else 1.0
+    if len(frames) > 2:
+        cov = np.sum(resid**2) / (len(frames) - 2) * np.linalg.inv(a.T @ a)
+        stderr = float(np.sqrt(cov[0, 0]))
+    else:
+        stderr = float("nan")
+    return PoissonFit(float(intercept), float(slope), frames, float(r2), stderr)
+
+
+def jaw_slip(displacement_mm: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Mean y displacement (mm) of the bottom row of dots in each frame.
+
+    Recorded near the fixed jaw, it measures the sample sliding out of the jaw
+    (end of section 2.3). The bottom row is the last grid row (largest image row).
+    """
+    my = np.where(valid[:, -1], displacement_mm[:, -1, :, 0], np.nan)
+    counts = np.isfinite(my).sum(axis=1)
+    return np.where(counts > 0, np.nansum(my, axis=1) / np.maximum(counts, 1), np.nan)
+
+
+def strain_profiles(field: np.ndarray, positions_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Strain profiles along the tensile direction, as in Fig. 5.
+
+    Parameters
+    ----------
+    field : ndarray of shape (F, R, C)
+        A local strain field (eps_y or eps_x).
+    positions_mm : ndarray of shape (F, R, C, 2)
+
+    Returns
+    -------
+    distance_mm : ndarray of shape (R,)
+        Distance of each grid row from the bottom row in the first frame.
+    profile : ndarray of shape (F, R)
+        Mean strain of each row (NaN for rows without a strain value).
+    """
+    y0 = np.nanmean(positions_mm[0, ..., 0], axis=1)
+    distance = np.nanmax(y0) - y0
+    counts = np.isfinite(field).sum(axis=2)
+    total = np.nansum(field, axis=2)
+    profile = np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
+    return distance, profile

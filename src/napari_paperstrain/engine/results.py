@@ -1,0 +1,234 @@
+"""The files of an analysis: markers.csv, strain.csv, summary.json and fields.npz.
+
+These names and columns are a contract other tools rely on (the CLI's ``--out DIR``):
+
+``markers.csv``
+    One row per marker per frame: ``frame`` (0-based), ``file``, ``grid_row``,
+    ``grid_col``, ``y_px``, ``x_px``, ``y_mm``, ``x_mm``, ``dy_mm``, ``dx_mm`` (eq. 5),
+    ``valid`` (1/0), ``strength`` (dot contrast, a quality measure). Invalid markers
+    have empty coordinates.
+``strain.csv``
+    One row per frame: ``frame``, ``file``, ``mean_strain_x``, ``mean_strain_y``
+    (fractions), ``mean_strain_xy`` (tensor shear), ``poisson`` (eq. 9),
+    ``jaw_slip_mm``, ``valid_markers``, ``used_in_fit`` (1/0).
+``summary.json``
+    Parameters given and used, estimated RES and dot size, the Poisson fit (``nu0`` is
+    nu at zero strain), markers found, missing and lost.
+``fields.npz``
+    Arrays indexed [frame, grid_row, grid_col]: ``eps_x``, ``eps_y`` (eq. 8), ``exx``,
+    ``eyy``, ``exy``, ``e1``, ``e2``, ``theta``, ``positions_px`` (.., 2), ``valid``;
+    ``profile_distance_mm`` (R,), ``profile_y`` and ``profile_x`` (F, R).
+
+Every file is written to a temporary name in the same folder and renamed, so a crash
+never leaves a half-written result.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from .pipeline import Analysis
+
+__all__ = ["MARKER_COLUMNS", "STRAIN_COLUMNS", "atomic_write", "summary", "write_results"]
+
+MARKER_COLUMNS = (
+    "frame",
+    "file",
+    "grid_row",
+    "grid_col",
+    "y_px",
+    "x_px",
+    "y_mm",
+    "x_mm",
+    "dy_mm",
+    "dx_mm",
+    "valid",
+    "strength",
+)
+STRAIN_COLUMNS = (
+    "frame",
+    "file",
+    "mean_strain_x",
+    "mean_strain_y",
+    "mean_strain_xy",
+    "poisson",
+    "jaw_slip_mm",
+    "valid_markers",
+    "used_in_fit",
+)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _fmt(value: float) -> str:
+    return "" if not np.isfinite(value) else repr(float(value))
+
+
+def _csv_bytes(header: Sequence[str], rows) -> bytes:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buf.getvalue().encode()
+
+
+def _marker_rows(a: Analysis, names: Sequence[str]):
+    pos_mm = a.strain.positions_mm
+    disp = a.strain.displacement_mm
+    n_rows, n_cols = a.grid_shape
+    for f in range(a.n_frames):
+        for r in range(n_rows):
+            for c in range(n_cols):
+                ok = bool(a.valid[f, r, c])
+                yield (
+                    f,
+                    names[f],
+                    r,
+                    c,
+                    _fmt(a.positions[f, r, c, 0]),
+                    _fmt(a.positions[f, r, c, 1]),
+                    _fmt(pos_mm[f, r, c, 0]),
+                    _fmt(pos_mm[f, r, c, 1]),
+                    _fmt(disp[f, r, c, 0]),
+                    _fmt(disp[f, r, c, 1]),
+                    int(ok),
+                    _fmt(a.strength[f, r, c]) if ok else "",
+                )
+
+
+def _strain_rows(a: Analysis, names: Sequence[str]):
+    used = set(a.fit.frames.tolist())
+    for f in range(a.n_frames):
+        yield (
+            f,
+            names[f],
+            _fmt(a.strain.mean_x[f]),
+            _fmt(a.strain.mean_y[f]),
+            _fmt(a.strain.mean_xy[f]),
+            _fmt(a.poisson[f]),
+            _fmt(a.slip_mm[f]),
+            int(a.valid[f].sum()),
+            int(f in used),
+        )
+
+
+def _nan_to_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def summary(a: Analysis, names: Sequence[str]) -> dict:
+    """The summary.json content as a dict."""
+    first = a.first
+    lost = (a.valid[0][None] & ~a.valid).sum(axis=(1, 2))
+    return {
+        "engine_version": __version__,
+        "frames": a.n_frames,
+        "files": list(names),
+        "parameters_given": a.params.to_dict(),
+        "res_px_per_mm_detection": first.res_px_per_mm,
+        "res_estimated": first.res_estimated,
+        "scale_px_per_mm": a.scale_px_per_mm,
+        "dot_mm": first.dot_mm,
+        "dot_estimated": first.dot_estimated,
+        "pitch_mm": a.params.pitch_mm,
+        "threshold": first.threshold,
+        "base_m": a.params.base_m,
+        "roi_corners_px": first.corners.tolist(),
+        "grid_rows": a.grid_shape[0],
+        "grid_cols": a.grid_shape[1],
+        "markers_found": int(a.valid[0].sum()),
+        "markers_missing_first_frame": first.assignment.missing,
+        "markers_lost_per_frame": lost.tolist(),
+        "markers_valid_last_frame": int(a.valid[-1].sum()),
+        "corrections": {
+            "deleted": [list(d) for d in a.corrections.deleted],
+            "forced": [list(f) for f in a.corrections.forced],
+        },
+        "poisson_fit": {
+            "nu0": _nan_to_none(a.fit.intercept),
+            "slope": _nan_to_none(a.fit.slope),
+            "r_squared": _nan_to_none(a.fit.r_squared),
+            "nu0_stderr": _nan_to_none(a.fit.intercept_stderr),
+            "frames": a.fit.frames.tolist(),
+            "min_strain_fraction": a.params.min_strain_fraction,
+        },
+        "max_mean_strain_y": _nan_to_none(np.nanmax(np.abs(a.strain.mean_y))),
+        "final_jaw_slip_mm": _nan_to_none(a.slip_mm[-1]),
+    }
+
+
+def write_results(
+    analysis: Analysis, out_dir: str | Path, names: Sequence[str] | None = None
+) -> dict[str, Path]:
+    """Write the four result files into ``out_dir`` (created if needed).
+
+    Parameters
+    ----------
+    analysis : Analysis
+    out_dir : str or Path
+    names : sequence of str, optional
+        The frame file names, for the ``file`` columns.
+
+    Returns
+    -------
+    dict
+        File role to path.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(names) if names is not None else [""] * analysis.n_frames
+    paths = {
+        k: out / v
+        for k, v in (
+            ("markers", "markers.csv"),
+            ("strain", "strain.csv"),
+            ("summary", "summary.json"),
+            ("fields", "fields.npz"),
+        )
+    }
+    atomic_write(paths["markers"], _csv_bytes(MARKER_COLUMNS, _marker_rows(analysis, names)))
+    atomic_write(paths["strain"], _csv_bytes(STRAIN_COLUMNS, _strain_rows(analysis, names)))
+    text = json.dumps(summary(analysis, names), indent=2)
+    atomic_write(paths["summary"], text.encode())
+    buf = io.BytesIO()
+    t = analysis.strain.tensor
+    np.savez_compressed(
+        buf,
+        eps_x=analysis.strain.eps_x,
+        eps_y=analysis.strain.eps_y,
+        exx=t["exx"],
+        eyy=t["eyy"],
+        exy=t["exy"],
+        e1=t["e1"],
+        e2=t["e2"],
+        theta=t["theta"],
+        positions_px=analysis.positions,
+        valid=analysis.valid,
+        profile_distance_mm=analysis.profile_distance_mm,
+        profile_y=analysis.profile_y,
+        profile_x=analysis.profile_x,
+    )
+    atomic_write(paths["fields"], buf.getvalue())
+    return paths

@@ -1,0 +1,169 @@
+"""From dot positions to millimetres, displacements and strains (eqs. 1 and 4 to 8).
+
+Grid indices follow the paper: ``k`` is the column (x, across the sample) and ``l`` the
+row (y, the tensile direction). Arrays are indexed ``[frame, row, col]``. Strains are
+fractions (0.01 is 1 %), engineering strains over a base of ``2 m`` pitches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "StrainResult",
+    "displacements",
+    "local_strains",
+    "mean_strains",
+    "scale_from_grid",
+    "strain_tensor",
+    "to_mm",
+]
+
+
+def scale_from_grid(positions: np.ndarray, pitch_mm: float) -> float:
+    """Eq. 4's scale: RES in px/mm from the first frame's grid and the known pitch.
+
+    The mean spacing of neighbouring nodes along rows and columns, over every valid pair,
+    divided by the pitch.
+    """
+    d_col = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
+    d_row = np.linalg.norm(np.diff(positions, axis=0), axis=-1)
+    spacing = np.concatenate([d_col[np.isfinite(d_col)], d_row[np.isfinite(d_row)]])
+    if len(spacing) == 0:
+        raise ValueError("no two neighbouring dots were found: cannot set the scale")
+    return float(np.mean(spacing) / pitch_mm)
+
+
+def to_mm(positions: np.ndarray, res_px_per_mm: float, origin: np.ndarray) -> np.ndarray:
+    """Eqs. 1 and 4: pixel (row, col) to (y, x) in mm from ``origin`` (px).
+
+    One isotropic scale: the sensor's pixels are square and the camera looks along the
+    normal of the sample, as the paper assumes.
+    """
+    return (np.asarray(positions, dtype=float) - np.asarray(origin, dtype=float)) / res_px_per_mm
+
+
+def displacements(positions_mm: np.ndarray) -> np.ndarray:
+    """Eq. 5: displacement of every dot from the first frame, shape (F, R, C, 2) in mm."""
+    return positions_mm - positions_mm[0]
+
+
+def _base_difference(a: np.ndarray, m: int, axis: int) -> np.ndarray:
+    """``a[.., i + m, ..] - a[.., i - m, ..]`` along ``axis``, NaN within m of the edge."""
+    out = np.full(a.shape, np.nan)
+    n = a.shape[axis]
+    if n > 2 * m:
+        hi = np.take(a, np.arange(2 * m, n), axis=axis)
+        lo = np.take(a, np.arange(0, n - 2 * m), axis=axis)
+        index = [slice(None)] * a.ndim
+        index[axis] = slice(m, n - m)
+        out[tuple(index)] = hi - lo
+    return out
+
+
+def local_strains(positions_mm: np.ndarray, m: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. 6 to 8: local relative deformations over a base of ``2 m`` pitches.
+
+    Parameters
+    ----------
+    positions_mm : ndarray of shape (F, R, C, 2)
+        (y, x) of every dot in mm; NaN where a dot was lost.
+    m : int
+        Half-base in pitches (the paper's base B = 4 mm is m = 2 at 1 mm pitch).
+
+    Returns
+    -------
+    eps_x, eps_y : ndarray of shape (F, R, C)
+        ``eps_x = (mx(k+m) - mx(k-m)) / Bx`` along the rows of dots and
+        ``eps_y = (my(l+m) - my(l-m)) / By`` along the columns; NaN at the edges
+        (within ``m`` of the border) and where a dot of the pair is lost.
+    """
+    disp = displacements(positions_mm)
+    dx = _base_difference(disp[..., 1], m, axis=2)
+    dy = _base_difference(disp[..., 0], m, axis=1)
+    bx = _base_difference(positions_mm[0, ..., 1], m, axis=1)
+    by = _base_difference(positions_mm[0, ..., 0], m, axis=0)
+    return dx / bx, dy / by
+
+
+def strain_tensor(positions_mm: np.ndarray, m: int = 2) -> dict[str, np.ndarray]:
+    """The in-plane small-strain tensor from the displacement gradient over ``2 m`` pitches.
+
+    Beyond the paper, whose eq. 6 gives normal strains only. At each node the gradient
+    ``G = [du_k du_l] [dX_k dX_l]^-1`` is solved from the displacement differences along
+    the grid's two directions (base ``2 m``) and the same differences of the first-frame
+    positions, so a rotated or sheared grid is handled exactly.
+
+    Returns
+    -------
+    dict of ndarray (F, R, C)
+        ``exx``, ``eyy``, ``exy`` (tensor shear, half the engineering shear),
+        ``e1`` >= ``e2`` the principal strains, ``theta`` the angle of ``e1`` from the
+        x axis towards y, in radians, and ``rotation`` the rigid rotation (radians).
+    """
+    disp = displacements(positions_mm)
+    du_k = np.stack([_base_difference(disp[..., i], m, axis=2) for i in (0, 1)], -1)
+    du_l = np.stack([_base_difference(disp[..., i], m, axis=1) for i in (0, 1)], -1)
+    x0 = positions_mm[0]
+    dx_k = np.stack([_base_difference(x0[..., i], m, axis=1) for i in (0, 1)], -1)
+    dx_l = np.stack([_base_difference(x0[..., i], m, axis=0) for i in (0, 1)], -1)
+    # Columns are the two grid directions; rows the (y, x) components.
+    du = np.stack([du_k, du_l], axis=-1)
+    dxm = np.stack([dx_k, dx_l], axis=-1)
+    det = dxm[..., 0, 0] * dxm[..., 1, 1] - dxm[..., 0, 1] * dxm[..., 1, 0]
+    inv = np.empty_like(dxm)
+    inv[..., 0, 0], inv[..., 1, 1] = dxm[..., 1, 1] / det, dxm[..., 0, 0] / det
+    inv[..., 0, 1], inv[..., 1, 0] = -dxm[..., 0, 1] / det, -dxm[..., 1, 0] / det
+    g = np.einsum("frcij,rcjk->frcik", du, inv)
+    eyy, exx = g[..., 0, 0], g[..., 1, 1]
+    exy = 0.5 * (g[..., 0, 1] + g[..., 1, 0])
+    centre = 0.5 * (exx + eyy)
+    radius = np.hypot(0.5 * (exx - eyy), exy)
+    return {
+        "exx": exx,
+        "eyy": eyy,
+        "exy": exy,
+        "e1": centre + radius,
+        "e2": centre - radius,
+        "theta": 0.5 * np.arctan2(2 * exy, exx - eyy),
+        "rotation": 0.5 * (g[..., 0, 1] - g[..., 1, 0]),
+    }
+
+
+def mean_strains(field: np.ndarray) -> np.ndarray:
+    """Mean of a (F, R, C) strain field over the valid nodes of each frame: S(n)."""
+    counts = np.isfinite(field).sum(axis=(1, 2))
+    total = np.nansum(field, axis=(1, 2))
+    return np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
+
+
+@dataclass(frozen=True)
+class StrainResult:
+    """Everything eqs. 1 to 8 give for one sequence."""
+
+    positions_mm: np.ndarray
+    displacement_mm: np.ndarray
+    eps_x: np.ndarray
+    eps_y: np.ndarray
+    tensor: dict[str, np.ndarray]
+    mean_x: np.ndarray
+    mean_y: np.ndarray
+    mean_xy: np.ndarray
+
+    @classmethod
+    def compute(cls, positions_px, res_px_per_mm, origin_px, m=2) -> StrainResult:
+        pos_mm = to_mm(positions_px, res_px_per_mm, origin_px)
+        eps_x, eps_y = local_strains(pos_mm, m)
+        tensor = strain_tensor(pos_mm, m)
+        return cls(
+            pos_mm,
+            displacements(pos_mm),
+            eps_x,
+            eps_y,
+            tensor,
+            mean_strains(eps_x),
+            mean_strains(eps_y),
+            mean_strains(tensor["exy"]),
+        )

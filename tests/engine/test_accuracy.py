@@ -1,0 +1,58 @@
+"""Accuracy on generated sequences with known motion (issue: Table 1, CRB, tensile test).
+
+Tolerances are the issue's targets: std of the displacement error <= 0.002 px as the
+mean over frames and <= 0.004 px at most; noisy sequences within 1.3 x the Cramér-Rao
+bound; mean strains within 20 microstrain and Poisson's ratio within 0.005 at >= 1 %.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from napari_paperstrain.engine import synth, verify
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import analyze
+
+
+@pytest.mark.parametrize(("label", "kind", "amount"), verify.CASES)
+def test_table1_noise_free(label, kind, amount):
+    row = verify.run_case(label, kind, amount, n_frames=5)
+    assert row.lost == 0
+    assert row.markers == verify.VERIFY_SPEC.n_rows * verify.VERIFY_SPEC.n_cols
+    assert max(row.mean_std_x, row.mean_std_y) <= 0.002
+    assert max(row.max_std_x, row.max_std_y) <= 0.004
+
+
+@pytest.mark.parametrize(("kind", "amount"), [("translation_angle", 15.0), ("scaling", 0.03)])
+def test_table1_with_estimated_resolution(kind, amount):
+    # Without --res and --dot-mm every dot is still tracked, at the same accuracy.
+    row = verify.run_case(kind, kind, amount, n_frames=4, give_res=False)
+    assert row.lost == 0
+    assert row.markers == verify.VERIFY_SPEC.n_rows * verify.VERIFY_SPEC.n_cols
+    assert max(row.max_std_x, row.max_std_y) <= 0.004
+
+
+def test_noisy_translation_near_cramer_rao_bound():
+    spec = replace(verify.VERIFY_SPEC, texture=0.0, falloff=0.0, noise_sigma=0.02)
+    row = verify.run_case("noisy", "translation", 2.0, spec, n_frames=5)
+    assert row.lost == 0
+    assert 1.0 <= row.crb_ratio <= 1.3
+
+
+def test_tensile_demo_strains_and_poisson():
+    seq = synth.demo_sequence()
+    a = analyze(seq.frames, seq.corners, Parameters(pitch_mm=seq.pitch_mm))
+    n_nodes = seq.spec.n_rows * seq.spec.n_cols
+    assert a.valid.all() and a.valid.shape[1:] == (seq.spec.n_rows, seq.spec.n_cols)
+    assert a.valid[0].sum() == n_nodes
+    np.testing.assert_allclose(a.strain.mean_y, seq.true_strain_y, atol=20e-6)
+    np.testing.assert_allclose(a.strain.mean_x, seq.true_strain_x, atol=20e-6)
+    big = seq.true_strain_y >= 0.01
+    np.testing.assert_allclose(a.poisson[big], 0.25, atol=0.005)
+    assert abs(a.fit.intercept - 0.25) < 0.01
+    # Bottom row: 0.25 * strain * pitch of slip by construction of the demo motion.
+    np.testing.assert_allclose(a.slip_mm, 0.25 * seq.true_strain_y * seq.pitch_mm, atol=2e-4)
+    # RES from the grid within 0.1 %, dot size estimated within 15 %.
+    assert abs(a.scale_px_per_mm / seq.res_px_per_mm - 1) < 1e-3
+    assert abs(a.first.dot_mm / seq.dot_mm - 1) < 0.15

@@ -1,0 +1,129 @@
+"""The paperstrain command line: its flags, files and columns are a contract."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import tifffile
+
+from napari_paperstrain.cli import main
+from napari_paperstrain.engine import synth
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import analyze
+
+
+@pytest.fixture(scope="module")
+def tiff_sequence(tmp_path_factory):
+    seq = synth.demo_sequence(n_frames=8)
+    folder = tmp_path_factory.mktemp("frames")
+    for i, frame in enumerate(seq.frames):
+        # 16-bit, as a camera would store them; names that sort wrongly as plain text.
+        tifffile.imwrite(folder / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16))
+    return seq, folder
+
+
+def _roi(corners):
+    return ",".join(f"{v:.2f}" for v in np.asarray(corners).ravel())
+
+
+def test_analyze_writes_the_contract_files(tiff_sequence, tmp_path, capsys):
+    seq, folder = tiff_sequence
+    out = tmp_path / "out"
+    # Corners given roughly and in another order.
+    corners = seq.corners[[2, 0, 3, 1]] + 1.3
+    code = main(["analyze", str(folder), "--roi", _roi(corners), "--out", str(out), "--quiet"])
+    assert code == 0
+    with open(out / "markers.csv") as f:
+        rows = list(csv.DictReader(f))
+    for col in ("frame", "grid_row", "grid_col", "y_px", "x_px", "y_mm", "x_mm", "valid"):
+        assert col in rows[0]
+    n_nodes = seq.spec.n_rows * seq.spec.n_cols
+    assert len(rows) == 8 * n_nodes
+    assert all(r["valid"] == "1" for r in rows)
+    # Natural order: IMG_2 is frame 1, not IMG_10 (there is none) nor IMG_1.
+    assert {r["file"] for r in rows if r["frame"] == "1"} == {"IMG_2.tif"}
+    with open(out / "strain.csv") as f:
+        strain = list(csv.DictReader(f))
+    assert [s["frame"] for s in strain] == [str(i) for i in range(8)]
+    for col in ("mean_strain_x", "mean_strain_y", "poisson"):
+        assert col in strain[0]
+    sy = np.array([float(s["mean_strain_y"]) for s in strain])
+    np.testing.assert_allclose(sy, seq.true_strain_y, atol=30e-6)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["markers_found"] == n_nodes
+    assert summary["res_estimated"] is True
+    assert abs(summary["scale_px_per_mm"] - seq.res_px_per_mm) < 0.05
+    assert abs(summary["poisson_fit"]["nu0"] - 0.25) < 0.02
+    fields = np.load(out / "fields.npz")
+    assert fields["eps_y"].shape == (8, seq.spec.n_rows, seq.spec.n_cols)
+    assert "results in" in capsys.readouterr().out
+
+
+def test_cli_and_engine_agree(tiff_sequence, tmp_path):
+    seq, folder = tiff_sequence
+    out = tmp_path / "out"
+    args = [
+        "analyze",
+        str(folder),
+        "--roi",
+        _roi(seq.corners),
+        "--res",
+        "22",
+        "--dot-mm",
+        "0.25",
+        "--base-m",
+        "3",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    assert main(args) == 0
+    from napari_paperstrain.engine.frames import open_sequence
+
+    a = analyze(
+        open_sequence(folder), seq.corners, Parameters(res_px_per_mm=22, dot_mm=0.25, base_m=3)
+    )
+    with open(out / "strain.csv") as f:
+        sy = np.array([float(r["mean_strain_y"]) for r in csv.DictReader(f)])
+    np.testing.assert_array_equal(sy, a.strain.mean_y)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["analyze", "/nonexistent/frames", "--roi", "1,2,3,4,5,6,7,8"], "nonexistent"),
+        (["analyze", "{folder}", "--roi", "1,2,3"], "--roi needs 8 values"),
+        (["analyze", "{folder}", "--roi", "a,b,c,d,e,f,g,h"], "not numbers"),
+        (["analyze", "{folder}", "--roi=-50,0,-50,100,100,100,100,0"], "outside"),
+        (["analyze", "{folder}", "--roi", "{roi}", "--base-m", "0"], "base m"),
+        (["analyze", "{folder}", "--roi", "{shifted}"], "not on a dot"),
+    ],
+)
+def test_bad_input_gives_one_line_and_nonzero_exit(tiff_sequence, tmp_path, capsys, args, message):
+    seq, folder = tiff_sequence
+    shifted = seq.corners + np.array([0.5, 0.5]) * seq.res_px_per_mm
+    fill = {"folder": str(folder), "roi": _roi(seq.corners), "shifted": _roi(shifted)}
+    args = [a.format(**fill) for a in args] + ["--out", str(tmp_path / "o"), "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+
+
+def test_demo_prints_results_beside_the_truth(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "truth 0.2500" in out and "microstrain" in out
+    assert (tmp_path / "strain.csv").is_file()
+
+
+def test_console_script_is_installed():
+    out = subprocess.run(
+        [sys.executable, "-m", "napari_paperstrain.cli", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "analyze" in out.stdout and "verify" in out.stdout and "demo" in out.stdout
