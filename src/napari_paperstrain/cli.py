@@ -140,7 +140,16 @@ def cmd_verify(args) -> int:
     from .engine import verify
 
     t0 = time.perf_counter()
-    rows = verify.table1(n_frames=args.frames)
+    if args.image:
+        if not args.roi:
+            raise UsageError("verify --image needs --roi (the 4 corner dots of the image)")
+        from .engine.frames import read_frame
+
+        image = read_frame(args.image)
+        params = Parameters(args.res, args.pitch_mm, args.dot_mm)
+        rows = verify.table1_from_image(image, parse_roi(args.roi), params, args.frames)
+    else:
+        rows = verify.table1(n_frames=args.frames)
     print(
         "Std of marker displacement error (px), as Table 1 of the paper; CRB x = error / "
         "Cramer-Rao bound of one marker's displacement between two frames"
@@ -209,6 +218,16 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("verify", help="reproduce Table 1 of the paper on generated sequences")
     v.add_argument("--out", default=None, metavar="DIR")
     v.add_argument("--frames", type=int, default=6, help="frames per sequence (6)")
+    v.add_argument(
+        "--image",
+        default=None,
+        metavar="FILE",
+        help="move this photograph instead of a generated paper (needs --roi)",
+    )
+    v.add_argument("--roi", default=None, metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3")
+    v.add_argument("--res", type=float, default=None, metavar="PX_PER_MM")
+    v.add_argument("--pitch-mm", type=float, default=1.0)
+    v.add_argument("--dot-mm", type=float, default=None)
     v.set_defaults(func=cmd_verify)
     return p
 

@@ -56,3 +56,15 @@ def test_tensile_demo_strains_and_poisson():
     # RES from the grid within 0.1 %, dot size estimated within 15 %.
     assert abs(a.scale_px_per_mm / seq.res_px_per_mm - 1) < 1e-3
     assert abs(a.first.dot_mm / seq.dot_mm - 1) < 0.15
+
+
+def test_verification_from_a_given_image():
+    # The section 2.4 route on a photograph: here one rendered frame stands in for it.
+    spec = synth.PaperSpec(texture=0.015, blur_px=1.2)
+    image = synth.render_frame(spec)
+    g = synth.grid_centres(spec)
+    corners = np.array([g[0, 0], g[0, -1], g[-1, -1], g[-1, 0]])
+    params = Parameters(res_px_per_mm=spec.res_px_per_mm, dot_mm=spec.dot_mm)
+    row = verify.run_image_case(image, corners, "angle", "translation_angle", 15.0, params, 4)
+    assert row.lost == 0 and row.markers == spec.n_rows * spec.n_cols
+    assert max(row.mean_std_x, row.mean_std_y) <= 0.002

@@ -174,14 +174,14 @@ class DotTemplate:
         exact = cls(radius_px, edge, flat, support, offset)
         # The Newton loop evaluates h, h' and h'' millions of times per frame: tabulate
         # them in q and interpolate linearly. The tabulated template is still radial, so
-        # the symmetry argument holds exactly; the table is fine enough (about 1e5
+        # the symmetry argument holds exactly; the table is fine enough (8192
         # steps over the support) that the interpolated derivatives are smooth to 1e-7.
-        step = support**2 / 100_000
+        step = support**2 / 8192
         q = np.arange(0.0, support**2 + 2 * step, step)
         table = np.stack(exact._exact_values(q), axis=0)
         table[:, q >= support**2] = 0.0
-        # Rows of (h, h', h'', slopes): one gather per evaluation point.
-        table = np.concatenate([table.T[:-1], np.diff(table.T, axis=0)], axis=1)
+        # Six contiguous rows: h, h', h'' at the knots, then their slopes to the next knot.
+        table = np.concatenate([table[:, :-1], np.diff(table, axis=1)], axis=0)
         return cls(radius_px, edge, flat, support, offset, np.ascontiguousarray(table), step)
 
     def _profile(self, q):
@@ -206,16 +206,13 @@ class DotTemplate:
         """``h``, ``dh/dq`` and ``d2h/dq2`` at ``q = r**2`` (zero beyond the support)."""
         if self.table is None:
             return self._exact_values(q)
-        last = self.table.shape[0] - 1
+        t = self.table
+        last = t.shape[1] - 1
         pos = np.minimum(q * (1.0 / self.table_step), last)
         i = pos.astype(np.intp)
         f = pos - i
-        row = self.table[i]
-        return (
-            row[..., 0] + f * row[..., 3],
-            row[..., 1] + f * row[..., 4],
-            row[..., 2] + f * row[..., 5],
-        )
+        # np.take on contiguous 1-D rows is several times faster than fancy indexing.
+        return tuple(np.take(t[j], i) + f * np.take(t[j + 3], i) for j in range(3))
 
     def _exact_values(self, q):
         p, dp, d2p = self._profile(q)
@@ -224,30 +221,38 @@ class DotTemplate:
         return w * pc, dw * pc + w * dp, d2w * pc + 2 * dw * dp + w * d2p
 
 
-def _newton_step(img, c, tpl, k, nodes, weights):
+def _footprint(tpl: DotTemplate) -> np.ndarray:
+    """Pixel offsets (P, 2) that can meet the template: within its support plus the
+    half-pixel of rounding and the quadrature nodes."""
+    k = int(np.ceil(tpl.support)) + 1
+    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
+    inside = oy**2 + ox**2 <= (tpl.support + 1.5) ** 2
+    return np.stack([oy[inside], ox[inside]], axis=1)
+
+
+def _newton_step(img, c, tpl, offsets, nodes, weights):
     """One Newton step of the template correlation for the dots at ``c`` (all inside)."""
-    off = np.arange(-k, k + 1)
     base = np.round(c).astype(int)
-    rows = base[:, 0, None, None] + off[None, :, None]
-    cols = base[:, 1, None, None] + off[None, None, :]
+    rows = base[:, 0, None] + offsets[None, :, 0]
+    cols = base[:, 1, None] + offsets[None, :, 1]
     patch = img[rows, cols]
-    patch = patch - patch.mean(axis=(1, 2), keepdims=True)
-    ry = rows - c[:, 0, None, None]
-    rx = cols - c[:, 1, None, None]
+    patch = patch - patch.mean(axis=1, keepdims=True)
+    ry = rows - c[:, 0, None]
+    rx = cols - c[:, 1, None]
     gy = gx = hyy = hxx = hyx = h_sum = 0.0
     for (uy, ux), wq in zip(nodes, weights, strict=True):
         dy, dx = ry + uy, rx + ux
         h, h1, h2 = tpl.values(dy * dy + dx * dx)
         ph1, ph2 = patch * (wq * h1), patch * (wq * h2)
         # C = -sum I h;  grad = 2 sum I h' d;  Hess = -4 sum I h'' d d^T - 2 sum I h' 1.
-        s1 = ph1.sum(axis=(1, 2))
-        gy = gy + 2 * np.sum(ph1 * dy, axis=(1, 2))
-        gx = gx + 2 * np.sum(ph1 * dx, axis=(1, 2))
+        s1 = ph1.sum(axis=1)
+        gy = gy + 2 * np.sum(ph1 * dy, axis=1)
+        gx = gx + 2 * np.sum(ph1 * dx, axis=1)
         ph2y = ph2 * dy
-        hyy = hyy - 4 * np.sum(ph2y * dy, axis=(1, 2)) - 2 * s1
-        hyx = hyx - 4 * np.sum(ph2y * dx, axis=(1, 2))
-        hxx = hxx - 4 * np.sum(ph2 * dx * dx, axis=(1, 2)) - 2 * s1
-        h_sum = h_sum + wq * np.sum(patch * h, axis=(1, 2))
+        hyy = hyy - 4 * np.sum(ph2y * dy, axis=1) - 2 * s1
+        hyx = hyx - 4 * np.sum(ph2y * dx, axis=1)
+        hxx = hxx - 4 * np.sum(ph2 * dx * dx, axis=1) - 2 * s1
+        h_sum = h_sum + wq * np.sum(patch * h, axis=1)
     det = hyy * hxx - hyx * hyx
     # A maximum needs a negative-definite Hessian; elsewhere step up the gradient.
     concave = (det > 0) & (hyy < 0)
@@ -305,7 +310,8 @@ def refine_subpixel(
     img = np.asarray(image, dtype=np.float64)
     start = np.asarray(peaks, dtype=np.float64).reshape(-1, 2)
     c = start.copy()
-    k = int(np.ceil(tpl.support)) + 1
+    offsets = _footprint(tpl)
+    k = int(np.abs(offsets).max())
     m, n = img.shape
     ok = np.isfinite(c).all(axis=1)
     strength = np.zeros(len(c))
@@ -324,14 +330,13 @@ def refine_subpixel(
             idx = np.flatnonzero(active)
             if len(idx) == 0:
                 break
-            step, norm, st = _newton_step(img, c[idx], tpl, k, nodes, weights)
+            step, norm, st = _newton_step(img, c[idx], tpl, offsets, nodes, weights)
             c[idx] += step
             strength[idx] = st
             done = norm < tolerance
             converged[idx] = done
             active[idx[done]] = False
-    off = np.arange(-k, k + 1)
-    energy = np.sum(tpl.values(off[:, None] ** 2 + off[None, :] ** 2)[0] ** 2)
+    energy = np.sum(tpl.values(np.sum(offsets**2, axis=1).astype(float))[0] ** 2)
     ok &= converged & (np.hypot(*(c - start).T) <= max(dot_radius_px, 1.0))
     c[~ok] = np.nan
     return c, ok, strength / energy

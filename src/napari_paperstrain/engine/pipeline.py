@@ -77,7 +77,9 @@ def setup_first_frame(
     _check_corners_inside(corners, image.shape)
     ordered = order_corners(corners)
     span = np.linalg.norm(ordered - ordered.mean(axis=0), axis=1).max()
-    mask = roi_mask(image.shape, ordered, margin=0.05 * span + 5)
+    mask = None
+    if params.res_px_per_mm is None or params.dot_mm is None:
+        mask = roi_mask(image.shape, ordered, margin=0.05 * span + 5)
     res = params.res_px_per_mm
     if res is None:
         res = estimate_resolution(image, params.pitch_mm, mask=mask)

@@ -22,8 +22,8 @@ from .grid import _nearest_unique, _quadratic_design
 
 __all__ = ["TrackState", "predict_positions", "track_frame"]
 
-# A dot whose correlation strength falls below this fraction of its first-frame value is
-# not trusted: a fibre or dust on it shifts the centre by more than the noise.
+# A dot whose correlation strength, relative to its first-frame value, falls below this
+# fraction of the frame's typical ratio is not trusted: dust or a tear hides part of it.
 MIN_RELATIVE_STRENGTH = 0.5
 
 
@@ -116,8 +116,12 @@ def track_frame(
         pos, ok, st = refine_subpixel(image, maxima[owner[owner >= 0]], radius, pitch_px)
         out[idx[ok]] = pos[ok]
         strength[idx] = st
-    ref = state.reference_strength.reshape(-1)
-    weak = strength < MIN_RELATIVE_STRENGTH * ref
+    ratio = strength / state.reference_strength.reshape(-1)
+    found = np.isfinite(out).all(axis=1) & np.isfinite(ratio)
+    # Relative to the frame's typical ratio, so that a global change of light or
+    # exposure does not flag every marker, only the dots that faded on their own.
+    typical = np.median(ratio[found]) if found.any() else 1.0
+    weak = ~(ratio >= MIN_RELATIVE_STRENGTH * typical)
     out[weak] = np.nan
     valid = np.isfinite(out).all(axis=1)
     return out.reshape(pred.shape), valid.reshape(shape), strength.reshape(shape)

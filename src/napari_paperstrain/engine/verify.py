@@ -158,6 +158,50 @@ def run_case(
     )
 
 
+def run_image_case(
+    image: np.ndarray,
+    corners: np.ndarray,
+    label: str,
+    kind: str,
+    amount: float,
+    params: Parameters = Parameters(),
+    n_frames: int = 6,
+) -> VerificationRow:
+    """Score one Table 1 motion applied to a given photograph (:mod:`.warp`).
+
+    The truth is the motion applied to the markers found in frame 0, as in section 2.4.
+    """
+    from .warp import expected_positions, warp_sequence
+
+    centre = (np.array(image.shape, dtype=float) - 1) / 2
+    motions = motion_series(kind, n_frames, amount)
+    frames = warp_sequence(image, motions, centre)
+    analysis = analyze(frames, corners, params)
+    truth = expected_positions(analysis.positions[0], motions, centre)
+    err = _tensor_errors(analysis, truth)
+    std = np.nanstd(err, axis=(1, 2))
+    return VerificationRow(
+        label,
+        kind,
+        float(std[:, 1].mean()),
+        float(std[:, 0].mean()),
+        float(std[:, 1].max()),
+        float(std[:, 0].max()),
+        int(analysis.valid[0].sum()),
+        int((~analysis.valid).sum()),
+    )
+
+
+def table1_from_image(
+    image: np.ndarray, corners: np.ndarray, params: Parameters = Parameters(), n_frames: int = 6
+) -> list[VerificationRow]:
+    """The five Table 1 motions applied to a given photograph of printed paper."""
+    return [
+        run_image_case(image, corners, label, kind, amount, params, n_frames)
+        for label, kind, amount in CASES
+    ]
+
+
 def table1(n_frames: int = 6, noise_levels: tuple[float, ...] = (0.01, 0.03)):
     """All five Table 1 cases noise-free, then the noisy cases with their CRB ratio."""
     rows = [run_case(label, kind, amount, n_frames=n_frames) for label, kind, amount in CASES]
