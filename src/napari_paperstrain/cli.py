@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ._cli_project import add_project_commands
 from .engine.frames import FrameError, open_sequence
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, iter_analyze
@@ -151,7 +152,7 @@ def cmd_verify(args) -> int:
     else:
         rows = verify.table1(n_frames=args.frames)
     print(
-        "Std of marker displacement error (px), as Table 1 of the paper; CRB x = error / "
+        "Std of marker displacement error (px), as Table 1 of the paper; CRB = error / "
         "Cramer-Rao bound of one marker's displacement between two frames"
     )
     print(verify.format_table(rows))
@@ -229,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--pitch-mm", type=float, default=1.0)
     v.add_argument("--dot-mm", type=float, default=None)
     v.set_defaults(func=cmd_verify)
+    add_project_commands(sub)
     return p
 
 

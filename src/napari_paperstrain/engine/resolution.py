@@ -28,7 +28,7 @@ _MIN_PITCH, _MAX_PITCH = 3.5, 260.0  # px; 5 to 200 px with headroom
 _SIGNIFICANCE = 50.0
 # 3 x 3 quadratic Savitzky-Golay smoothing: the darkest value of a small dot without bias
 _SAVGOL = np.array([[-1, 2, -1], [2, 5, 2], [-1, 2, -1]], np.float32) / 9
-_MAX_CELLS = 40  # dots are measured in a central window of at most 40 x 40 pitches
+_MAX_CELLS = 30  # dots are measured in a central window of at most 30 x 30 pitches
 
 
 def _crop(image: NDArray, mask: NDArray | None) -> tuple[NDArray, NDArray]:
@@ -93,19 +93,16 @@ class _Spectrum:
         self.ratio = power / np.maximum(floor, np.float32(1e-30))
         self.bin = 1.0 / min(M, N)
 
-    def at(self, ky: NDArray, kx: NDArray) -> NDArray:
-        """Ratio at integer indices of the full plane (mirrored into the half plane)."""
-        ky, kx = np.broadcast_arrays(ky, kx)
-        return self.ratio[np.where(kx < 0, -ky, ky) % self.shape[0], np.abs(kx)]
-
     def snap(self, f0: NDArray, radius: float) -> tuple[NDArray, float]:
         """The most significant bin within ``radius`` (cycles/px) of ``f0``, and its ratio."""
         M, N = self.shape
-        ky = round(f0[0] * M) + np.arange(-int(radius * M) - 1, int(radius * M) + 2)[:, None]
-        kx = round(f0[1] * N) + np.arange(-int(radius * N) - 1, int(radius * N) + 2)[None, :]
-        score = np.where(np.hypot(ky / M - f0[0], kx / N - f0[1]) <= radius, self.at(ky, kx), 0)
+        ky = round(f0[0] * M) + np.arange(-1 - int(radius * M), 2 + int(radius * M))[:, None]
+        kx = round(f0[1] * N) + np.arange(-1 - int(radius * N), 2 + int(radius * N))
+        ky, kx = np.broadcast_arrays(ky, kx)
+        score = self.ratio[np.where(kx < 0, -ky, ky) % M, np.abs(kx)]  # mirrored half plane
+        score = np.where(np.hypot(ky / M - f0[0], kx / N - f0[1]) <= radius, score, 0)
         iy, ix = np.unravel_index(np.argmax(score), score.shape)
-        return np.array([ky[iy, 0] / M, kx[0, ix] / N]), float(score[iy, ix])
+        return np.array([ky[iy, ix] / M, kx[iy, ix] / N]), float(score[iy, ix])
 
 
 def _gauss_reduce(b1: NDArray, b2: NDArray) -> NDArray:
@@ -209,10 +206,7 @@ def _dots(img: NDArray, m: NDArray, pitch: float) -> tuple[NDArray, NDArray]:
     contrast counts edge pixels fractionally (linear ramp), which keeps small dots unbiased.
     """
     half = int(_MAX_CELLS * pitch / 2)
-    cy, cx = (
-        int(m.sum(1) @ np.arange(m.shape[0]) / m.sum()),
-        int(m.sum(0) @ np.arange(m.shape[1]) / m.sum()),
-    )
+    cy, cx = (int(m.sum(k) @ np.arange(m.shape[1 - k]) / m.sum()) for k in (1, 0))
     box = np.s_[max(cy - half, 0) : cy + half, max(cx - half, 0) : cx + half]
     img, m, origin = img[box], m[box], np.array([max(cy - half, 0), max(cx - half, 0)])
     scale = max(1, int(pitch // 32))  # 32 px per pitch still resolve 0.1-pitch dots
@@ -229,7 +223,7 @@ def _dots(img: NDArray, m: NDArray, pitch: float) -> tuple[NDArray, NDArray]:
     paper = ndi.uniform_filter(ndi.maximum_filter(smooth, size), size)
     dark = 1 - smooth / np.maximum(paper, 1e-6)
     valid = ndi.minimum_filter(np.pad(m, 1).view(np.uint8), 2 * h + 1)[1:-1, 1:-1] > 0
-    peaks = (dark == ndi.maximum_filter(dark, 2 * int(pitch / 4) + 1)) & valid
+    peaks = (dark == ndi.maximum_filter(dark, 2 * int(0.35 * pitch) + 1)) & valid
     if peaks.sum() < 2:
         raise ValueError(NO_GRID_MESSAGE)
     pos = np.argwhere(peaks)
@@ -239,32 +233,47 @@ def _dots(img: NDArray, m: NDArray, pitch: float) -> tuple[NDArray, NDArray]:
     off = np.arange(-h, h + 1)
     r = np.hypot(off[:, None], off[None, :])
     rows, cols = pos[:, 0, None, None] + off[:, None], pos[:, 1, None, None] + off[None, :]
-    patch, low = img[rows, cols], fine[rows, cols]
+    patch = img[rows, cols]
     level = np.median(patch[:, (r >= ring[0]) & (r <= ring[1])], axis=1)[:, None, None]
-    q = (level - patch) / np.maximum(level - low.min(axis=(1, 2), keepdims=True), 1e-6)
+    low = fine[rows, cols][:, r < ring[0]].min(axis=1)[:, None, None]
+    q = (level - patch) / np.maximum(level - low, 1e-6)
     grad = np.hypot(*np.gradient(q, axis=(1, 2)))
     cover = np.clip(0.5 + (q - 0.5) / np.maximum(grad, 1e-6), 0, 1) * (r < ring[0])
     area = cover.sum(axis=(1, 2))
-    keep = (area > 0) & (level[:, 0, 0] > low.min(axis=(1, 2)))
+    keep = (area > 0) & (level > low).ravel()
     centre = np.stack([(cover * off[:, None]).sum((1, 2)), (cover * off).sum((1, 2))], 1)
     centre = origin + scale * (pos + centre / np.maximum(area, 1e-9)[:, None])
     return centre[keep], 2 * scale * np.sqrt(area[keep] / np.pi)
 
 
 def _mean_steps(centres: NDArray, amat: NDArray) -> NDArray | None:
-    """Mean length of the steps between neighbouring dots along each lattice vector."""
+    """Mean step between neighbouring dots along each lattice vector, or None if unclear.
+
+    Only dots with at least three of their four neighbours near +-a1, +-a2 count (a grid
+    dot has them, a speck of dirt or texture seldom does), and only if they are at least
+    half of the dots found; otherwise the ROI holds more than the grid.
+    """
     if len(centres) < 9:
         return None
-    tree = cKDTree(centres)
-    step = centres[tree.query(centres, k=9)[1][:, 1:]] - centres[:, None]
-    out = []
-    for a in amat:
+    near = cKDTree(centres).query(centres, k=9)[1][:, 1:]
+    step = centres[near] - centres[:, None]
+    rows = np.arange(len(centres))
+    hits = []
+    for a in (amat[0], amat[1], -amat[0], -amat[1]):
         miss = np.hypot(*(step - a).transpose(2, 0, 1))
         j = np.argmin(miss, axis=1)
-        ok = miss[np.arange(len(step)), j] < 0.35 * np.hypot(*a)
-        if ok.sum() < max(6, 0.25 * len(centres)):
+        hits.append(np.where(miss[rows, j] < 0.35 * np.hypot(*a), near[rows, j], -1))
+    hits = np.array(hits)
+    good = (hits >= 0).sum(axis=0) >= 3
+    if good.mean() < 0.5:
+        return None
+    out = []
+    for h, back in ((hits[0], hits[2]), (hits[1], hits[3])):
+        pair = good & (h >= 0)  # and mutual: a speck beside a dot is nobody's neighbour
+        pair[pair] = good[h[pair]] & (back[h[pair]] == rows[pair])
+        if pair.sum() < 6:
             return None
-        out.append(np.hypot(*step[ok, j[ok]].T).mean())
+        out.append(np.hypot(*(centres[h[pair]] - centres[pair]).T).mean())
     return np.array(out)
 
 
@@ -281,8 +290,9 @@ def estimate_pitch(image: NDArray, mask: NDArray | None = None) -> tuple[float, 
     Returns
     -------
     pitch_px : float
-        Mean length of the two lattice vectors, in px; under perspective, the mean over the
-        neighbouring-dot steps (per dot, not per area).
+        Mean length of the two lattice vectors, in px: the mean step between neighbouring
+        dots along each (which perspective makes vary), or, when the dots cannot be paired
+        reliably, the mean length of the spectral lattice vectors.
     angle_deg : float
         Angle of the grid's row direction from the image column axis, in (-45, 45].  The
         row direction is ``(sin a, cos a)`` in (row, col): positive angles turn the rows
@@ -295,14 +305,17 @@ def estimate_pitch(image: NDArray, mask: NDArray | None = None) -> tuple[float, 
 
     Notes
     -----
-    The ROI's bounding box is detrended (quadratic) and apodised (Hann, or a sine-squared
-    taper of the ROI's distance map).  Its power spectrum, divided by the geometric mean
-    of each frequency ring, keeps the peaks above 50 (1/260 to 1/3.5 cycles/px); their
-    autocorrelation gives the coarse lattice, and the fundamentals and strongest low
-    harmonics, refined by zoomed DFTs, give it to ~1e-4.  The spectral lattice weights
-    the ROI by area, so under perspective the larger cells count more: the pitch is then
-    the mean step between the dots found along each lattice vector, if at least a quarter
-    of the dots have such neighbours.  The grid must span about four pitches or more.
+    The ROI is detrended and apodised; its power spectrum over the geometric mean of each
+    frequency ring keeps the peaks above 50 (1/260 to 1/3.5 cycles/px), whose
+    autocorrelation gives the lattice, refined on the fundamentals and low harmonics by
+    zoomed DFTs.  That lattice weights the ROI by area (under perspective the larger cells
+    count more), so the pitch is the mean step between neighbouring dots found with it,
+    unless fewer than half of the dots (in a central window of at most 30 x 30 pitches)
+    have three of their four neighbours.  The grid must span about four pitches or more.
+
+    References
+    ----------
+    Pełczyński, Szewczyk & Bieńkowska, section 2.2 (RES in eqs. 1 and 3).
     """
     img, m = _crop(image, mask)
     amat = _lattice(img, m)
@@ -311,6 +324,8 @@ def estimate_pitch(image: NDArray, mask: NDArray | None = None) -> tuple[float, 
         steps = _mean_steps(_dots(img, m, lengths.mean())[0], amat)
     except ValueError:
         steps = None
+    # perspective moves the area-weighted spectral pitch by a few % from the per-dot mean;
+    # a larger gap means the dots found are not the grid's
     if steps is not None and np.all(np.abs(steps / lengths - 1) < 0.15):
         lengths = steps
     angles = (np.degrees(np.arctan2(amat[:, 0], amat[:, 1])) + 90.0) % 180.0 - 90.0
@@ -362,10 +377,10 @@ def estimate_dot_diameter(image: NDArray, pitch_px: float, mask: NDArray | None 
 
     Notes
     -----
-    Dots are the local maxima of the smoothed darkness (one per half pitch) reaching half
-    the typical depth, inside the ROI eroded by about half a pitch and within a central
-    window of at most 40 x 40 pitches.  Blur widens the half-contrast disc of dots
-    narrower than about twice the blur (~3 px for a sharp photo).
+    Dots are the local maxima of the smoothed darkness reaching half the typical depth,
+    inside the ROI eroded by about half a pitch, in a central window of at most 30 x 30
+    pitches.  Blur widens the half-contrast disc of dots narrower than about twice the
+    blur (~3 px in a sharp photo).
     """
     if not pitch_px >= _MIN_PITCH:
         raise ValueError(f"pitch_px must be at least {_MIN_PITCH}, got {pitch_px}")

@@ -218,7 +218,7 @@ def format_table(rows: list[VerificationRow]) -> str:
     """Table 1 layout: our figures beside the paper's, in px."""
     head = (
         f"{'sequence':34s} {'mean sx':>8s} {'mean sy':>8s} {'max sx':>8s} {'max sy':>8s}"
-        f" {'paper mean x/y':>15s} {'CRB x':>6s} {'lost':>5s}"
+        f" {'paper mean x/y':>15s} {'CRB':>6s} {'lost':>5s}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:

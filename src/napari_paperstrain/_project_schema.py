@@ -1,0 +1,269 @@
+"""The project file's schema (version 1), its JSON text, and the frames' fingerprints.
+
+Use it through :mod:`napari_paperstrain.project`, which reads, writes and runs projects.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterable
+from datetime import datetime
+from pathlib import Path, PurePosixPath
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeInt, PrivateAttr, ValidationError
+
+from . import __version__
+from ._results_dir import one_line
+from .engine.grid import Corrections
+from .engine.params import Parameters
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "CorrectionsRecord",
+    "FrameChangedWarning",
+    "FrameRecord",
+    "Project",
+    "ProjectError",
+    "file_sha256",
+    "format_project",
+    "parse_project",
+    "stored_path",
+]
+
+SCHEMA_VERSION = 1
+_CHUNK = 1 << 20
+PathLike = str | os.PathLike[str]
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+Point = tuple[float, float]
+
+
+def file_sha256(path: PathLike) -> str:
+    """SHA-256 hex digest of a file, streamed in 1 MiB chunks (RAW frames run to tens of MB)."""
+    digest = hashlib.sha256()
+    buf = bytearray(_CHUNK)
+    view = memoryview(buf)
+    with open(path, "rb", buffering=0) as f:
+        while n := f.readinto(buf):
+            digest.update(view[:n])
+    return digest.hexdigest()
+
+
+def stored_path(frame: Path, folder: Path) -> str:
+    # abspath, not resolve: a symlinked frames folder below the project stays relative.
+    frame, folder = Path(os.path.abspath(frame)), Path(os.path.abspath(folder))
+    return (frame.relative_to(folder) if frame.is_relative_to(folder) else frame).as_posix()
+
+
+class ProjectError(ValueError):
+    """A project file cannot be used; the message is one line: file, problem, remedy."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(one_line(message))
+
+
+class FrameChangedWarning(UserWarning):
+    """A frame's size or content differs from what the project recorded."""
+
+
+class FrameRecord(BaseModel):
+    """One frame file: ``path`` as stored, ``size`` (bytes), ``mtime`` (s), ``sha256``."""
+
+    model_config = _STRICT
+    path: str = Field(min_length=1, pattern=r"^[^\x00]+$")  # the OS rejects a NUL in a path
+    size: NonNegativeInt
+    mtime: float
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+
+    @classmethod
+    def of(cls, path: Path, folder: Path) -> FrameRecord:
+        """The record of frame file ``path`` in a project saved in ``folder``."""
+        st = path.stat()
+        return cls(
+            path=stored_path(path, folder),
+            size=st.st_size,
+            mtime=st.st_mtime,
+            sha256=file_sha256(path),
+        )
+
+
+class CorrectionsRecord(BaseModel):
+    """:class:`~.engine.grid.Corrections` as JSON lists ``[r, c]`` and ``[r, c, y, x]``."""
+
+    model_config = _STRICT
+    deleted: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
+    forced: tuple[tuple[NonNegativeInt, NonNegativeInt, float, float], ...] = ()
+
+    @classmethod
+    def of(cls, corrections: Corrections | None) -> CorrectionsRecord:
+        """The record of engine corrections (None: no corrections)."""
+        c = corrections or Corrections()
+        return cls(deleted=c.deleted, forced=c.forced)
+
+
+class Project(BaseModel):
+    """The saved state of an analysis.
+
+    Immutable: change it with :meth:`updated`, write it with
+    :func:`~napari_paperstrain.project.save_project`. The file's ``parameters`` and
+    ``corrections`` keys are the attributes ``params`` and ``corrections_record``, so that
+    :meth:`parameters` and :meth:`corrections` can return the engine's objects.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        allow_inf_nan=False,
+        frozen=True,
+        validate_by_name=True,
+        validate_by_alias=True,
+        serialize_by_alias=True,
+    )
+    schema_version: Literal[1] = SCHEMA_VERSION
+    engine_version: str = __version__
+    frames: tuple[FrameRecord, ...] = Field(min_length=1)
+    roi_corners: tuple[Point, Point, Point, Point]
+    #: Every field of :class:`~.engine.params.Parameters`, checked by its ``__post_init__``.
+    params: Parameters = Field(alias="parameters")
+    corrections_record: CorrectionsRecord = Field(
+        default_factory=CorrectionsRecord, alias="corrections"
+    )
+    #: Links to a testing-machine export, e.g. ``{"path": ..., "columns": {...}}``; free-form.
+    machine: dict[str, Any] | None = None
+    notes: str = ""
+    created: datetime
+    modified: datetime
+    _path: Path | None = PrivateAttr(default=None)
+
+    @property
+    def path(self) -> Path | None:
+        """The file this project was loaded from or saved to (absolute), if any."""
+        return self._path
+
+    def parameters(self) -> Parameters:
+        """The engine parameters."""
+        return self.params
+
+    def corrections(self) -> Corrections:
+        """The manual grid corrections as the engine's object."""
+        return Corrections(self.corrections_record.deleted, self.corrections_record.forced)
+
+    def resolve(self, stored: str, base: str | os.PathLike[str] | None = None) -> Path:
+        """A stored path (a frame's, or a machine export's) resolved against ``base``.
+
+        ``base`` defaults to the project file's folder.
+        """
+        p = Path(stored)
+        if p.is_absolute():
+            return p
+        if base is None:
+            if self._path is None:
+                raise ProjectError("the project has no file yet: save it or give a base folder")
+            base = self._path.parent
+        return Path(base) / p
+
+    def frame_paths(self, base: str | os.PathLike[str] | None = None) -> list[Path]:
+        """The frame files, resolved against ``base`` (default: the project's folder)."""
+        return [self.resolve(f.path, base) for f in self.frames]
+
+    def analysis_key(self) -> str:
+        """SHA-256 of what determines the results, to tell whether results are current.
+
+        Frame names and contents, corners, parameters, corrections and the running
+        engine version. Notes, timestamps, machine links and folders are left out, so
+        editing the notes or moving the project's folder keeps its results current.
+        """
+        data = self.model_dump(mode="json", include={"roi_corners", "params"})
+        data["corrections"] = self.model_dump(mode="json")["corrections"]
+        data["frames"] = [(PurePosixPath(f.path).name, f.size, f.sha256) for f in self.frames]
+        data["engine"] = __version__
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def updated(
+        self,
+        *,
+        roi_corners: Iterable[Point] | None = None,
+        params: Parameters | None = None,
+        corrections: Corrections | None = None,
+        notes: str | None = None,
+        machine: dict[str, Any] | None = None,
+    ) -> Project:
+        """A validated copy with the given parts replaced (``None`` keeps a part)."""
+        data = self.model_dump()  # by alias: "parameters", "corrections"
+        if roi_corners is not None:
+            data["roi_corners"] = np.asarray(roi_corners, float).tolist()
+        if params is not None:
+            data["parameters"] = params
+        if corrections is not None:
+            data["corrections"] = CorrectionsRecord.of(corrections)
+        data.update({k: v for k, v in (("notes", notes), ("machine", machine)) if v is not None})
+        out = Project.model_validate(data)
+        out._path = self._path
+        return out
+
+
+def _json(value: Any, indent: str = "") -> str:
+    # indent=2, but lists of numbers or strings on one line: corners and corrections stay
+    # readable when the file is opened in a text editor.
+    inner = indent + "  "
+    if isinstance(value, dict) and value:
+        items = (f"{inner}{json.dumps(k)}: {_json(v, inner)}" for k, v in value.items())
+        return "{\n" + ",\n".join(items) + f"\n{indent}}}"
+    if isinstance(value, list) and any(isinstance(v, dict | list) and v for v in value):
+        return "[\n" + ",\n".join(inner + _json(v, inner) for v in value) + f"\n{indent}]"
+    return json.dumps(value, ensure_ascii=False, separators=(", ", ": "))
+
+
+def format_project(project: Project) -> str:
+    """The JSON text of a project file."""
+    return _json(project.model_dump(mode="json")) + "\n"
+
+
+def _schema_problem(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    if err["type"] == "json_invalid":  # what json.loads accepts but pydantic not (surrogates)
+        return f"is not valid JSON ({err['msg'].removeprefix('Invalid JSON: ')})"
+    field = "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in err["loc"]).lstrip(".")
+    more = f" (and {exc.error_count() - 1} more problems)" if exc.error_count() > 1 else ""
+    msg = err["msg"].removeprefix("Value error, ")
+    return f"has a bad field {field or '(top level)'}: {msg}{more}"
+
+
+def parse_project(text: str, where: str) -> Project:
+    """Validate a project file's text; ``where`` names the file in error messages.
+
+    Raises
+    ------
+    ProjectError
+        Bad JSON (with line and column), not an object, a newer schema, a bad field (named).
+    """
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ProjectError(
+            f"project file {where} is not valid JSON: {exc.msg} at line {exc.lineno}, column "
+            f"{exc.colno}; fix it in a text editor or restore a backup"
+        ) from None
+    except RecursionError:
+        raise ProjectError(f"project file {where} is nested too deeply to be a project") from None
+    if not isinstance(data, dict):
+        raise ProjectError(
+            f"project file {where} holds a JSON {type(data).__name__}, not a project object"
+        )
+    version = data.get("schema_version")
+    # Checked before the schema: a newer file may fail it in ways that would mislead.
+    if isinstance(version, int) and not isinstance(version, bool) and version > SCHEMA_VERSION:
+        raise ProjectError(
+            f"project file {where} was written by a newer napari-paperstrain (schema "
+            f"{version}, this version reads up to {SCHEMA_VERSION}); upgrade the plugin"
+        )
+    try:
+        # Strict JSON mode: no "2" for 2, no true for 1, but JSON arrays for tuples.
+        return Project.model_validate_json(text, strict=True)
+    except ValidationError as exc:
+        raise ProjectError(
+            f"project file {where} {_schema_problem(exc)}; fix it or save the project again"
+        ) from None

@@ -1,0 +1,145 @@
+"""A results folder written as a whole: no reader ever sees a partial set of result files.
+
+The files are written into a temporary folder beside the target and renamed into place. An
+old results folder is renamed aside first, the new one renamed in, then the old one removed:
+killed at any moment, this leaves either the old or the new folder under the target name
+(or, between the two renames, none: the results are then simply recomputed), plus at most
+a hidden leftover that the next write of that target removes. ``done.json``, written last
+inside the temporary folder, records what the results were computed from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from .engine.results import atomic_write
+
+__all__ = [
+    "DONE_FILE",
+    "check_replaceable",
+    "default_mode",
+    "one_line",
+    "read_done",
+    "replace_dir",
+    "write_done",
+]
+
+DONE_FILE = "done.json"
+#: What may be replaced without asking: a folder holding only these (or nothing).
+RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
+_LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every line break (as :meth:`str.splitlines` sees them) made a space."""
+    return _LINE_BREAKS.sub(" ", str(text)).strip()
+
+
+def default_mode(folder: bool = False) -> int:
+    """The mode a new file (or folder) gets from the umask; mkstemp/mkdtemp give 0o600/0o700."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return (0o777 if folder else 0o666) & ~mask
+
+
+def _fsync_dir(folder: Path) -> None:
+    # A rename is durable only once its folder is synced (POSIX; a no-op on Windows).
+    if os.name != "posix":
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _is_leftover(entry: Path, target: Path) -> bool:
+    name = entry.name
+    return name.startswith(f".{target.name}.") and name.endswith((".tmp", ".old"))
+
+
+def remove_leftovers(target: Path) -> None:
+    """Remove the temporary and old folders a killed write of ``target`` left beside it.
+
+    Assumes one writer per target at a time (two runs of one project at once are not
+    supported: each would remove the other's temporary folder).
+    """
+    if not target.parent.is_dir():
+        return
+    for entry in target.parent.iterdir():
+        if _is_leftover(entry, target) and entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def check_replaceable(target: Path) -> None:
+    """Raise ValueError if ``target`` exists and is not a folder of result files only."""
+    if not target.exists() and not target.is_symlink():
+        return
+    if not target.is_dir() or target.is_symlink():
+        raise ValueError(f"results folder {target} exists and is not a folder; move it away")
+    others = sorted(p.name for p in target.iterdir() if p.name not in RESULT_FILES)
+    if others:
+        raise ValueError(
+            f"results folder {target} holds other files ({others[0]}, ...), which replacing "
+            "it would delete; choose another output folder"
+        )
+
+
+def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
+    """Create ``target`` as a whole: ``fill(folder)`` writes into a temporary folder.
+
+    Raises
+    ------
+    ValueError
+        If ``target`` exists and holds anything but result files (it would be deleted).
+    """
+    target = Path(os.path.abspath(target))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    check_replaceable(target)
+    remove_leftovers(target)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    os.chmod(tmp, default_mode(folder=True))
+    old = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.old")
+    try:
+        fill(tmp)
+        _fsync_dir(tmp)
+        if target.exists():
+            os.rename(target, old)
+        try:
+            os.rename(tmp, target)
+        except BaseException:
+            if old.exists() and not target.exists():
+                os.rename(old, target)  # put the previous results back
+            raise
+        _fsync_dir(target.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_done(folder: Path, record: dict, files: Iterable[Path]) -> None:
+    """Write ``done.json``: ``record`` plus the size of each result file."""
+    sizes = {Path(p).name: Path(p).stat().st_size for p in files}
+    text = json.dumps({**record, "files": sizes}, indent=2)
+    atomic_write(folder / DONE_FILE, text.encode())
+
+
+def read_done(folder: Path) -> dict | None:
+    """``done.json`` of a complete results folder, or None if absent, unreadable or the
+    files it lists are missing or of another size."""
+    try:
+        done = json.loads((Path(folder) / DONE_FILE).read_text())
+        sizes = done["files"]
+        if not all((Path(folder) / n).stat().st_size == s for n, s in sizes.items()):
+            return None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return done if isinstance(done, dict) else None

@@ -1,0 +1,1 @@
+"""The napari widgets: one module per step, composed by :mod:`.analysis_widget`."""

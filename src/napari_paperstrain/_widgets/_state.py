@@ -1,0 +1,200 @@
+"""What the steps of the analysis share: the frames, ROI, parameters, corrections, results.
+
+Kept free of Qt so that the sample-data hook can import the layer names and styles. The
+steps talk through the signals of :class:`AnalysisState` rather than through each other,
+so each widget module can be read (and tested) on its own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from psygnal import Signal
+
+from ..engine.grid import Corrections
+from ..engine.params import Parameters
+
+if TYPE_CHECKING:
+    import napari
+    from napari.layers import Image
+
+    from ..engine.pipeline import Analysis, FirstFrame
+
+__all__ = [
+    "GRID_LAYER",
+    "MAXIMA_LAYER",
+    "ROI_LAYER",
+    "ROI_SHAPE_LAYER",
+    "ROLE_KEY",
+    "TRACKED_LAYER",
+    "TRACKS_LAYER",
+    "AnalysisState",
+    "LayerFrames",
+    "roi_layer_kwargs",
+    "upsert_layer",
+]
+
+ROI_LAYER = "ROI corners"
+ROI_SHAPE_LAYER = "ROI"
+MAXIMA_LAYER = "Maxima (preview)"
+GRID_LAYER = "Grid (frame 0)"
+TRACKED_LAYER = "Tracked markers"
+TRACKS_LAYER = "Tracks"
+#: Layer metadata key marking the layers this plugin made (never analysed as frames).
+ROLE_KEY = "paperstrain_role"
+
+
+def roi_layer_kwargs() -> dict[str, Any]:
+    """Style of the "ROI corners" Points layer (also used by the sample data)."""
+    return {
+        "face_color": "transparent",
+        "border_color": "yellow",
+        "border_width": 0.15,
+        "size": 14,
+        "symbol": "disc",
+        "metadata": {ROLE_KEY: "roi"},
+    }
+
+
+class LayerFrames(Sequence):
+    """An image layer's data as the engine's sequence of 2-D float32 frames.
+
+    Indexing a dask stack computes one frame only, so the tracker (in its worker thread)
+    reads the files one at a time exactly as the CLI does.
+
+    Parameters
+    ----------
+    data : array-like of shape (F, M, N) or (M, N)
+        numpy or dask; a 2-D image is a one-frame sequence.
+    """
+
+    def __init__(self, data: Any) -> None:
+        self._data = data
+        self._single = getattr(data, "ndim", 0) == 2
+
+    def __len__(self) -> int:
+        return 1 if self._single else int(self._data.shape[0])
+
+    def __getitem__(self, index: int) -> np.ndarray:  # type: ignore[override]
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"frame {index} out of range for {len(self)} frames")
+        frame = self._data if self._single else self._data[index]
+        if hasattr(frame, "compute"):
+            frame = frame.compute()
+        return np.asarray(frame, dtype=np.float32)
+
+
+class AnalysisState:
+    """The analysis being built in one viewer, and signals when any part of it changes.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    """
+
+    image_changed = Signal(object)
+    corners_changed = Signal(object)
+    params_changed = Signal(object)
+    first_changed = Signal(object)
+    corrections_changed = Signal(object)
+    analysis_changed = Signal(object)
+
+    def __init__(self, viewer: napari.viewer.Viewer) -> None:
+        self.viewer = viewer
+        self.image_layer: Image | None = None
+        self.corners: np.ndarray | None = None
+        self.params = Parameters()
+        self.first: FirstFrame | None = None
+        self.corrections = Corrections()
+        self.analysis: Analysis | None = None
+
+    def frames(self) -> LayerFrames:
+        """The frames of the chosen image layer."""
+        if self.image_layer is None:
+            raise ValueError("no image layer chosen; open a frame sequence first")
+        return LayerFrames(self.image_layer.data)
+
+    @property
+    def frame_ndim(self) -> int:
+        """Data dimensions of the image layer: 3 for a stack, 2 for a single frame."""
+        return 3 if self.image_layer is not None and self.image_layer.data.ndim == 3 else 2
+
+    def current_frame(self) -> int:
+        """The frame the viewer shows (0 for a single image)."""
+        if self.frame_ndim == 2:
+            return 0
+        step = self.viewer.dims.current_step
+        n = len(self.frames())
+        return int(np.clip(step[len(step) - 3], 0, n - 1))
+
+    def set_image(self, layer: Image | None) -> None:
+        if layer is not self.image_layer:
+            self.image_layer = layer
+            self.image_changed.emit(layer)
+
+    def set_corners(self, corners: np.ndarray | None) -> None:
+        self.corners = corners
+        self.corners_changed.emit(corners)
+
+    def set_params(self, params: Parameters) -> None:
+        if params != self.params:
+            self.params = params
+            self.params_changed.emit(params)
+
+    def set_first(self, first: FirstFrame | None) -> None:
+        self.first = first
+        self.first_changed.emit(first)
+
+    def set_corrections(self, corrections: Corrections) -> None:
+        if corrections != self.corrections:
+            self.corrections = corrections
+            self.corrections_changed.emit(corrections)
+
+    def set_analysis(self, analysis: Analysis | None) -> None:
+        self.analysis = analysis
+        self.analysis_changed.emit(analysis)
+
+
+def upsert_layer(viewer: napari.viewer.Viewer, name: str, kind: str, data: Any, **kwargs):
+    """Replace the data of layer ``name`` or add it, keeping the user's display settings.
+
+    Replacing rather than re-adding keeps the layer's place in the list, its visibility and
+    the user's opacity; ``kwargs`` are applied only when the layer is created, except
+    ``features``, which must follow the data.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    name : str
+    kind : {"points", "shapes", "image", "tracks"}
+    data : array-like
+    **kwargs
+        Passed to ``viewer.add_<kind>`` on creation. Two are special: ``features`` is
+        always applied, and ``refresh`` names further kwargs to re-apply on an update
+        (e.g. per-point colours, which must follow a new number of points).
+
+    Returns
+    -------
+    napari.layers.Layer
+    """
+    features = kwargs.pop("features", None)
+    refresh = kwargs.pop("refresh", ())
+    if name in viewer.layers:
+        layer = viewer.layers[name]
+        if kind == "shapes":
+            layer.data = []
+            if len(data):
+                layer.add(data, shape_type=kwargs.get("shape_type", "polygon"))
+        else:
+            layer.data = data
+        if features is not None:
+            layer.features = features
+        for attr in refresh:
+            setattr(layer, attr, kwargs[attr])
+        return layer
+    add = getattr(viewer, f"add_{kind}")
+    if features is not None:
+        kwargs["features"] = features
+    return add(data, name=name, **kwargs)

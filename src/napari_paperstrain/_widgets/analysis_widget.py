@@ -1,0 +1,81 @@
+"""The "Paper strain analysis" dock widget: the steps of the method, top to bottom."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from qtpy.QtWidgets import QGroupBox, QPushButton, QScrollArea, QVBoxLayout, QWidget
+
+from ._state import AnalysisState
+from .correct import CorrectWidget
+from .plots import PlotsWidget
+from .results import ResultsWidget
+from .roi import RoiWidget
+from .track import TrackWidget
+from .tune import TuneWidget
+
+if TYPE_CHECKING:
+    import napari
+
+__all__ = ["PaperStrainWidget"]
+
+
+def _group(title: str, widget: QWidget) -> QGroupBox:
+    box = QGroupBox(title)
+    layout = QVBoxLayout(box)
+    layout.setContentsMargins(4, 4, 4, 4)
+    layout.addWidget(widget)
+    return box
+
+
+class PaperStrainWidget(QScrollArea):
+    """ROI, parameters, corrections, tracking and results of one analysis, in one dock.
+
+    The plots go into a dock of their own at the bottom of the window (wide plots do not
+    fit the side panel); it opens with the first results or with "Show plots".
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+        Injected by napari.
+    """
+
+    def __init__(self, viewer: napari.viewer.Viewer) -> None:
+        super().__init__()
+        self.viewer = viewer
+        self.state = AnalysisState(viewer)
+        self.roi = RoiWidget(viewer, self.state)
+        self.tune = TuneWidget(viewer, self.state)
+        self.correct = CorrectWidget(viewer, self.state)
+        self.track = TrackWidget(viewer, self.state, before_start=self.tune.flush)
+        self.plots = PlotsWidget(viewer, self.state)
+        self.results = ResultsWidget(viewer, self.state, save_figure=self.plots.save)
+        self._plots_docked = False
+        self.plots_button = QPushButton("Show plots")
+
+        body = QWidget()
+        layout = QVBoxLayout(body)
+        layout.addWidget(_group("1. Frames and ROI corners", self.roi))
+        layout.addWidget(_group("2. Parameters (live preview)", self.tune))
+        layout.addWidget(_group("3. Correct the frame-0 grid", self.correct))
+        layout.addWidget(_group("4. Track", self.track))
+        layout.addWidget(_group("5. Results", self.results))
+        layout.addWidget(self.plots_button)
+        layout.addStretch(1)
+        self.setWidget(body)
+        self.setWidgetResizable(True)
+        self.setMinimumWidth(340)
+
+        self.plots_button.clicked.connect(self.show_plots)
+        self.state.analysis_changed.connect(lambda a: a is not None and self.show_plots())
+
+    def show_plots(self) -> None:
+        """Dock the plots at the bottom of the viewer window (once)."""
+        if self._plots_docked:
+            self.plots.show()
+            return
+        window = getattr(self.viewer, "window", None)
+        if window is None:  # a headless ViewerModel: nothing to dock into
+            return
+        window.add_dock_widget(self.plots, name="Strain plots", area="bottom")
+        self._plots_docked = True

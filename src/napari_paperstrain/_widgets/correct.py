@@ -1,0 +1,277 @@
+"""Step 3: correct the frame-0 grid by editing its points; edits become ``Corrections``.
+
+The "Grid (frame 0)" Points layer shows one point per node that has a dot, with the
+node's ``grid_row`` and ``grid_col`` as features. The user edits it with napari's tools:
+
+* a deleted point (a fibre or smudge taken for a dot) deletes its node;
+* a moved point forces its node to the new place;
+* an added point forces the nearest node that has no dot.
+
+The corrections accumulate on the shared state and are used by every later preview and
+tracking run, so they survive re-tracking with other parameters.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+from napari.layers import Points
+from napari.layers.base import ActionType
+from napari.utils.notifications import show_error
+from qtpy.QtCore import QTimer
+from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
+
+from ..engine.grid import Corrections, GridAssignment
+from ._state import GRID_LAYER, ROLE_KEY, AnalysisState, upsert_layer
+
+if TYPE_CHECKING:
+    import napari
+
+    from ..engine.pipeline import FirstFrame
+
+__all__ = ["EMPTY_LAYER", "CorrectWidget", "edits_to_corrections"]
+
+EMPTY_LAYER = "Empty nodes (frame 0)"
+_MOVE_TOLERANCE_PX = 0.05  # below this a "move" is a click without a drag
+
+
+def edits_to_corrections(
+    assignment: GridAssignment,
+    points: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    previous: Corrections,
+    pitch_px: float,
+) -> tuple[Corrections, list[str]]:
+    """Translate the edited grid points into corrections, on top of ``previous``.
+
+    Parameters
+    ----------
+    assignment : GridAssignment
+        The frame-0 grid the points were drawn from.
+    points : ndarray (K, 2)
+        The layer's points (row, col) after editing.
+    rows, cols : ndarray (K,) of int
+        Their node, -1 for points the user added.
+    previous : Corrections
+        The corrections the assignment already includes.
+    pitch_px : float
+        Grid pitch: an added point must lie within half of it from an empty node.
+
+    Returns
+    -------
+    corrections : Corrections
+    problems : list of str
+        One line per added point that could not be given a node.
+    """
+    deleted = dict.fromkeys(previous.deleted)
+    forced = {(r, c): (y, x) for r, c, y, x in previous.forced}
+    valid, pos = assignment.valid, assignment.positions
+    n_rows, n_cols = valid.shape
+    present: set[tuple[int, int]] = set()
+    added = []
+    for p, r, c in zip(np.asarray(points, float), rows, cols, strict=True):
+        node = (int(r), int(c))
+        if not (0 <= node[0] < n_rows and 0 <= node[1] < n_cols) or node in present:
+            added.append(p)
+            continue
+        present.add(node)
+        if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
+            continue
+        forced[node] = (float(p[0]), float(p[1]))
+        deleted.pop(node, None)
+    for node in map(tuple, np.argwhere(valid)):
+        node = (int(node[0]), int(node[1]))
+        if node not in present:
+            deleted[node] = None
+            forced.pop(node, None)
+    problems = []
+    nodes = assignment.nodes.reshape(-1, 2)
+    for p in added:
+        free = np.array([(r, c) not in present for r, c in np.ndindex(n_rows, n_cols)])
+        dist = np.where(free, np.hypot(*(nodes - p).T), np.inf)
+        k = int(np.argmin(dist))
+        if not dist[k] <= 0.5 * pitch_px:
+            problems.append(
+                f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is not within half a "
+                "pitch of an empty grid node; add points only on missing dots inside the ROI"
+            )
+            continue
+        node = (k // n_cols, k % n_cols)
+        present.add(node)
+        forced[node] = (float(p[0]), float(p[1]))
+        deleted.pop(node, None)
+    corrections = Corrections(
+        deleted=tuple(sorted(deleted)),
+        forced=tuple((r, c, y, x) for (r, c), (y, x) in sorted(forced.items())),
+    )
+    return corrections, problems
+
+
+class CorrectWidget(QWidget):
+    """Draws the editable frame-0 grid and turns the user's edits into corrections.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    state : AnalysisState
+    """
+
+    def __init__(self, viewer: napari.viewer.Viewer, state: AnalysisState) -> None:
+        super().__init__()
+        self.viewer = viewer
+        self.state = state
+        self._drawing = False
+        self._layer: Points | None = None
+
+        self.edit_button = QPushButton("Edit grid")
+        self.edit_button.setToolTip(
+            "Frame 0: delete a point on a fibre, add a missed dot, or drag a point onto its dot"
+        )
+        self.reset_button = QPushButton("Reset corrections")
+        self.status = QLabel("No corrections.")
+        self.status.setWordWrap(True)
+        row = QHBoxLayout()
+        row.addWidget(self.edit_button)
+        row.addWidget(self.reset_button)
+        layout = QVBoxLayout(self)
+        layout.addLayout(row)
+        layout.addWidget(self.status)
+
+        self.edit_button.clicked.connect(self.start_editing)
+        self.reset_button.clicked.connect(lambda: self.state.set_corrections(Corrections()))
+        state.first_changed.connect(self.draw)
+        state.corrections_changed.connect(self._show_count)
+
+    def grid_layer(self) -> Points | None:
+        """The editable grid layer, once a preview has drawn it."""
+        if self._layer is not None and self._layer in self.viewer.layers:
+            return self._layer
+        return None
+
+    def start_editing(self) -> None:
+        """Select the grid layer on frame 0, ready for deleting, adding and dragging."""
+        layer = self.grid_layer()
+        if layer is None:
+            show_error("no grid to edit yet; set the ROI and let the preview run")
+            return
+        if self.state.frame_ndim == 3:
+            step = list(self.viewer.dims.current_step)
+            step[len(step) - 3] = 0
+            self.viewer.dims.current_step = tuple(step)
+        self.viewer.layers.selection.active = layer
+        layer.mode = "select"
+
+    def draw(self, first: FirstFrame | None) -> None:
+        """Redraw the grid and empty-node layers from a new frame-0 assignment."""
+        ndim = self.state.frame_ndim
+        if first is None:
+            for name in (GRID_LAYER, EMPTY_LAYER):
+                if name in self.viewer.layers:
+                    self.viewer.layers[name].data = np.empty((0, ndim))
+            return
+        a = first.assignment
+        rc = np.argwhere(a.valid)
+        forced = {(r, c) for r, c, _, _ in self.state.corrections.forced}
+        features = pd.DataFrame(
+            {
+                "grid_row": rc[:, 0],
+                "grid_col": rc[:, 1],
+                "forced": [(int(r), int(c)) in forced for r, c in rc],
+            }
+        )
+        empty = a.nodes[~a.valid]
+        if ndim == 3:
+            pts = np.column_stack([np.zeros(len(rc)), a.positions[a.valid]])
+            empty = np.column_stack([np.zeros(len(empty)), empty])
+        else:
+            pts = a.positions[a.valid]
+        size = 0.45 * first.pitch_px
+        self._drawing = True
+        try:
+            layer = upsert_layer(
+                self.viewer,
+                GRID_LAYER,
+                "points",
+                pts.reshape(-1, ndim),
+                ndim=ndim,
+                features=features,
+                size=size,
+                face_color="transparent",
+                border_color="forced",
+                border_color_cycle=["lime", "orange"],
+                border_width=0.2,
+                metadata={ROLE_KEY: "grid"},
+                refresh=("border_color",),
+            )
+            # New points are the user's additions: no node yet.
+            layer.feature_defaults = {"grid_row": -1, "grid_col": -1, "forced": True}
+            upsert_layer(
+                self.viewer,
+                EMPTY_LAYER,
+                "points",
+                empty.reshape(-1, ndim),
+                ndim=ndim,
+                size=0.4 * size,
+                symbol="x",
+                face_color="red",
+                border_width=0,
+                metadata={ROLE_KEY: "empty"},
+            )
+        finally:
+            self._drawing = False
+        if layer is not self._layer:
+            if self._layer is not None:
+                self._layer.events.data.disconnect(self._on_edit)
+            layer.events.data.connect(self._on_edit)
+            self._layer = layer
+
+    def _on_edit(self, event) -> None:
+        action = getattr(event, "action", None)
+        if self._drawing or action not in (
+            ActionType.ADDED,
+            ActionType.REMOVED,
+            ActionType.CHANGED,
+        ):
+            return
+        self.apply_edits()
+
+    def apply_edits(self) -> Corrections:
+        """Compare the grid layer with the assignment and update the shared corrections.
+
+        Returns
+        -------
+        Corrections
+            The corrections now on the state.
+        """
+        first, layer = self.state.first, self.grid_layer()
+        if first is None or layer is None:
+            return self.state.corrections
+        feats = layer.features
+        corrections, problems = edits_to_corrections(
+            first.assignment,
+            layer.data[:, -2:],
+            feats["grid_row"].to_numpy(int),
+            feats["grid_col"].to_numpy(int),
+            self.state.corrections,
+            first.pitch_px,
+        )
+        for message in problems:
+            show_error(message)
+        if corrections != self.state.corrections:
+            self.state.set_corrections(corrections)  # the preview redraws the grid
+        elif problems:
+            # Nothing changed: put the rejected point away, after napari's own handler.
+            QTimer.singleShot(0, lambda: self.draw(self.state.first))
+        return self.state.corrections
+
+    def _show_count(self, corrections: Corrections) -> None:
+        if corrections.is_empty():
+            self.status.setText("No corrections.")
+        else:
+            self.status.setText(
+                f"Corrections: {len(corrections.deleted)} node(s) deleted, "
+                f"{len(corrections.forced)} placed by hand (kept for every re-run)."
+            )

@@ -1,0 +1,215 @@
+"""Step 4: track the grid through every frame in a worker thread, with progress and cancel.
+
+The engine's :func:`~napari_paperstrain.engine.pipeline.iter_analyze` is a generator, so
+it runs unchanged in napari's ``thread_worker``: each ``yield`` moves the progress bar
+and gives the user a chance to cancel. Layers change only in the worker's signals,
+which Qt delivers on the GUI thread.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+from napari.qt.threading import GeneratorWorker, thread_worker
+from napari.utils import progress
+from napari.utils.notifications import show_error, show_info
+from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
+
+from ..engine.pipeline import Analysis, iter_analyze
+from ._state import ROLE_KEY, TRACKED_LAYER, TRACKS_LAYER, AnalysisState, upsert_layer
+
+if TYPE_CHECKING:
+    import napari
+
+__all__ = ["TrackWidget", "marker_points"]
+
+
+def marker_points(analysis: Analysis, stack: bool = True) -> tuple[np.ndarray, pd.DataFrame]:
+    """Tracked markers as points (frame, row, col) with their grid node as features.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    stack : bool
+        Prefix the frame index (for a 3-D stack layer).
+
+    Returns
+    -------
+    points : ndarray (K, 3) or (K, 2)
+        One point per marker per frame where it has a position.
+    features : DataFrame
+        ``frame``, ``grid_row``, ``grid_col``, ``valid`` per point.
+    """
+    f, r, c = np.nonzero(np.isfinite(analysis.positions).all(axis=-1))
+    yx = analysis.positions[f, r, c]
+    points = np.column_stack([f, yx]) if stack else yx
+    features = pd.DataFrame(
+        {"frame": f, "grid_row": r, "grid_col": c, "valid": analysis.valid[f, r, c]}
+    )
+    return points, features
+
+
+class TrackWidget(QWidget):
+    """Track and Cancel buttons, a progress bar, and the tracked-marker layers.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    state : AnalysisState
+    before_start : callable, optional
+        Called before a run to bring the state up to date (e.g. a pending preview).
+    """
+
+    def __init__(
+        self,
+        viewer: napari.viewer.Viewer,
+        state: AnalysisState,
+        before_start: Callable[[], None] | None = None,
+    ) -> None:
+        super().__init__()
+        self.viewer = viewer
+        self.state = state
+        self._before_start = before_start
+        self.worker: GeneratorWorker | None = None
+        self.last_run_seconds = float("nan")
+        self._progress: progress | None = None
+        self._t0 = 0.0
+
+        self.track_button = QPushButton("Track all frames")
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setEnabled(False)
+        self.bar = QProgressBar()
+        self.bar.setFormat("%v / %m frames")
+        self.status = QLabel("")
+        self.status.setWordWrap(True)
+        row = QHBoxLayout()
+        row.addWidget(self.track_button)
+        row.addWidget(self.cancel_button)
+        layout = QVBoxLayout(self)
+        layout.addLayout(row)
+        layout.addWidget(self.bar)
+        layout.addWidget(self.status)
+
+        self.track_button.clicked.connect(self.start)
+        self.cancel_button.clicked.connect(self.cancel)
+
+    def start(self) -> GeneratorWorker | None:
+        """Start tracking with the current ROI, parameters and corrections.
+
+        Returns
+        -------
+        GeneratorWorker or None
+            The running worker (None if the inputs are incomplete; the user is told why).
+        """
+        if self.worker is not None:
+            return self.worker
+        if self._before_start is not None:
+            self._before_start()
+        s = self.state
+        if s.image_layer is None or s.corners is None:
+            show_error("cannot track: choose the frames and click the 4 ROI corners first")
+            return None
+        frames = s.frames()
+        # Connecting "errored" here also stops napari re-raising the error in the GUI
+        # thread: the user gets the one-line notification, not a traceback dialog.
+        connect = {
+            "yielded": self._on_yielded,
+            "returned": self._on_returned,
+            "errored": self._on_errored,
+            "aborted": self._on_aborted,
+            "finished": self._on_finished,
+        }
+        worker = thread_worker(iter_analyze, start_thread=False, connect=connect)(
+            frames, s.corners, s.params, s.corrections
+        )
+        self.worker = worker
+        self.bar.setRange(0, len(frames))
+        self.bar.setValue(0)
+        self._progress = progress(total=len(frames), desc="Tracking dots")
+        self.track_button.setEnabled(False)
+        self.cancel_button.setEnabled(True)
+        self.status.setText(f"Tracking {len(frames)} frames...")
+        self._t0 = time.perf_counter()
+        worker.start()
+        return worker
+
+    def cancel(self) -> None:
+        """Ask the worker to stop after the frame it is tracking."""
+        if self.worker is not None:
+            self.worker.quit()
+            self.status.setText("Cancelling...")
+
+    def _on_yielded(self, value: tuple[int, int]) -> None:
+        done, _ = value
+        self.bar.setValue(done)
+        if self._progress is not None:
+            self._progress.update(done - self._progress.n)
+
+    def _on_returned(self, analysis: Analysis) -> None:
+        self.last_run_seconds = time.perf_counter() - self._t0
+        self._add_layers(analysis)
+        self.state.set_analysis(analysis)
+        n = int(analysis.valid.sum())
+        self.status.setText(
+            f"Tracked {n} marker positions in {analysis.n_frames} frames "
+            f"({self.last_run_seconds:.1f} s); nu0 = {analysis.fit.intercept:.4f}"
+        )
+        show_info(f"paperstrain: tracking done, nu0 = {analysis.fit.intercept:.4f}")
+
+    def _on_errored(self, exc: Exception) -> None:
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        self.status.setText(f"Tracking failed: {message}")
+        show_error(f"Tracking failed: {message}")
+
+    def _on_aborted(self) -> None:
+        self.status.setText("Tracking cancelled; the previous results are kept.")
+
+    def _on_finished(self) -> None:
+        self.worker = None
+        self.track_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        if self._progress is not None:
+            self._progress.close()
+            self._progress = None
+
+    def _add_layers(self, analysis: Analysis) -> None:
+        stack = self.state.frame_ndim == 3
+        points, features = marker_points(analysis, stack)
+        colours = np.where(
+            features["valid"].to_numpy()[:, None], [[0.2, 1.0, 0.2, 1.0]], [[1.0, 0.2, 0.2, 1.0]]
+        )
+        size = 0.3 * analysis.first.pitch_px
+        upsert_layer(
+            self.viewer,
+            TRACKED_LAYER,
+            "points",
+            points,
+            ndim=points.shape[1],
+            features=features,
+            face_color=colours,
+            size=size,
+            border_width=0,
+            metadata={ROLE_KEY: "markers"},
+            refresh=("face_color",),
+        )
+        if not stack:
+            return
+        # One track per grid node, in (track_id, frame, row, col) order as Tracks wants.
+        n_cols = analysis.grid_shape[1]
+        ids = features["grid_row"].to_numpy() * n_cols + features["grid_col"].to_numpy()
+        tracks = np.column_stack([ids, points])
+        tracks = tracks[np.lexsort((tracks[:, 1], tracks[:, 0]))]
+        upsert_layer(
+            self.viewer,
+            TRACKS_LAYER,
+            "tracks",
+            tracks,
+            tail_length=5,
+            tail_width=1,
+            visible=False,
+            metadata={ROLE_KEY: "tracks"},
+        )

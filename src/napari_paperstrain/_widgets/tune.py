@@ -1,0 +1,305 @@
+"""Step 2: the method's parameters, with a live preview of the dots and the grid.
+
+Moving the threshold slider (or any other control) re-runs the detection on the ROI of
+the current frame and the grid assignment of frame 0 after a short pause, so that the
+user sees at once which dots a threshold keeps and which grid nodes stay empty.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from napari.utils.notifications import show_error
+from qtpy.QtCore import Qt, QTimer
+from qtpy.QtWidgets import (
+    QDoubleSpinBox,
+    QFormLayout,
+    QHBoxLayout,
+    QLabel,
+    QPushButton,
+    QSlider,
+    QSpinBox,
+    QWidget,
+)
+
+from ..engine.dots import detect_dots
+from ..engine.params import Parameters
+from ..engine.pipeline import setup_first_frame
+from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, upsert_layer
+
+if TYPE_CHECKING:
+    import napari
+
+__all__ = ["TuneWidget"]
+
+_SLIDER_STEPS = 1000
+_DEBOUNCE_MS = 120
+
+
+def _spin(lo: float, hi: float, decimals: int, step: float, auto: bool) -> QDoubleSpinBox:
+    box = QDoubleSpinBox()
+    box.setRange(lo, hi)
+    box.setDecimals(decimals)
+    box.setSingleStep(step)
+    if auto:
+        # The minimum reads "auto": the engine estimates the value from frame 0.
+        box.setSpecialValueText("auto")
+    return box
+
+
+class TuneWidget(QWidget):
+    """RES, pitch, dot size, threshold and strain base, with a debounced live preview.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    state : AnalysisState
+    """
+
+    def __init__(self, viewer: napari.viewer.Viewer, state: AnalysisState) -> None:
+        super().__init__()
+        self.viewer = viewer
+        self.state = state
+        self.last_preview_seconds = float("nan")
+        self.n_maxima = 0
+        self._first_key: tuple | None = None
+        self._last_error = ""
+        self._slider_max = 1.0  # threshold at the slider's end; set by the first estimate
+
+        self.res = _spin(0.0, 5000.0, 3, 0.1, auto=True)
+        self.pitch = _spin(0.05, 100.0, 3, 0.1, auto=False)
+        self.pitch.setValue(1.0)
+        self.dot = _spin(0.0, 50.0, 3, 0.01, auto=True)
+        self.threshold = _spin(0.0, 1e6, 5, 0.001, auto=True)
+        self.slider = QSlider(Qt.Orientation.Horizontal)
+        # Position 0 would be threshold 0, which the spin box reads as "auto".
+        self.slider.setRange(1, _SLIDER_STEPS)
+        self.slider.setEnabled(False)
+        self.base_m = QSpinBox()
+        self.base_m.setRange(1, 20)
+        self.base_m.setValue(2)
+        self.fraction = _spin(0.0, 0.99, 2, 0.05, auto=False)
+        self.fraction.setValue(0.3)
+        self.estimate_button = QPushButton("Estimate from frame 0")
+        self.status = QLabel("Set the ROI to preview the dots.")
+        self.status.setWordWrap(True)
+
+        thr_row = QHBoxLayout()
+        thr_row.addWidget(self.slider, 1)
+        thr_row.addWidget(self.threshold)
+        form = QFormLayout(self)
+        form.addRow("RES (px/mm)", self.res)
+        form.addRow("Pitch (mm)", self.pitch)
+        form.addRow("Dot size (mm)", self.dot)
+        form.addRow("Threshold", thr_row)
+        form.addRow("Base m (pitches)", self.base_m)
+        form.addRow("Fit: min |Sy| fraction", self.fraction)
+        form.addRow(self.estimate_button)
+        form.addRow(self.status)
+
+        self._timer = QTimer(self)
+        self._timer.setSingleShot(True)
+        self._timer.setInterval(_DEBOUNCE_MS)
+        self._timer.timeout.connect(self.update_preview)
+        for box in (self.res, self.pitch, self.dot, self.threshold, self.fraction):
+            box.valueChanged.connect(self.schedule_preview)
+        self.base_m.valueChanged.connect(self.schedule_preview)
+        self.threshold.valueChanged.connect(self._threshold_to_slider)
+        self.slider.valueChanged.connect(self._slider_to_threshold)
+        self.estimate_button.clicked.connect(self.estimate)
+        state.corners_changed.connect(self.schedule_preview)
+        state.image_changed.connect(self._on_image_changed)
+        state.corrections_changed.connect(self.schedule_preview)
+        viewer.dims.events.current_step.connect(self.schedule_preview)
+        self.schedule_preview()  # the ROI may be known already (sample data, reopened widget)
+
+    # -- parameters ----------------------------------------------------------------
+    def parameters(self) -> Parameters:
+        """The controls as engine Parameters ("auto" is None: estimated by the engine)."""
+        return Parameters(
+            res_px_per_mm=self.res.value() or None,
+            pitch_mm=self.pitch.value(),
+            dot_mm=self.dot.value() or None,
+            threshold=self.threshold.value() or None,
+            base_m=self.base_m.value(),
+            min_strain_fraction=self.fraction.value(),
+        )
+
+    def set_parameters(self, params: Parameters) -> None:
+        """Show ``params`` in the controls (None shows "auto") and refresh the preview."""
+        boxes = (self.res, self.pitch, self.dot, self.threshold, self.base_m, self.fraction)
+        values = (
+            params.res_px_per_mm,
+            params.pitch_mm,
+            params.dot_mm,
+            params.threshold,
+            params.base_m,
+            params.min_strain_fraction,
+        )
+        for box, value in zip(boxes, values, strict=True):
+            box.blockSignals(True)
+            box.setValue(box.minimum() if value is None else value)
+            box.blockSignals(False)
+        if params.threshold:
+            self._set_slider_range(params.threshold)
+        self.schedule_preview()
+
+    def _set_slider_range(self, threshold: float) -> None:
+        # Three times the automatic threshold covers everything from "every ripple of the
+        # paper is a dot" to "no dot at all".
+        self._slider_max = 3.0 * threshold
+        self.slider.setEnabled(True)
+        self._threshold_to_slider(self.threshold.value())
+
+    def _threshold_to_slider(self, value: float) -> None:
+        if not self.slider.isEnabled():
+            return
+        self.slider.blockSignals(True)
+        self.slider.setValue(round(_SLIDER_STEPS * min(value / self._slider_max, 1.0)))
+        self.slider.blockSignals(False)
+
+    def _slider_to_threshold(self, position: int) -> None:
+        self.threshold.setValue(self._slider_max * position / _SLIDER_STEPS)
+
+    def estimate(self) -> bool:
+        """Fill RES, dot size and threshold with the engine's estimates from frame 0.
+
+        Returns
+        -------
+        bool
+            False (after a notification) when there is no ROI or the estimate failed.
+        """
+        if self.state.corners is None or self.state.image_layer is None:
+            self._error("set the image and the 4 ROI corners before estimating parameters")
+            return False
+        p = self.parameters()
+        auto = Parameters(
+            pitch_mm=p.pitch_mm, base_m=p.base_m, min_strain_fraction=p.min_strain_fraction
+        )
+        try:
+            first = setup_first_frame(
+                self.state.frames()[0], self.state.corners, auto, self.state.corrections
+            )
+        except ValueError as exc:
+            self._error(str(exc))
+            return False
+        self.set_parameters(
+            Parameters(
+                first.res_px_per_mm,
+                p.pitch_mm,
+                first.dot_mm,
+                first.threshold,
+                p.base_m,
+                p.min_strain_fraction,
+            )
+        )
+        return True
+
+    # -- preview ---------------------------------------------------------------------
+    def schedule_preview(self, *args) -> None:
+        """Run :meth:`update_preview` once the controls have been still for a moment."""
+        self._timer.start()
+
+    def flush(self) -> None:
+        """Run a pending preview now, so the state holds the parameters on screen."""
+        if self._timer.isActive() or self.state.params != self.parameters():
+            self.update_preview()
+
+    def _on_image_changed(self, layer) -> None:
+        self._first_key = None
+        self.schedule_preview()
+
+    def update_preview(self) -> None:
+        """Detect the dots in the ROI of the current frame and assign the frame-0 grid."""
+        self._timer.stop()
+        try:
+            params = self.parameters()
+        except ValueError as exc:
+            self._error(str(exc))
+            return
+        self.state.set_params(params)
+        corners = self.state.corners
+        if corners is None or self.state.image_layer is None:
+            self._clear_maxima()
+            return
+        if None in (params.res_px_per_mm, params.dot_mm, params.threshold):
+            # First ROI: start from the engine's estimates, as the CLI would.
+            if self.estimate():
+                self.update_preview()
+            return
+        t0 = time.perf_counter()
+        try:
+            self._preview_maxima(params, corners)
+            self._preview_grid(params, corners)
+        except ValueError as exc:
+            self._first_key = None
+            self.state.set_first(None)
+            self._error(str(exc))
+            return
+        self.last_preview_seconds = time.perf_counter() - t0
+        self._last_error = ""
+        first = self.state.first
+        grid = ""
+        if first is not None:
+            valid = first.assignment.valid
+            grid = f"; grid {valid.shape[0]} x {valid.shape[1]} dots, {int((~valid).sum())} empty"
+        self.status.setText(
+            f"{self.n_maxima} maxima in the ROI{grid} ({1e3 * self.last_preview_seconds:.0f} ms)"
+        )
+
+    def _preview_maxima(self, params: Parameters, corners: np.ndarray) -> None:
+        index = self.state.current_frame()
+        image = self.state.frames()[index]
+        pitch_px = params.res_px_per_mm * params.pitch_mm
+        lo, hi = corners.min(axis=0) - pitch_px, corners.max(axis=0) + pitch_px
+        det = detect_dots(
+            image,
+            params.res_px_per_mm,
+            params.dot_mm,
+            params.pitch_mm,
+            params.threshold,
+            (*lo, *hi),
+        )
+        maxima = det.maxima.astype(float)
+        self.n_maxima = len(maxima)
+        if self.state.frame_ndim == 3:
+            maxima = np.column_stack([np.full(len(maxima), index), maxima])
+        upsert_layer(
+            self.viewer,
+            MAXIMA_LAYER,
+            "points",
+            maxima.reshape(-1, self.state.frame_ndim),
+            ndim=self.state.frame_ndim,
+            size=0.3 * pitch_px,
+            symbol="cross",
+            face_color="cyan",
+            border_width=0,
+            opacity=0.8,
+            metadata={ROLE_KEY: "preview"},
+        )
+
+    def _preview_grid(self, params: Parameters, corners: np.ndarray) -> None:
+        corrections = self.state.corrections
+        key = (params, corners.tobytes(), corrections, id(self.state.image_layer))
+        if key == self._first_key:
+            return
+        first = setup_first_frame(self.state.frames()[0], corners, params, corrections)
+        self._first_key = key
+        self.state.set_first(first)
+
+    def _clear_maxima(self) -> None:
+        if MAXIMA_LAYER in self.viewer.layers:
+            layer = self.viewer.layers[MAXIMA_LAYER]
+            layer.data = np.empty((0, layer.ndim))
+        self.n_maxima = 0
+        self._first_key = None
+        self.state.set_first(None)
+
+    def _error(self, message: str) -> None:
+        self.status.setText(message)
+        if message != self._last_error:
+            # The slider fires many previews: notify each distinct problem once.
+            show_error(message)
+            self._last_error = message

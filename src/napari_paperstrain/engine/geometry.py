@@ -1,0 +1,338 @@
+"""Camera geometry from the printed grid: perspective, lens distortion, automatic set-up.
+
+The method (section 2.2, eq. 4) maps pixels to millimetres with one scale ``S``, which
+holds only when the optical axis is normal to the sample and the lens is free of
+distortion. The printed grid is a known square lattice, so the camera's view of it can
+be measured instead of assumed:
+
+* :func:`fit_homography` maps image (row, col) px to the sample plane (y, x) mm, node
+  (r, c) of the first frame sitting at (r, c) * pitch; every frame's markers go through
+  :meth:`GridHomography.to_plane` instead of eq. 4. A tilt changes the image scale across
+  the view, so a sample moving under a single scale shows strain it does not have; the
+  plane coordinates do not;
+* :func:`estimate_distortion` fits the grid's departure from a projective square grid
+  with a Brown-Conrady lens (radial k1, k2, tangential p1, p2 about the image centre)
+  jointly with the homography; :meth:`Distortion.undistort` corrects marker coordinates,
+  never the image, so no resampling touches the sub-pixel centres;
+* :meth:`GridHomography.tilt_deg` decomposes the homography with a pinhole camera whose
+  principal point is the image centre and whose focal length comes from the two
+  orthogonality constraints of one view of a plane (Zhang, 2000), unless given;
+* :func:`predict_nodes` and :func:`assign_projective` put the first-frame nodes where
+  the homography through the four corners puts them, which holds on strongly tilted
+  views; :func:`propose_roi` finds the grid and its corners with no corners given;
+* :func:`quality_report` says when the method's assumptions are violated.
+
+The homography and lattice machinery live in :mod:`.homography` and :mod:`.lattice`;
+everything public is importable from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grid import Corrections, GridAssignment, _nearest_unique, grid_shape, order_corners
+from .homography import (
+    TERMS,
+    GridHomography,
+    Tilt,
+    _apply,
+    _distort_n,
+    _dlt,
+    _image_frame,
+    _nodes_mm,
+    _prepare,
+    _robust_fit,
+    fit_homography,
+    predict_nodes,
+)
+from .lattice import propose_roi
+
+__all__ = [
+    "Distortion",
+    "GridHomography",
+    "Tilt",
+    "assign_projective",
+    "estimate_distortion",
+    "fit_homography",
+    "predict_nodes",
+    "propose_roi",
+    "quality_report",
+]
+
+# Limits of quality_report's warnings.
+TILT_LIMIT_DEG = 2.0
+RESIDUAL_LIMIT_PX = 0.05
+GRADIENT_LIMIT = 10e-6  # per mm of sample motion
+PITCH_LIMIT = 0.01
+
+
+@dataclass(frozen=True, eq=False)
+class Distortion:
+    """Brown-Conrady lens distortion about the image centre, radius over the half-diagonal.
+
+    ``distort`` maps ideal (pinhole) image points to where the lens puts them; the
+    homography of the same joint fit is ``homography`` (ideal points to the plane).
+    """
+
+    k1: float
+    k2: float
+    p1: float
+    p2: float
+    centre: np.ndarray
+    scale_px: float
+    homography: GridHomography
+    residual_px: float
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        return np.array([self.k1, self.k2, self.p1, self.p2])
+
+    def distort(self, points_px: np.ndarray) -> np.ndarray:
+        """Ideal (row, col) px to observed (distorted) px."""
+        n = (np.asarray(points_px, float) - self.centre) / self.scale_px
+        return _distort_n(n, self.coefficients) * self.scale_px + self.centre
+
+    def undistort(self, points_px: np.ndarray) -> np.ndarray:
+        """Observed (row, col) px of shape (..., 2) to ideal px (the inverse of ``distort``)."""
+        d = (np.asarray(points_px, float) - self.centre) / self.scale_px
+        u, k = d.copy(), self.coefficients
+        # Fixed-point iteration: contracts as long as the lens changes scale by < 100 %.
+        for _ in range(200):
+            step = d - _distort_n(u, k)
+            u = u + step
+            if not np.nanmax(np.abs(step), initial=0.0) > 1e-13:
+                break
+        return u * self.scale_px + self.centre
+
+    def max_shift_px(self, image_shape: tuple) -> float:
+        """Largest displacement the lens causes inside an image of ``image_shape``."""
+        m, n = image_shape[:2]
+        pts = np.stack(
+            np.meshgrid(np.linspace(0, m - 1, 41), np.linspace(0, n - 1, 41), indexing="ij"),
+            axis=-1,
+        )
+        return float(np.max(np.linalg.norm(self.distort(pts) - pts, axis=-1)))
+
+
+def estimate_distortion(
+    grid_positions: np.ndarray,
+    pitch_mm: float,
+    image_shape: tuple,
+    terms: tuple[str, ...] = TERMS,
+) -> Distortion:
+    """Lens distortion from the first frame's grid (joint fit with the homography).
+
+    Parameters
+    ----------
+    grid_positions : ndarray (R, C, 2)
+        Dot centres (row, col) px, NaN where missing.
+    pitch_mm : float
+    image_shape : tuple
+        Frame shape: the distortion centre is its centre, radii are over its half-diagonal.
+    terms : tuple of str
+        Which of ``"k1", "k2", "p1", "p2"`` are free; the others stay zero. One view of a
+        small grid near the centre constrains k2 and p1, p2 poorly: fit ``("k1",)`` then.
+    """
+    bad = set(terms) - set(TERMS)
+    if bad:
+        raise ValueError(f"unknown distortion terms {sorted(bad)}; use some of {TERMS}")
+    terms = tuple(t for t in TERMS if t in terms)
+    g, ok, q, p, pitch_px = _prepare(grid_positions, pitch_mm)
+    first = fit_homography(g, pitch_mm, image_shape)
+    centre, scale = _image_frame(image_shape, p)
+    inl = first.inliers[ok]
+    _, k, res, inl = _robust_fit(q, p, centre, scale, terms, first.matrix, inl, 0.02 * pitch_px)
+    rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, axis=1))))
+    lens = Distortion(*map(float, k), centre, scale, first, rms)
+    # Refit on corrected points: the homography the pipeline applies to undistorted markers.
+    hom = fit_homography(lens.undistort(g), pitch_mm, image_shape)
+    return Distortion(*map(float, k), centre, scale, hom, rms)
+
+
+def assign_projective(
+    corners: np.ndarray,
+    positions: np.ndarray,
+    pitch_px: float,
+    corrections: Corrections | None = None,
+    forced_positions: np.ndarray | None = None,
+    shape: tuple[int, int] | None = None,
+) -> GridAssignment:
+    """First-frame assignment with projective nodes (for strongly tilted views).
+
+    A drop-in for :func:`~.grid.assign_grid` (same arguments, same corrections), but the
+    nodes come from :func:`predict_nodes` and are re-predicted by the homography fitted
+    to the dots already assigned: the bilinear start of ``assign_grid`` is off by more
+    than half a pitch on a 12 x 16 grid seen 15 degrees from its normal.
+
+    Parameters
+    ----------
+    corners : ndarray (4, 2)
+        Corner dots (row, col), any order, on dots.
+    positions : ndarray (K, 2)
+        Detected dot centres (:func:`~.dots.detect_dots`).
+    pitch_px : float
+        Pitch in px (matching radius: half of it).
+    corrections, forced_positions : optional
+        As for :func:`~.grid.assign_grid`.
+    shape : (n_rows, n_cols), optional
+        Counted along the edges (:func:`~.grid.grid_shape`) when omitted.
+    """
+    ordered = order_corners(corners)
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    n_rows, n_cols = shape or grid_shape(ordered, pitch_px, pos)
+    nodes = predict_nodes(ordered, n_rows, n_cols).reshape(-1, 2)
+    plane = _nodes_mm((n_rows, n_cols), 1.0).reshape(-1, 2)
+    for _ in range(3):
+        owner = _nearest_unique(nodes, pos, 0.5 * pitch_px)
+        hit = owner >= 0
+        if hit.sum() < 8:
+            break
+        nodes = _apply(_dlt(plane[hit], pos[owner[hit]]), plane)
+    owner = _nearest_unique(nodes, pos, 0.5 * pitch_px)
+    grid = np.full((n_rows * n_cols, 2), np.nan)
+    grid[owner >= 0] = pos[owner[owner >= 0]]
+    grid = grid.reshape(n_rows, n_cols, 2)
+    corrections = corrections or Corrections()
+    for r, c in corrections.deleted:
+        if 0 <= r < n_rows and 0 <= c < n_cols:
+            grid[r, c] = np.nan
+    forced = [(y, x) for _, _, y, x in corrections.forced]
+    forced = np.asarray(forced_positions if forced_positions is not None else forced, float)
+    for (r, c, _, _), point in zip(corrections.forced, forced, strict=True):
+        if 0 <= r < n_rows and 0 <= c < n_cols:
+            grid[r, c] = point
+    return GridAssignment(grid, np.isfinite(grid).all(-1), nodes.reshape(n_rows, n_cols, 2))
+
+
+def _log_scale(mapping, q: np.ndarray, step: float) -> np.ndarray:
+    """ln of the local areal scale (px per mm) of ``mapping`` at plane points ``q``."""
+    ey, ex = np.array([step, 0.0]), np.array([0.0, step])
+    dy = (mapping(q + ey) - mapping(q - ey)) / (2 * step)
+    dx = (mapping(q + ex) - mapping(q - ex)) / (2 * step)
+    return 0.5 * np.log(np.abs(dy[:, 0] * dx[:, 1] - dy[:, 1] * dx[:, 0]))
+
+
+def _gradient(values: np.ndarray, q: np.ndarray) -> float:
+    """|grad| per mm of the plane fitted to ``values`` at plane points ``q``."""
+    design = np.column_stack([np.ones(len(q)), q])
+    return float(np.hypot(*np.linalg.lstsq(design, values, rcond=None)[0][1:]))
+
+
+def _rel_std(d: np.ndarray) -> float:
+    d = d[np.isfinite(d)]
+    return float(np.std(d) / np.mean(d)) if len(d) > 1 else float("nan")
+
+
+def quality_report(
+    grid_positions: np.ndarray,
+    pitch_mm: float,
+    image_shape: tuple,
+    distortion: Distortion | None = None,
+    homography_corrected: bool = False,
+    focal_px: float | None = None,
+) -> dict:
+    """How far the first frame's view is from the method's assumptions.
+
+    Parameters
+    ----------
+    grid_positions : ndarray (R, C, 2)
+        First-frame dot centres (row, col) px, NaN where missing.
+    pitch_mm : float
+    image_shape : tuple
+    distortion : Distortion, optional
+        A lens correction that will be applied; without one, a k1-only lens is fitted
+        here to report its size (nothing is corrected).
+    homography_corrected : bool
+        Whether mm coordinates come from the homography (no tilt warning then).
+    focal_px : float, optional
+        Known focal length for the tilt; estimated from the view otherwise.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``residual_px`` / ``residual_max_px`` (grid fit after the given
+        correction), ``residual_raw_px`` (homography alone), ``residual_lens_px`` (after
+        the given or the k1-only lens), ``tilt_deg`` (``about_x``, ``about_y``,
+        ``total``), ``focal_px``, ``focal_estimated``, ``distortion_px`` (largest lens
+        shift in the image, at a corner), ``distortion_estimated``, ``pitch_uniformity``
+        (relative std of the local spacing in the plane), ``image_pitch_variation`` (the
+        same in the image), ``scale_gradient_per_mm`` (apparent strain of a single scale
+        per mm of sample motion), ``lens_gradient_per_mm`` (the same from the lens alone,
+        left after the homography), ``missing_nodes``, ``empty_rows`` / ``empty_cols``,
+        ``incomplete_rows`` / ``incomplete_cols`` and ``warnings`` (strings).
+    """
+    g = np.asarray(grid_positions, dtype=float)
+    raw = fit_homography(g, pitch_mm, image_shape)
+    lens = distortion or estimate_distortion(g, pitch_mm, image_shape, ("k1",))
+    pts = lens.undistort(g) if distortion is not None else g
+    hom = lens.homography if distortion is not None else raw
+    tilt = hom.tilt_deg(focal_px)
+    plane = hom.to_plane(pts)
+    spacing = [
+        np.linalg.norm(np.diff(a, axis=ax), axis=-1).ravel() for a in (plane, g) for ax in (0, 1)
+    ]
+    res = np.linalg.norm(hom.residuals[hom.inliers], axis=-1)
+    valid = np.isfinite(g).all(-1)
+    # A marker moving by 1 mm across a scale gradient g shows as a strain g under one scale.
+    q = plane[np.isfinite(plane).all(-1)]
+    step = 1e-3 * pitch_mm
+    log_hom = _log_scale(hom.to_image, q, step)
+    gradient = _gradient(log_hom, q)
+    lens_chain = _log_scale(lambda x: lens.distort(hom.to_image(x)), q, step)
+    lens_gradient = _gradient(lens_chain - log_hom, q)
+    report = {
+        "residual_px": hom.residual_px,
+        "residual_max_px": float(res.max()),
+        "residual_raw_px": raw.residual_px,
+        "tilt_deg": {"about_x": tilt.about_x, "about_y": tilt.about_y, "total": tilt.total},
+        "focal_px": tilt.focal_px,
+        "focal_estimated": tilt.focal_estimated,
+        "distortion_px": lens.max_shift_px(image_shape),
+        "residual_lens_px": lens.homography.residual_px,
+        "distortion_estimated": distortion is None,
+        "pitch_uniformity": _rel_std(np.concatenate(spacing[:2])),
+        "image_pitch_variation": _rel_std(np.concatenate(spacing[2:])),
+        "scale_gradient_per_mm": gradient,
+        "lens_gradient_per_mm": lens_gradient,
+        "missing_nodes": int((~valid).sum()),
+        "empty_rows": [int(i) for i in np.flatnonzero(~valid.any(1))],
+        "empty_cols": [int(i) for i in np.flatnonzero(~valid.any(0))],
+        "incomplete_rows": [int(i) for i in np.flatnonzero(~valid.all(1))],
+        "incomplete_cols": [int(i) for i in np.flatnonzero(~valid.all(0))],
+    }
+    warn = []
+    if tilt.total > TILT_LIMIT_DEG and not homography_corrected:
+        warn.append(
+            f"the optical axis is {tilt.total:.1f} deg from the sample normal (limit "
+            f"{TILT_LIMIT_DEG:g}): with one scale (eq. 4) every mm the sample moves shows as "
+            f"~{gradient * 1e6:.0f} microstrain; map markers with the grid homography"
+        )
+    if distortion is None and (
+        raw.residual_px > RESIDUAL_LIMIT_PX or lens_gradient > GRADIENT_LIMIT
+    ):
+        warn.append(
+            f"the grid departs from a projective square grid by {raw.residual_px:.3f} px RMS: "
+            f"lens distortion (~{report['distortion_px']:.1f} px at the image corner, "
+            f"~{lens_gradient * 1e6:.0f} microstrain per mm of sample motion) or a sample "
+            "that is not flat; correct the lens with estimate_distortion"
+        )
+    elif hom.residual_px > RESIDUAL_LIMIT_PX:
+        warn.append(
+            f"after the lens correction the grid still departs from a square grid by "
+            f"{hom.residual_px:.2f} px RMS: the sample is not flat or the print is uneven"
+        )
+    if report["pitch_uniformity"] > PITCH_LIMIT:
+        warn.append(
+            f"uneven pitch in the sample plane ({report['pitch_uniformity']:.1%} relative std "
+            "of the local spacing): the print, a bent sample or uncorrected distortion"
+        )
+    if report["missing_nodes"]:
+        warn.append(
+            f"{report['missing_nodes']} grid dots are missing (rows "
+            f"{report['incomplete_rows']}, columns {report['incomplete_cols']}); strains next "
+            "to them are lost and a missing edge row shifts the grid fit"
+        )
+    report["warnings"] = warn
+    return report

@@ -1,0 +1,109 @@
+"""The npe2 manifest and the reader: a folder of frames opens as ONE lazy dask stack."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import dask.array as da
+import numpy as np
+import pytest
+from npe2 import PluginManifest
+
+from napari_paperstrain._reader import FRAME_PATHS_KEY, napari_get_reader
+from napari_paperstrain.engine.frames import (
+    IMAGE_EXTENSIONS,
+    RAW_EXTENSIONS,
+    FrameError,
+    read_frame,
+)
+
+pytestmark = pytest.mark.gui
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_manifest_reader_patterns_cover_every_frame_extension():
+    assert (REPO / "src/napari_paperstrain/napari.yaml").resolve() == REPO / "napari.yaml"
+    manifest = PluginManifest.from_file(REPO / "napari.yaml")
+    assert manifest.name == "napari-paperstrain"
+    (reader,) = manifest.contributions.readers
+    assert reader.accepts_directories
+    patterns = set(reader.filename_patterns)
+    for ext in IMAGE_EXTENSIONS | RAW_EXTENSIONS:
+        assert {f"*{ext}", f"*{ext.upper()}"} <= patterns, ext
+
+
+def test_folder_opens_as_one_lazy_stack(demo, demo_folder, tmp_path):
+    folder = tmp_path / "frames"
+    shutil.copytree(demo_folder, folder)
+    t0 = time.perf_counter()
+    reader = napari_get_reader(str(folder))
+    assert reader is not None
+    ((data, kwargs, kind),) = reader(str(folder))
+    seconds = time.perf_counter() - t0
+    assert kind == "image"
+    assert isinstance(data, da.Array)
+    assert data.shape == (len(demo.frames), *demo.frames[0].shape)
+    assert data.dtype == np.float32
+    assert kwargs["metadata"][FRAME_PATHS_KEY][:2] == [
+        str(folder / "IMG_1.tif"),
+        str(folder / "IMG_2.tif"),
+    ]
+    lo, hi = kwargs["contrast_limits"]
+    assert lo == demo.frames[0].min() and hi == demo.frames[0].max()
+    # Proof that frames 1.. were not decoded at open: their files can go, frame 0 stays.
+    for p in sorted(folder.glob("IMG_*.tif"))[1:]:
+        if p.name != "IMG_5.tif":
+            p.unlink()
+    np.testing.assert_array_equal(data[0].compute(), demo.frames[0])
+    np.testing.assert_array_equal(data[4].compute(), demo.frames[4])
+    with pytest.raises(FrameError, match=r"IMG_2\.tif"):
+        data[1].compute()
+    print(f"reader opened {data.shape[0]} frames in {1e3 * seconds:.1f} ms")
+
+
+def test_viewer_opens_folder_with_the_plugin(make_napari_viewer, demo, demo_folder):
+    viewer = make_napari_viewer()
+    layers = viewer.open(demo_folder, plugin="napari-paperstrain")
+    assert len(layers) == 1 and len(viewer.layers) == 1
+    layer = layers[0]
+    assert isinstance(layer.data, da.Array)
+    assert layer.data.shape[0] == len(demo.frames)
+    viewer.dims.set_current_step(0, 7)
+    np.testing.assert_array_equal(np.asarray(layer.data[7]), demo.frames[7])
+
+
+def test_reader_declines_what_it_cannot_read(tmp_path):
+    (tmp_path / "notes.txt").write_text("not a frame")
+    assert napari_get_reader(str(tmp_path / "notes.txt")) is None
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert napari_get_reader(str(empty)) is None
+
+
+def test_frame_of_another_size_fails_clearly(demo, tmp_path):
+    import tifffile
+
+    tifffile.imwrite(tmp_path / "a1.tif", demo.frames[0])
+    tifffile.imwrite(tmp_path / "a2.tif", demo.frames[1][:-10])
+    ((data, _, _),) = napari_get_reader(str(tmp_path))(str(tmp_path))
+    with pytest.raises(FrameError, match=r"a2.tif: frame is 410 x 360 px .* first frame a1.tif"):
+        data[1].compute()
+
+
+@pytest.mark.parametrize("name", ["RAW_KODAK_DC50.KDC", "RAW_CANON_D30_SRGB.CRW"])
+def test_real_raw_sequence_opens(shared_data, tmp_path, name):
+    source = shared_data / "raw" / name
+    if not source.is_file():
+        pytest.skip(f"{source} is not in the shared data")
+    for i in (1, 2):
+        shutil.copy(source, tmp_path / f"frame_{i}{source.suffix}")
+    reader = napari_get_reader(str(tmp_path))
+    assert reader is not None
+    ((data, _, _),) = reader(str(tmp_path))
+    expected = read_frame(source)
+    assert isinstance(data, da.Array) and data.shape == (2, *expected.shape)
+    np.testing.assert_array_equal(data[1].compute(), expected)
+    assert 0.0 <= float(expected.min()) < float(expected.max()) <= 1.0

@@ -1,0 +1,141 @@
+"""``paperstrain batch``: many projects on a real dask.distributed cluster, resumably."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tifffile
+
+from napari_paperstrain.cli import main
+from napari_paperstrain.engine import synth
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.project import new_project, results_dir, run_project, save_project
+
+N_FRAMES = 10
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    """Ten generated frames as 16-bit TIFFs."""
+    seq = synth.demo_sequence(n_frames=N_FRAMES)
+    folder = tmp_path_factory.mktemp("frames")
+    for i, frame in enumerate(seq.frames):
+        tifffile.imwrite(folder / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16))
+    return seq, folder
+
+
+def _projects(sequence, root: Path, n: int, n_frames: int) -> list[Path]:
+    """``n`` saved projects, each in its own folder with its frames below it."""
+    seq, frames = sequence
+    paths = []
+    for i in range(n):
+        folder = root / f"test{i + 1}"
+        (folder / "frames").mkdir(parents=True)
+        files = [frames / f"IMG_{k + 1}.tif" for k in range(n_frames)]
+        for f in files:
+            shutil.copy2(f, folder / "frames")
+        params = Parameters(dot_mm=0.25, base_m=2 + i % 2)  # not all alike
+        project = new_project(folder / "frames", seq.corners, params, None, folder / "p.json")
+        paths.append(save_project(project).path)
+    return paths
+
+
+def _assert_same_results(a: Path, b: Path) -> None:
+    for name in ("markers.csv", "strain.csv"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert json.loads((a / "summary.json").read_text()) == json.loads(
+        (b / "summary.json").read_text()
+    )
+    with np.load(a / "fields.npz") as fa, np.load(b / "fields.npz") as fb:
+        for key in fa.files:
+            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+
+
+def _leftovers(paths: list[Path]) -> list[str]:
+    """Hidden temporary or old results folders beside any of the projects."""
+    return [e.name for p in paths for e in p.parent.iterdir() if e.name.startswith(".")]
+
+
+def test_batch_reports_a_broken_project_and_finishes_the_others(sequence, tmp_path, capsys):
+    paths = _projects(sequence, tmp_path, 4, n_frames=5)
+    (paths[2].parent / "frames" / "IMG_3.tif").unlink()
+    code = main(["batch", *map(str, paths), "--workers", "2", "--quiet"])
+    out = capsys.readouterr().out
+    assert code == 1
+    lines = out.splitlines()
+    assert lines[0].split() == ["project", "frames", "markers", "nu0", "status"]
+    rows = {line.split()[0]: line.split(maxsplit=4)[1:] for line in lines[1:5]}
+    assert list(rows) == ["test1/p.json", "test2/p.json", "test3/p.json", "test4/p.json"]
+    for name in ("test1/p.json", "test2/p.json", "test4/p.json"):
+        frames, markers, nu0, status = rows[name]
+        assert (frames, markers, status) == ("5", "180", "ok") and abs(float(nu0) - 0.25) < 0.02
+    assert rows["test3/p.json"][:3] == ["-", "-", "-"]
+    assert rows["test3/p.json"][3].startswith("FAILED: frame IMG_3.tif listed in p.json not found")
+    assert lines[5] == "3 of 4 projects done, 1 failed"
+    for p in (paths[0], paths[1], paths[3]):
+        clean = p.parent / "clean"
+        run_project(p, clean)
+        _assert_same_results(results_dir(p), clean)
+    assert not results_dir(paths[2]).exists() and _leftovers(paths) == []
+    # Again: the finished ones are current and skipped, the broken one fails again.
+    assert main(["batch", *map(str, paths), "--workers", "2", "--quiet"]) == 1
+    out = capsys.readouterr().out
+    assert out.count("results up to date, not rerun") == 3 and out.count("FAILED") == 1
+
+
+def _count_done(paths: list[Path]) -> int:
+    return sum((results_dir(p) / "done.json").is_file() for p in paths)
+
+
+def _batch(paths: list[Path], log: Path) -> subprocess.Popen:
+    args = [sys.executable, "-m", "napari_paperstrain.cli", "batch", *map(str, paths)]
+    with open(log, "wb") as f:
+        # A session of its own, so that one killpg reaches the scheduler and its workers.
+        return subprocess.Popen(
+            [*args, "--workers", "1"], stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+        )
+
+
+def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
+    paths = _projects(sequence, tmp_path, 4, n_frames=N_FRAMES)
+    proc = _batch(paths, tmp_path / "log1.txt")
+    deadline = time.monotonic() + 120
+    try:
+        # One project at a time (one worker). Kill once one is complete, preferably while
+        # another is being written (its temporary folder exists), else before the last.
+        while proc.poll() is None and time.monotonic() < deadline:
+            done = _count_done(paths)
+            if (done >= 1 and _leftovers(paths)) or done >= len(paths) - 1:
+                break
+            time.sleep(0.01)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    done_at_kill = _count_done(paths)
+    log = (tmp_path / "log1.txt").read_text()
+    assert 1 <= done_at_kill < len(paths), f"{done_at_kill} done when killed; log: {log}"
+    print(f"killed with {done_at_kill} projects done, leftovers {_leftovers(paths)}")
+    time.sleep(0.5)  # the worker processes die with the group, give the kernel a moment
+    proc = _batch(paths, tmp_path / "log2.txt")
+    try:
+        assert proc.wait(timeout=180) == 0, (tmp_path / "log2.txt").read_text()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    log = (tmp_path / "log2.txt").read_text()
+    assert log.count("results up to date, not rerun") == done_at_kill
+    assert "4 of 4 projects done, 0 failed" in log
+    for p in paths:
+        clean = tmp_path / "clean" / p.parent.name
+        run_project(p, clean)
+        _assert_same_results(results_dir(p), clean)
+    assert _leftovers(paths) == []
