@@ -55,7 +55,8 @@ def main(out: Path = OUT) -> None:
     viewer.open_sample("napari-paperstrain", "demo_tensile_test")
     _, widget = viewer.window.add_plugin_dock_widget("napari-paperstrain", "Paper strain analysis")
     state = widget.state
-    wait_until(lambda: state.first is not None)
+    tune = widget.tune
+    wait_until(lambda: state.first is not None and not tune.busy)
     viewer.layers.selection.active = viewer.layers["ROI corners"]
     shot(viewer, "01_roi_and_preview", out)
 
@@ -64,13 +65,12 @@ def main(out: Path = OUT) -> None:
     camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
     camera.zoom *= 2.2
     camera.center = (0, 120, 110)
-    tune = widget.tune
     auto = tune.slider.value()
     tune.slider.setValue(auto // 4)
-    tune.update_preview()
+    wait_until(lambda: not tune.busy)  # the preview runs in a worker thread
     shot(viewer, "02_tune_low_threshold", out)
     tune.slider.setValue(auto)
-    tune.update_preview()
+    wait_until(lambda: not tune.busy)
 
     # Correct: delete the dot of node (4, 3) as if it sat on a fibre.
     widget.correct.start_editing()
@@ -79,7 +79,7 @@ def main(out: Path = OUT) -> None:
     k = int(np.flatnonzero((feats["grid_row"] == 4) & (feats["grid_col"] == 3))[0])
     grid.selected_data = {k}
     grid.remove_selected()
-    tune.update_preview()
+    wait_until(lambda: not tune.busy and not state.first.assignment.valid[4, 3])
     shot(viewer, "03_correct_grid", out)
 
     # Track in the worker, then show the last frame with its eps_y map and the plots.

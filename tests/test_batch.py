@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 import signal
@@ -11,10 +12,12 @@ import sys
 import time
 from pathlib import Path
 
+import dask
 import numpy as np
 import pytest
 import tifffile
 
+from napari_paperstrain._results_dir import RESULT_FILES, read_done
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import synth
 from napari_paperstrain.engine.params import Parameters
@@ -80,7 +83,7 @@ def test_batch_reports_a_broken_project_and_finishes_the_others(sequence, tmp_pa
         assert (frames, markers, status) == ("5", "180", "ok") and abs(float(nu0) - 0.25) < 0.02
     assert rows["test3/p.json"][:3] == ["-", "-", "-"]
     assert rows["test3/p.json"][3].startswith("FAILED: frame IMG_3.tif listed in p.json not found")
-    assert lines[5] == "3 of 4 projects done, 1 failed"
+    assert lines[5].startswith("3 of 4 projects done, 1 failed (")
     for p in (paths[0], paths[1], paths[3]):
         clean = p.parent / "clean"
         run_project(p, clean)
@@ -90,6 +93,67 @@ def test_batch_reports_a_broken_project_and_finishes_the_others(sequence, tmp_pa
     assert main(["batch", *map(str, paths), "--workers", "2", "--quiet"]) == 1
     out = capsys.readouterr().out
     assert out.count("results up to date, not rerun") == 3 and out.count("FAILED") == 1
+
+
+def test_batch_on_a_local_cluster_of_two_workers(sequence, tmp_path, capsys):
+    """Six projects on an existing scheduler (``--scheduler``) with two worker processes."""
+    from dask.distributed import Client, LocalCluster, get_task_stream
+
+    paths = _projects(sequence, tmp_path, 6, n_frames=5)
+    with (
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.CRITICAL,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        client.wait_for_workers(2, timeout=60)
+        workers = set(client.scheduler_info()["workers"])
+        assert len(workers) == 2, workers
+        t0 = time.perf_counter()
+        with get_task_stream(client) as stream:
+            code = main(["batch", *map(str, paths), "--scheduler", cluster.scheduler_address])
+        seconds = time.perf_counter() - t0
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
+    # Each project was one task; both workers took some of them.
+    tasks = [t for t in stream.data if str(t["key"]).startswith("paperstrain-")]
+    assert len(tasks) == 6, tasks
+    assert {t["worker"] for t in tasks} == workers, tasks
+    assert "batch: 100%" in err and "6/6" in err, err  # the progress bar, on stderr
+    lines = out.splitlines()
+    assert lines[0].split() == ["project", "frames", "markers", "nu0", "status"]
+    for line, path in zip(lines[1:7], paths, strict=True):
+        name, frames, markers, nu0, status = line.split()
+        assert name == f"{path.parent.name}/p.json" and status == "ok"
+        assert (frames, markers) == ("5", "180") and abs(float(nu0) - 0.25) < 0.02
+    assert lines[7].startswith("6 of 6 projects done, 0 failed (")
+    print(f"batch of 6 projects x 5 frames on 2 workers: {seconds:.1f} s")
+    for p in paths:
+        clean = tmp_path / "clean" / p.parent.name
+        run_project(p, clean)
+        _assert_same_results(results_dir(p), clean)
+
+
+def test_batch_options_are_checked(sequence, tmp_path, capsys):
+    (path,) = _projects(sequence, tmp_path, 1, n_frames=5)
+    cases = [
+        (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "give one of the two"),
+        (["--scheduler", "tcp://127.0.0.1:1"], "cannot reach the dask scheduler"),
+        (["--scheduler", "nonsense://x"], "unknown address scheme"),
+    ]
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        for options, message in cases:
+            assert main(["batch", str(path), *options]) == 2
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1 and message in err, err
+    with pytest.raises(SystemExit):
+        main(["batch", str(path), "--workers", "0"])
+    assert "must be >= 1" in capsys.readouterr().err
+    assert not results_dir(path).exists()
 
 
 def _count_done(paths: list[Path]) -> int:
@@ -123,7 +187,22 @@ def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
     done_at_kill = _count_done(paths)
     log = (tmp_path / "log1.txt").read_text()
     assert 1 <= done_at_kill < len(paths), f"{done_at_kill} done when killed; log: {log}"
-    print(f"killed with {done_at_kill} projects done, leftovers {_leftovers(paths)}")
+    mid_write = [n for n in _leftovers(paths) if n.endswith(".tmp")]
+    print(f"killed with {done_at_kill} projects done, being written: {mid_write}")
+    clean = {}
+    for p in paths:
+        clean[p] = tmp_path / "clean" / p.parent.name
+        run_project(p, clean[p])
+    # Right after the kill: a results folder under its name is whole and equals a clean
+    # run's; whatever was half-written sits in a hidden temporary folder beside it.
+    finished = [p for p in paths if results_dir(p).exists()]
+    assert len(finished) == done_at_kill
+    kept = {}
+    for p in finished:
+        assert sorted(os.listdir(results_dir(p))) == sorted(RESULT_FILES)
+        assert read_done(results_dir(p)) is not None  # every file there at its full size
+        _assert_same_results(results_dir(p), clean[p])
+        kept[p] = (results_dir(p) / "done.json").stat().st_ino
     time.sleep(0.5)  # the worker processes die with the group, give the kernel a moment
     proc = _batch(paths, tmp_path / "log2.txt")
     try:
@@ -135,7 +214,8 @@ def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
     assert log.count("results up to date, not rerun") == done_at_kill
     assert "4 of 4 projects done, 0 failed" in log
     for p in paths:
-        clean = tmp_path / "clean" / p.parent.name
-        run_project(p, clean)
-        _assert_same_results(results_dir(p), clean)
+        assert sorted(os.listdir(results_dir(p))) == sorted(RESULT_FILES)
+        _assert_same_results(results_dir(p), clean[p])
+    # The projects finished before the kill were skipped, not written again.
+    assert {p: (results_dir(p) / "done.json").stat().st_ino for p in finished} == kept
     assert _leftovers(paths) == []

@@ -30,11 +30,13 @@ from napari_paperstrain.project import (
     Project,
     ProjectError,
     load_project,
+    load_results,
     new_project,
     results_current,
     results_dir,
     run_project,
     save_project,
+    save_results,
 )
 
 PARAMS = Parameters(dot_mm=0.25, base_m=2, min_strain_fraction=0.25)
@@ -141,6 +143,23 @@ def test_a_moved_project_folder_runs_the_same(sequence, tmp_path):
     assert results_current(moved / "test.json")
     run_project(moved / "test.json", moved / "rerun")
     _assert_same_results(moved / "test.results", moved / "rerun")
+
+
+def test_results_read_back_give_the_same_analysis(sequence, tmp_path):
+    path = _make(sequence, tmp_path)
+    assert load_results(load_project(path)) is None  # no results yet
+    ran = run_project(path)
+    back = load_results(load_project(path))
+    np.testing.assert_array_equal(back.positions, ran.positions)
+    np.testing.assert_array_equal(back.strain.eps_y, ran.strain.eps_y)
+    assert back.fit.intercept == ran.fit.intercept and back.corrections == CORRECTIONS
+    write_results(back, tmp_path / "again", [f"IMG_{i}.tif" for i in range(1, 6)])
+    _assert_same_results(tmp_path / "again", results_dir(path))
+    save_project(load_project(path).updated(params=Parameters(dot_mm=0.25, base_m=3)))
+    assert load_results(load_project(path)) is None  # of other parameters: not current
+    unsaved = Project.model_validate(load_project(path).model_dump())  # no file
+    with pytest.raises(ProjectError, match="save the project before its results"):
+        save_results(unsaved, back)
 
 
 def test_results_current_follows_the_analysis_inputs(sequence, tmp_path):

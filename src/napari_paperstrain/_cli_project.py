@@ -15,6 +15,8 @@ import logging
 import math
 import os
 import sys
+import time
+import uuid
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -25,7 +27,10 @@ from tqdm import tqdm
 from ._results_dir import one_line, read_done
 from .project import FrameChangedWarning, results_current, results_dir, run_project
 
-__all__ = ["add_project_commands", "run_one"]
+__all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one"]
+
+#: Worker processes of the local cluster: one per core of a small lab PC.
+DEFAULT_WORKERS = 2
 
 
 def _positive_int(text: str) -> int:
@@ -53,7 +58,11 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         help="an existing dask scheduler, e.g. tcp://host:8786 (default: a local cluster)",
     )
     b.add_argument(
-        "--workers", type=_positive_int, default=2, metavar="N", help="local worker processes (2)"
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help=f"worker processes of the local cluster ({DEFAULT_WORKERS}); not with --scheduler",
     )
     b.add_argument(
         "--out-root",
@@ -138,16 +147,23 @@ def _targets(projects: list[str], out_root: str | None) -> dict[Path, Path]:
 
 
 @contextmanager
-def _client(address: str | None, workers: int) -> Iterator:
+def _client(address: str | None, workers: int | None) -> Iterator:
     from dask.distributed import Client, LocalCluster
 
     if address:
-        with Client(address) as client:
+        try:
+            client = Client(address)  # waits distributed.comm.timeouts.connect (30 s)
+        except (OSError, ValueError) as exc:  # a refused or timed-out connection, a bad URL
+            raise OSError(
+                f"cannot reach the dask scheduler at {address} ({one_line(str(exc))}); check "
+                "the address and that the scheduler is running"
+            ) from None
+        with client:
             yield client
         return
     with (
         LocalCluster(
-            n_workers=workers,
+            n_workers=workers or DEFAULT_WORKERS,
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
@@ -161,8 +177,11 @@ def _client(address: str | None, workers: int) -> Iterator:
 def _submit_all(client, todo: dict[Path, Path], quiet: bool) -> Iterator[tuple[Path, dict]]:
     from dask.distributed import as_completed
 
+    # Keys unique to this batch: on a shared scheduler, two batches submitting the same
+    # key would be given each other's results.
+    batch = uuid.uuid4().hex[:12]
     futures = {
-        client.submit(run_one, str(p), str(t), key=f"paperstrain-run-{i}", pure=False): p
+        client.submit(run_one, str(p), str(t), key=f"paperstrain-{batch}-{i}", pure=False): p
         for i, (p, t) in enumerate(todo.items())
     }
     done = tqdm(
@@ -201,6 +220,12 @@ def _table(rows: list[tuple[str, dict]]) -> str:
 
 def cmd_batch(args: argparse.Namespace) -> int:
     """``paperstrain batch PROJECT... [--scheduler ADDRESS] [--workers N] [--out-root DIR]``."""
+    if args.scheduler and args.workers is not None:
+        raise ValueError(
+            "--workers sets the size of the local cluster, but an existing scheduler "
+            "(--scheduler) brings its own workers: give one of the two"
+        )
+    t0 = time.perf_counter()
     targets = _targets(args.projects, args.out_root)
     rows: dict[Path, dict] = {}
     todo: dict[Path, Path] = {}
@@ -217,5 +242,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     common = Path(os.path.commonpath([p.parent for p in targets]))
     print(_table([(p.relative_to(common).as_posix(), rows[p]) for p in targets]))
     failed = sum(r["status"].startswith("FAILED") for r in rows.values())
-    print(f"{len(rows) - failed} of {len(rows)} projects done, {failed} failed")
+    print(
+        f"{len(rows) - failed} of {len(rows)} projects done, {failed} failed "
+        f"({time.perf_counter() - t0:.1f} s)"
+    )
     return 1 if failed else 0

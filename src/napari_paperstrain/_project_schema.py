@@ -1,6 +1,10 @@
 """The project file's schema (version 1), its JSON text, and the frames' fingerprints.
 
 Use it through :mod:`napari_paperstrain.project`, which reads, writes and runs projects.
+
+The optional ``rig`` section (:class:`RigRecord`: reference plates, machine log, timing,
+specimen) came after the first version-1 files. A file without it loads as before and
+keeps its :meth:`Project.analysis_key`, so the version stays 1.
 """
 
 from __future__ import annotations
@@ -11,10 +15,20 @@ import os
 from collections.abc import Iterable
 from datetime import datetime
 from pathlib import Path, PurePosixPath
-from typing import Any, Literal
+from types import EllipsisType
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeInt, PrivateAttr, ValidationError
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    NonNegativeInt,
+    PrivateAttr,
+    Tag,
+    ValidationError,
+)
 
 from . import __version__
 from ._results_dir import one_line
@@ -26,8 +40,10 @@ __all__ = [
     "CorrectionsRecord",
     "FrameChangedWarning",
     "FrameRecord",
+    "LogColumns",
     "Project",
     "ProjectError",
+    "RigRecord",
     "file_sha256",
     "format_project",
     "parse_project",
@@ -39,6 +55,7 @@ _CHUNK = 1 << 20
 PathLike = str | os.PathLike[str]
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 Point = tuple[float, float]
+Positive = Annotated[float, Field(gt=0)]
 
 
 def file_sha256(path: PathLike) -> str:
@@ -104,6 +121,74 @@ class CorrectionsRecord(BaseModel):
         return cls(deleted=c.deleted, forced=c.forced)
 
 
+_Column = Annotated[str, Field(min_length=1)] | NonNegativeInt
+_Corners = Annotated[int, Field(ge=2)]
+
+
+def _region_kind(value: Any) -> str:
+    # Tagged, so that a bad region's error names the form it was meant as (box[3]), not
+    # every member of the union.
+    first = value[0] if isinstance(value, list | tuple) and value else None
+    return "vertices" if isinstance(first, list | tuple) else "box"
+
+
+#: A plate region: (r0, c0, r1, c1), or four (row, col) vertices.
+_Region = Annotated[
+    Annotated[tuple[float, float, float, float], Tag("box")]
+    | Annotated[tuple[Point, Point, Point, Point], Tag("vertices")],
+    Discriminator(_region_kind),
+]
+
+
+class LogColumns(BaseModel):
+    """The machine log's time, force and crosshead columns, by name or 0-based index."""
+
+    model_config = _STRICT
+    time: _Column
+    force: _Column
+    crosshead: _Column
+
+
+class RigRecord(BaseModel):
+    """Reference plates, machine log, timing and specimen: ``analyze``'s rig flags.
+
+    Each field is one flag of ``paperstrain analyze`` (:mod:`.._cli_machine`), None where
+    the flag is not given; ``paperstrain run`` applies them as ``analyze`` would.
+
+    Attributes
+    ----------
+    fixed_plate, moving_plate : (r0, c0, r1, c1) or four (row, col) vertices, or None
+    plate_pattern : (rows, cols) or None
+        Inner corners of the chessboard (None: the largest board in each region).
+    plate_motion : {'rigid', 'similarity', 'affine'}
+    plate_square_mm : float or None
+    machine_log : FrameRecord or None
+        The export's path (relative to the project's folder when below it), size, mtime
+        and SHA-256, checked on load as the frames are.
+    log_columns : LogColumns or None
+    frame_interval_s : float or None
+        None: the frames' EXIF capture times.
+    time_shift_s : float or None
+        None: found from the moving plate.
+    width_mm, thickness_mm, clamp_length_mm : float or None
+        None: the log's header.
+    """
+
+    model_config = _STRICT
+    fixed_plate: _Region | None = None
+    moving_plate: _Region | None = None
+    plate_pattern: tuple[_Corners, _Corners] | None = None
+    plate_motion: Literal["rigid", "similarity", "affine"] = "rigid"
+    plate_square_mm: Positive | None = None
+    machine_log: FrameRecord | None = None
+    log_columns: LogColumns | None = None
+    frame_interval_s: Positive | None = None
+    time_shift_s: float | None = None
+    width_mm: Positive | None = None
+    thickness_mm: Positive | None = None
+    clamp_length_mm: Positive | None = None
+
+
 class Project(BaseModel):
     """The saved state of an analysis.
 
@@ -130,8 +215,11 @@ class Project(BaseModel):
     corrections_record: CorrectionsRecord = Field(
         default_factory=CorrectionsRecord, alias="corrections"
     )
-    #: Links to a testing-machine export, e.g. ``{"path": ..., "columns": {...}}``; free-form.
+    #: Free-form links to testing-machine data, e.g. ``{"path": ..., "columns": {...}}``,
+    #: kept as written and never applied (the first version-1 files had only this).
     machine: dict[str, Any] | None = None
+    #: The plates and machine log that ``paperstrain run`` applies.
+    rig: RigRecord | None = None
     notes: str = ""
     created: datetime
     modified: datetime
@@ -171,14 +259,20 @@ class Project(BaseModel):
     def analysis_key(self) -> str:
         """SHA-256 of what determines the results, to tell whether results are current.
 
-        Frame names and contents, corners, parameters, corrections and the running
-        engine version. Notes, timestamps, machine links and folders are left out, so
-        editing the notes or moving the project's folder keeps its results current.
+        Frame names and contents, corners, parameters, corrections, the running engine
+        version and the ``rig`` section (its log by name and content, as the frames).
+        Notes, timestamps, free-form machine links and folders are left out, so editing
+        the notes or moving the project's folder keeps its results current.
         """
         data = self.model_dump(mode="json", include={"roi_corners", "params"})
         data["corrections"] = self.model_dump(mode="json")["corrections"]
         data["frames"] = [(PurePosixPath(f.path).name, f.size, f.sha256) for f in self.frames]
         data["engine"] = __version__
+        if self.rig is not None:  # only then: a project without one keeps its old key
+            rig = self.rig.model_dump(mode="json")
+            if (log := self.rig.machine_log) is not None:
+                rig["machine_log"] = (PurePosixPath(log.path).name, log.size, log.sha256)
+            data["rig"] = rig
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -190,8 +284,12 @@ class Project(BaseModel):
         corrections: Corrections | None = None,
         notes: str | None = None,
         machine: dict[str, Any] | None = None,
+        rig: RigRecord | EllipsisType | None = ...,
     ) -> Project:
-        """A validated copy with the given parts replaced (``None`` keeps a part)."""
+        """A validated copy with the given parts replaced (``None`` keeps a part).
+
+        ``rig`` is kept by ``...`` (the default) and removed by None.
+        """
         data = self.model_dump()  # by alias: "parameters", "corrections"
         if roi_corners is not None:
             data["roi_corners"] = np.asarray(roi_corners, float).tolist()
@@ -200,6 +298,8 @@ class Project(BaseModel):
         if corrections is not None:
             data["corrections"] = CorrectionsRecord.of(corrections)
         data.update({k: v for k, v in (("notes", notes), ("machine", machine)) if v is not None})
+        if rig is not ...:
+            data["rig"] = rig
         out = Project.model_validate(data)
         out._path = self._path
         return out

@@ -4,18 +4,24 @@ A tensile test is hundreds of 20-megapixel RAW files; decoding them all before s
 the first would take minutes and gigabytes. The stack is therefore a dask array of
 delayed reads: napari decodes a frame only when the slider shows it. Only the first
 frame is read up front, for the frame shape and the contrast limits.
+
+The layer is opened with napari's dask cache off (``cache=False``): by default napari
+keeps every frame it has shown, up to a quarter of the machine's memory, so scrolling
+through a sequence of 26-megapixel frames (100 MB each as float32) would grow the
+process by gigabytes. Without it the memory stays at about two frames whatever the
+scrolling, and showing a frame again costs one decode (``benchmarks/bench_reader.py``).
 """
 
 from __future__ import annotations
 
 import os
+import uuid
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import dask.array as da
 import numpy as np
-from dask import delayed
 
 from .engine.frames import IMAGE_EXTENSIONS, RAW_EXTENSIONS, FrameError, list_frames, read_frame
 
@@ -56,16 +62,33 @@ def napari_get_reader(path: PathOrPaths) -> Callable[[PathOrPaths], list[LayerDa
     return read_sequence
 
 
-def _read_checked(path: Path, shape: tuple[int, int], first: Path) -> np.ndarray:
-    frame = read_frame(path)
-    if frame.shape != shape:
-        raise FrameError(
-            f"{path.name}: frame is {frame.shape[0]} x {frame.shape[1]} px but the first "
-            f"frame {first.name} is {shape[0]} x {shape[1]} px; all frames of a sequence "
-            "must have the same size",
-            path,
-        )
-    return frame
+class _FrameBlocks:
+    """The block function of the stack: block (i, 0, 0) is frame i as a (1, M, N) array.
+
+    Frame 0 is decoded once, up front, and kept (it gives the shape and the contrast
+    limits, and the ROI is picked on it); the others are decoded each time they are
+    asked for.
+    """
+
+    def __init__(self, paths: Sequence[Path]) -> None:
+        self.paths = list(paths)
+        self.frame0 = read_frame(self.paths[0])
+
+    def __call__(self, block_id: tuple[int, int, int]) -> np.ndarray:
+        i = block_id[0]
+        if i == 0:
+            return self.frame0[np.newaxis]
+        path = self.paths[i]
+        frame = read_frame(path)
+        if frame.shape != self.frame0.shape:
+            (m, n), (m0, n0) = frame.shape, self.frame0.shape
+            raise FrameError(
+                f"{path.name}: frame is {m} x {n} px but the first frame "
+                f"{self.paths[0].name} is {m0} x {n0} px; all frames of a sequence "
+                "must have the same size",
+                path,
+            )
+        return frame[np.newaxis]
 
 
 def lazy_stack(paths: Sequence[Path]) -> tuple[da.Array, np.ndarray]:
@@ -79,17 +102,22 @@ def lazy_stack(paths: Sequence[Path]) -> tuple[da.Array, np.ndarray]:
     Returns
     -------
     stack : dask.array.Array
-        One chunk per frame; frame 0 is the already-read array, the others are delayed.
+        One chunk per frame; frame 0 is the already-read array, the others are read
+        when computed.
     frame0 : ndarray (M, N)
         The first frame (read to learn the shape).
     """
-    frame0 = read_frame(paths[0])
-    shape = frame0.shape
-    chunks = [da.from_array(frame0, chunks=shape)]
-    for p in paths[1:]:
-        lazy = delayed(_read_checked, pure=True)(p, shape, paths[0])
-        chunks.append(da.from_delayed(lazy, shape=shape, dtype=np.float32))
-    return da.stack(chunks), frame0
+    blocks = _FrameBlocks(paths)
+    m, n = blocks.frame0.shape
+    stack = da.map_blocks(
+        blocks,
+        chunks=((1,) * len(blocks.paths), (m,), (n,)),
+        dtype=np.float32,
+        meta=np.empty((0, 0, 0), np.float32),
+        # Named, not tokenized: dask would hash the whole of frame 0 to name the stack.
+        name=f"paperstrain-frames-{uuid.uuid4().hex}",
+    )
+    return stack, blocks.frame0
 
 
 def read_sequence(path: PathOrPaths) -> list[LayerData]:
@@ -112,5 +140,7 @@ def read_sequence(path: PathOrPaths) -> list[LayerData]:
         # so that the slider never triggers a read of every frame to compute limits.
         "contrast_limits": [float(frame0.min()), float(frame0.max())],
         "metadata": {FRAME_PATHS_KEY: [str(p) for p in paths]},
+        # One decode per frame shown beats holding every frame shown (module docstring).
+        "cache": False,
     }
     return [(stack, kwargs, "image")]

@@ -19,6 +19,7 @@ import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from ._machine_results import MACHINE_FILES
 from .engine.results import atomic_write
 
 __all__ = [
@@ -32,8 +33,11 @@ __all__ = [
 ]
 
 DONE_FILE = "done.json"
-#: What may be replaced without asking: a folder holding only these (or nothing).
+#: The files of every results folder.
 RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
+#: What may be replaced without asking: a folder holding only these (or nothing). The
+#: plate and machine files are results too: a project with plates writes them.
+REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES)
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
 
@@ -84,7 +88,7 @@ def check_replaceable(target: Path) -> None:
         return
     if not target.is_dir() or target.is_symlink():
         raise ValueError(f"results folder {target} exists and is not a folder; move it away")
-    others = sorted(p.name for p in target.iterdir() if p.name not in RESULT_FILES)
+    others = sorted(p.name for p in target.iterdir() if p.name not in REPLACEABLE)
     if others:
         raise ValueError(
             f"results folder {target} holds other files ({others[0]}, ...), which replacing "

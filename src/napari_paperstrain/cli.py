@@ -14,11 +14,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ._cli_geometry import add_geometry_arguments, calibrated_lens, choose_corners, report_geometry
+from ._cli_machine import add_machine_arguments, apply_machine, write_machine_results
 from ._cli_project import add_project_commands
 from .engine.frames import FrameError, open_sequence
+from .engine.numbering import numbering_gaps
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, iter_analyze
-from .engine.results import write_results
+from .engine.results import break_frame, write_results
 
 __all__ = ["main"]
 
@@ -63,6 +66,12 @@ def _print_summary(a: Analysis, out: Path | None) -> None:
         f"frames {a.n_frames}, grid {a.grid_shape[0]} x {a.grid_shape[1]} dots, "
         f"{int(a.valid[0].sum())} found in frame 0, {int(a.valid[-1].sum())} valid in the last"
     )
+    broke = break_frame(a)
+    if broke is not None:
+        print(
+            f"the sample broke (or the grid was lost for good) at frame {broke}: strains "
+            f"hold up to frame {broke - 1} (summary.json break_frame)"
+        )
     print(
         f"RES {a.scale_px_per_mm:.3f} px/mm (detection {a.first.res_px_per_mm:.3f}), "
         f"dot {a.first.dot_mm:.3f} mm, threshold {a.first.threshold:.4g}"
@@ -80,11 +89,25 @@ def _print_summary(a: Analysis, out: Path | None) -> None:
         print(f"results in {out}")
 
 
+def _warn_numbering_gaps(paths) -> None:
+    """One stderr line when the file numbers jump: a frame is missing in the middle."""
+    gaps = numbering_gaps(paths)
+    if gaps:
+        before, after, missing = gaps[0]
+        more = f" (and {len(gaps) - 1} more gaps)" if len(gaps) > 1 else ""
+        print(
+            f"paperstrain analyze: warning: {missing} frame(s) missing between {before.name} "
+            f"and {after.name}{more}; frame indices follow the files present",
+            file=sys.stderr,
+        )
+
+
 def cmd_analyze(args) -> int:
     try:
         frames = open_sequence(args.frames if len(args.frames) > 1 else args.frames[0])
     except FrameError as exc:
         raise UsageError(str(exc)) from None
+    _warn_numbering_gaps(frames.paths)
     try:
         params = Parameters(
             args.res,
@@ -93,13 +116,21 @@ def cmd_analyze(args) -> int:
             args.threshold,
             args.base_m,
             args.min_strain_fraction,
+            geometry=args.geometry,
+            lens_distortion=args.lens_distortion,
+            lens_coefficients=calibrated_lens(
+                args.lens_from, args.pitch_mm, frames.frame_shape if args.lens_from else None
+            ),
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    corners = parse_roi(args.roi)
+    corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet)
+    analysis, rig = apply_machine(args, frames, analysis)  # camera motion out, before writing
     write_results(analysis, args.out, [p.name for p in frames.paths])
+    write_machine_results(rig, args.out)
     _print_summary(analysis, Path(args.out))
+    report_geometry(analysis, args.out, {**roi_record, "lens_from": args.lens_from})
     return 0
 
 
@@ -174,9 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
     a.add_argument(
         "--roi",
-        required=True,
+        default=None,
         metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3",
-        help="row,col of the 4 corner dots in the first frame, around the ROI",
+        help="row,col of the 4 corner dots in the first frame, around the ROI (default: "
+        "the largest complete grid rectangle, recorded in summary.json)",
     )
     a.add_argument(
         "--res",
@@ -211,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_machine_arguments(a)
+    add_geometry_arguments(a)
     a.set_defaults(func=cmd_analyze)
     d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")
     d.add_argument("--out", default="paperstrain-demo", metavar="DIR")

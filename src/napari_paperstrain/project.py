@@ -6,24 +6,33 @@ batch`` read one schema. Frame paths below the project's folder are stored relat
 (POSIX separators), so a folder holding the project file and its frames can be moved;
 other frames are stored absolute. Each frame records its size, mtime and SHA-256: a frame
 changed since the project was saved gives a :class:`FrameChangedWarning` (the user may
-have re-exported the same pixels), a missing frame a :class:`ProjectError`.
+have re-exported the same pixels), a missing frame a :class:`ProjectError`. The machine
+log of the ``rig`` section (reference plates and testing machine, :class:`RigRecord`) is
+stored and checked the same way, and ``paperstrain run`` applies that section exactly as
+``paperstrain analyze`` applies the same flags (:func:`~._cli_machine.apply_rig`).
 
 Results never go inside the JSON: :func:`run_project` writes them beside the project file,
-in ``<stem>.results/`` (:func:`results_dir`), as a whole (:mod:`._results_dir`), with a
+in ``<stem>.results/`` (:func:`results_dir`; with the plate and machine files when the
+project has a rig), as a whole (:mod:`._results_dir`), with a
 ``done.json`` recording :meth:`Project.analysis_key` so that a rerun can skip them.
 """
 
 from __future__ import annotations
 
+import csv
 import os
 import warnings
 from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+from ._cli_machine import apply_rig
+from ._machine_results import write_machine_results
+from ._project_files import verify_frames
+from ._project_rig import rig_options, rig_record
 from ._project_schema import (
     SCHEMA_VERSION,
     CorrectionsRecord,
@@ -31,6 +40,7 @@ from ._project_schema import (
     FrameRecord,
     Project,
     ProjectError,
+    RigRecord,
     file_sha256,
     format_project,
     parse_project,
@@ -44,11 +54,12 @@ from ._results_dir import (
     replace_dir,
     write_done,
 )
-from .engine.frames import list_frames, open_sequence
+from .engine.frames import list_frames, open_sequence, read_frame
 from .engine.grid import Corrections
 from .engine.params import Parameters
-from .engine.pipeline import Analysis, iter_analyze
+from .engine.pipeline import Analysis, analyze_tracks, iter_analyze, setup_first_frame
 from .engine.results import atomic_write, write_results
+from .engine.rig import RigResult
 
 __all__ = [
     "DONE_FILE",
@@ -58,13 +69,18 @@ __all__ = [
     "FrameRecord",
     "Project",
     "ProjectError",
+    "RigRecord",
     "file_sha256",
     "load_project",
+    "load_results",
     "new_project",
     "results_current",
     "results_dir",
+    "rig_options",
+    "rig_record",
     "run_project",
     "save_project",
+    "save_results",
     "verify_frames",
 ]
 
@@ -84,6 +100,7 @@ def new_project(
     *,
     notes: str = "",
     machine: dict | None = None,
+    rig: RigRecord | None = None,
 ) -> Project:
     """A new project (not saved yet) of these frames and annotations; hashes every frame.
 
@@ -99,7 +116,9 @@ def new_project(
         Where it will be saved (its :attr:`Project.path`): frame paths are relative to it.
     notes : str
     machine : dict, optional
-        Links to a testing-machine export (free-form).
+        Links to a testing-machine export (free-form, never applied).
+    rig : RigRecord, optional
+        Plates and machine log, applied by :func:`run_project` (:func:`rig_record`).
     """
     path = Path(os.path.abspath(project_path))
     now = _now()
@@ -109,6 +128,7 @@ def new_project(
         params=params,
         corrections_record=CorrectionsRecord.of(corrections),
         machine=machine,
+        rig=rig,
         notes=notes,
         created=now,
         modified=now,
@@ -122,7 +142,7 @@ def save_project(project: Project, path: PathLike | None = None) -> Project:
 
     A temporary file in the same folder is written, fsynced and renamed over the old one,
     so the previous version stays whole if anything fails. Saving into another folder
-    rewrites relative frame paths for it. The returned copy has ``modified`` and
+    rewrites relative frame (and machine log) paths for it. The returned copy has ``modified`` and
     ``engine_version`` updated and ``path`` set; ``project`` itself is unchanged.
     """
     if path is None and project.path is None:
@@ -135,6 +155,11 @@ def save_project(project: Project, path: PathLike | None = None) -> Project:
             for f, p in zip(project.frames, project.frame_paths(), strict=True)
         )
     update = {"frames": frames, "modified": _now(), "engine_version": __version__}
+    rig = project.rig
+    if rig is not None and rig.machine_log is not None and frames is not project.frames:
+        log = project.resolve(rig.machine_log.path)
+        moved = rig.machine_log.model_copy(update={"path": stored_path(log, target.parent)})
+        update["rig"] = rig.model_copy(update={"machine_log": moved})
     saved = project.model_copy(update=update)
     mode = target.stat().st_mode & 0o7777 if target.exists() else default_mode()
     atomic_write(target, format_project(saved).encode())
@@ -179,45 +204,6 @@ def load_project(path: PathLike, *, check_frames: bool = True, full_hash: bool =
         for message in verify_frames(project, full_hash=full_hash):
             warnings.warn(message, FrameChangedWarning, stacklevel=2)
     return project
-
-
-def verify_frames(
-    project: Project, base: PathLike | None = None, *, full_hash: bool = False
-) -> list[str]:
-    """One message per frame changed since the project was saved; ProjectError if missing."""
-    where = project.path.name if project.path else "the project"
-    changed = []
-    for record, path in zip(project.frames, project.frame_paths(base), strict=True):
-        name = PurePosixPath(record.path).name
-        try:
-            st = path.stat()
-            if not path.is_file():
-                raise IsADirectoryError
-            if st.st_size != record.size:
-                why = f"size {record.size} -> {st.st_size} bytes"
-            # Same size and mtime count as unchanged: hashing every frame of a long RAW
-            # sequence on each open would take seconds.
-            elif (full_hash or st.st_mtime != record.mtime) and (
-                file_sha256(path) != record.sha256
-            ):
-                why = "content (SHA-256) differs"
-            else:
-                continue
-        except FileNotFoundError:
-            raise ProjectError(
-                f"frame {name} listed in {where} not found (looked for {path}); move it back "
-                "or fix the path in the project"
-            ) from None
-        except OSError as exc:
-            raise ProjectError(
-                f"frame {name} listed in {where} cannot be read ({exc.strerror or 'not a file'}"
-                f": {path}); fix the path in the project"
-            ) from None
-        changed.append(
-            f"frame {name} listed in {where} changed since the project was saved ({why}); "
-            "results may not match the annotations: check the frame or save the project again"
-        )
-    return changed
 
 
 def results_dir(project_path: PathLike) -> Path:
@@ -280,6 +266,50 @@ def run_project(
             break
         if progress is not None:
             progress(done, total)
+    options = rig_options(project)
+    rig = None
+    if options is not None and options.applies():  # as analyze: after tracking, before writing
+        analysis, rig = apply_rig(frames, analysis, options, frames.paths)
+    save_results(project, analysis, target, rig)
+    return analysis
+
+
+def save_results(
+    project: Project,
+    analysis: Analysis,
+    out_dir: PathLike | None = None,
+    rig: RigResult | None = None,
+) -> Path:
+    """Write the results of ``analysis`` of a saved ``project`` as a whole; return the folder.
+
+    The result files of :func:`~.engine.results.write_results`, those of
+    :func:`~._machine_results.write_machine_results` for ``rig``, and a ``done.json``
+    recording :meth:`Project.analysis_key`: what ``paperstrain run`` writes, and what
+    napari's "Save project" writes for the analysis on screen.
+
+    Parameters
+    ----------
+    project : Project
+        As saved (its :attr:`Project.path` is set).
+    analysis : Analysis
+        Computed from the project's frames, corners, parameters and corrections.
+    out_dir : str or os.PathLike, optional
+        The results folder (default :func:`results_dir`); replaced only if it holds
+        nothing but result files (else ValueError).
+    rig : RigResult, optional
+        The project's rig section applied to ``analysis`` (:func:`~._cli_machine.apply_rig`);
+        needed when that section applies, else the files would be recorded as current
+        without the plate and machine results.
+    """
+    if project.path is None:
+        raise ProjectError("save the project before its results: they go beside it")
+    options = rig_options(project)
+    if (rig is not None) != (options is not None and options.applies()):
+        raise ProjectError(
+            "results of a project with plates or a machine log need the rig applied, and "
+            "only those: apply the project's plates (or remove them) before saving results"
+        )
+    target = Path(out_dir) if out_dir is not None else results_dir(project.path)
     nu0 = float(analysis.fit.intercept)
     record = {
         "project_hash": project.analysis_key(),
@@ -290,10 +320,53 @@ def run_project(
         "markers": int(analysis.valid[0].sum()),
         "nu0": nu0 if np.isfinite(nu0) else None,
     }
+    names = [p.name for p in project.frame_paths()]
 
     def fill(folder: Path) -> None:
-        files = write_results(analysis, folder, [p.name for p in frames.paths])
-        write_done(folder, record, files.values())
+        files = list(write_results(analysis, folder, names).values())
+        files += write_machine_results(rig, folder, quiet=True, command="run")
+        write_done(folder, record, dict.fromkeys(files))  # strain.csv listed once
 
     replace_dir(target, fill)
-    return analysis
+    return target
+
+
+def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis | None:
+    """The analysis held in a project's current results folder, or None if not current.
+
+    Tracked positions, validity and dot strengths are read back from the files; the
+    first-frame setup and every strain are recomputed from them by the engine, so the
+    result equals the analysis that wrote the folder (the strength of lost markers,
+    which no file records, is NaN).
+
+    Raises
+    ------
+    ProjectError
+        The folder is current but its files do not fit the project's grid.
+    """
+    if project.path is None or not results_current(project.path, out_dir):
+        return None
+    folder = Path(out_dir) if out_dir is not None else results_dir(project.path)
+    with np.load(folder / "fields.npz") as fields:
+        positions, valid = fields["positions_px"], fields["valid"]
+    params, corrections = project.parameters(), project.corrections()
+    frame0 = read_frame(project.frame_paths()[0])
+    first = setup_first_frame(frame0, np.array(project.roi_corners), params, corrections)
+    if positions.shape != (len(project.frames), *first.assignment.valid.shape, 2):
+        raise ProjectError(
+            f"results folder {folder} holds positions of shape {positions.shape}, which do not "
+            "fit the project's frames and grid; run the project again"
+        )
+    strength = _read_strength(folder / "markers.csv", valid.shape)
+    return analyze_tracks(positions, valid, strength, first, params, corrections)
+
+
+def _read_strength(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    # markers.csv writes repr() floats, so float() gives back the very same numbers.
+    strength = np.full(shape, np.nan)
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            if row["strength"]:
+                index = int(row["frame"]), int(row["grid_row"]), int(row["grid_col"])
+                strength[index] = float(row["strength"])
+    return strength

@@ -175,9 +175,11 @@ def _opencv_centres(path: Path) -> np.ndarray:
 
 # RMS residual bounds (px) of the grid fit on the real photos: the homography alone on
 # the small central grid of photo 1; after the lens fit on 5 and 13, whose grids reach
-# the strongly distorted edge of the webcam's view. Photo 13 keeps a structured 0.5 px
-# that no lens about the centre explains (a bent board, or rolling shutter).
-REAL = {1: (False, 0.3), 5: (True, 0.3), 13: (True, 0.65)}
+# the strongly distorted edge of the webcam's view (measured 0.066, 0.199, 0.571). Photo
+# 13 keeps a smooth 0.5 px that neither the perspective bias of the dot centres
+# (test_perspective_bias.py) nor one lens fitted to all three photos explains: a board
+# that is not flat.
+REAL = {1: (False, 0.3), 5: (True, 0.3), 13: (True, 0.6)}
 
 
 @pytest.mark.skipif(not WEBCAM.is_dir(), reason=f"real test data not found at {WEBCAM}")

@@ -131,3 +131,52 @@ def test_too_few_dots_for_the_base():
     corners = np.array([g[0, 0], g[0, 3], g[3, 3], g[3, 0]])
     with pytest.raises(ValueError, match="too few for a strain base"):
         setup_first_frame(img, corners, Parameters(res_px_per_mm=24.0, dot_mm=0.25, base_m=2))
+
+
+def _narrow_fibrous_paper(**changes) -> synth.SyntheticSequence:
+    """A 10 x 6 grid filling most of a small frame: few pitches across the ROI."""
+    spec = synth.PaperSpec(
+        shape=(344, 225), res_px_per_mm=25.0, dot_mm=0.25, n_rows=10, n_cols=6, seed=5
+    )
+    spec = synth.PaperSpec(**{**spec.__dict__, **changes})
+    return synth.make_sequence(spec, synth.motion_series("tensile", 1, 0.0))
+
+
+def test_a_narrow_roi_gives_the_resolution():
+    # Six dots across: the spectral peaks of the short direction are broad and weak.
+    seq = _narrow_fibrous_paper()
+    first = setup_first_frame(seq.frames[0], seq.corners, Parameters())
+    assert first.res_px_per_mm == pytest.approx(25.0, rel=2e-3)
+    assert first.assignment.valid.shape == (10, 6)
+
+
+def test_fibres_along_the_roi_edges_do_not_add_rows_or_columns():
+    seq = _narrow_fibrous_paper(n_fibres=20)
+    first = setup_first_frame(seq.frames[0], seq.corners, Parameters(res_px_per_mm=25.0))
+    assert first.assignment.valid.shape == (10, 6)
+
+
+def test_a_fibre_beside_an_undetected_dot_is_not_taken_for_it():
+    # Dots of 0.1 pitch with fibres close by: some dots merge with a fibre into one
+    # maximum a quarter to half a pitch off the node. Those nodes are reported missing.
+    spec = synth.PaperSpec(
+        shape=(331, 229),
+        res_px_per_mm=20.825,
+        dot_mm=0.103,
+        n_rows=12,
+        n_cols=8,
+        blur_px=0.988,
+        dot_contrast=0.56,
+        texture=0.0227,
+        n_fibres=3,
+        falloff=0.218,
+        noise_sigma=0.0033,
+        seed=421188,
+    )
+    seq = synth.make_sequence(spec, synth.motion_series("tensile", 1, 0.0))
+    first = setup_first_frame(seq.frames[0], seq.corners, Parameters(res_px_per_mm=20.825))
+    a = first.assignment
+    err = np.linalg.norm(a.positions - seq.true_positions[0], axis=-1)
+    # 0.5 px: the worst fibre-biased dot that is still a dot; a false match is 6 px off.
+    assert np.all(err[a.valid] < 0.5)
+    assert (~a.valid).sum() <= 4

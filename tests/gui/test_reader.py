@@ -53,6 +53,8 @@ def test_folder_opens_as_one_lazy_stack(demo, demo_folder, tmp_path):
     ]
     lo, hi = kwargs["contrast_limits"]
     assert lo == demo.frames[0].min() and hi == demo.frames[0].max()
+    # napari must not keep every frame it has shown (its dask cache would hold them).
+    assert kwargs["cache"] is False
     # Proof that frames 1.. were not decoded at open: their files can go, frame 0 stays.
     for p in sorted(folder.glob("IMG_*.tif"))[1:]:
         if p.name != "IMG_5.tif":
@@ -93,17 +95,26 @@ def test_frame_of_another_size_fails_clearly(demo, tmp_path):
         data[1].compute()
 
 
-@pytest.mark.parametrize("name", ["RAW_KODAK_DC50.KDC", "RAW_CANON_D30_SRGB.CRW"])
-def test_real_raw_sequence_opens(shared_data, tmp_path, name):
+@pytest.mark.parametrize(
+    "name", ["RAW_KODAK_DC50.KDC", "RAW_CANON_D30_SRGB.CRW", "imageio_Blackmagic.dng"]
+)
+def test_real_raw_sequence_opens_lazily(shared_data, tmp_path, name):
     source = shared_data / "raw" / name
     if not source.is_file():
         pytest.skip(f"{source} is not in the shared data")
-    for i in (1, 2):
-        shutil.copy(source, tmp_path / f"frame_{i}{source.suffix}")
+    copies = [tmp_path / f"frame_{i}{source.suffix}" for i in range(1, 7)]
+    for copy in copies:
+        shutil.copy(source, copy)
     reader = napari_get_reader(str(tmp_path))
     assert reader is not None
-    ((data, _, _),) = reader(str(tmp_path))
+    ((data, kwargs, _),) = reader(str(tmp_path))
     expected = read_frame(source)
-    assert isinstance(data, da.Array) and data.shape == (2, *expected.shape)
-    np.testing.assert_array_equal(data[1].compute(), expected)
+    assert isinstance(data, da.Array) and data.shape == (len(copies), *expected.shape)
+    assert kwargs["contrast_limits"] == [float(expected.min()), float(expected.max())]
     assert 0.0 <= float(expected.min()) < float(expected.max()) <= 1.0
+    # Only frame 0 was decoded at open: the other files can go until they are shown.
+    copies[1].unlink()
+    np.testing.assert_array_equal(data[0].compute(), expected)
+    np.testing.assert_array_equal(data[5].compute(), expected)
+    with pytest.raises(FrameError, match=rf"frame_2{source.suffix}"):
+        data[1].compute()

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
+from napari.layers.base import ActionType
 
 from napari_paperstrain._widgets._state import GRID_LAYER, MAXIMA_LAYER
 from napari_paperstrain._widgets.correct import edits_to_corrections
+from napari_paperstrain.engine.dots import detect_dots
 from napari_paperstrain.engine.grid import Corrections, GridAssignment
 from napari_paperstrain.engine.pipeline import setup_first_frame
 
@@ -50,12 +50,47 @@ def test_threshold_slider_updates_the_maxima_preview(analysis_widget, qtbot):
     # The preview follows the frame shown.
     viewer.dims.set_current_step(0, 3)
     qtbot.waitUntil(lambda: len(maxima.data) and np.all(maxima.data[:, 0] == 3), timeout=5000)
-    t0 = time.perf_counter()
-    tune.update_preview()
-    print(
-        f"preview update {1e3 * (time.perf_counter() - t0):.1f} ms "
-        f"(reported {1e3 * tune.last_preview_seconds:.1f} ms)"
+    qtbot.waitUntil(lambda: not tune.busy, timeout=5000)
+    print(f"preview computed in {1e3 * tune.last_preview_seconds:.1f} ms (worker)")
+
+
+def test_quick_slider_moves_end_on_the_last_value(analysis_widget, demo, qtbot):
+    """Requests made while a preview runs replace each other; only the last is shown."""
+    _estimated(analysis_widget, qtbot)
+    tune, viewer, state = analysis_widget.tune, analysis_widget.viewer, analysis_widget.state
+    qtbot.waitUntil(lambda: not tune.busy, timeout=10000)
+    viewer.dims.set_current_step(0, 2)
+    qtbot.waitUntil(lambda: not tune.busy, timeout=10000)
+    maxima = viewer.layers[MAXIMA_LAYER]
+    shown = []
+    done = (ActionType.CHANGED, ActionType.ADDED, ActionType.REMOVED)
+    maxima.events.data.connect(lambda e: e.action in done and shown.append(len(maxima.data)))
+    auto = tune.slider.value()
+    positions = [auto // 4, 2 * auto, auto // 2, 3 * auto, auto + 20]
+    for position in positions:
+        tune.slider.setValue(position)
+        # No debounce: every move becomes a request while the first one is computing.
+        tune.update_preview()
+        assert tune.busy
+    qtbot.waitUntil(lambda: not tune.busy, timeout=20000)
+    assert len(shown) == 1  # the first result was stale, the middle requests never ran
+
+    p = state.params
+    assert tune.slider.value() == positions[-1]
+    assert p.threshold == tune.threshold.value()
+    pitch_px = p.res_px_per_mm * p.pitch_mm
+    lo, hi = state.corners.min(axis=0) - pitch_px, state.corners.max(axis=0) + pitch_px
+    want = detect_dots(
+        demo.frames[2], p.res_px_per_mm, p.dot_mm, p.pitch_mm, p.threshold, (*lo, *hi)
     )
+    np.testing.assert_array_equal(maxima.data[:, 0], 2)
+    np.testing.assert_allclose(maxima.data[:, 1:], want.maxima)
+    assert tune.n_maxima == len(want.maxima)
+    grid = setup_first_frame(demo.frames[0], state.corners, p, state.corrections).assignment
+    np.testing.assert_array_equal(state.first.assignment.valid, grid.valid)
+    np.testing.assert_allclose(state.first.assignment.positions, grid.positions, equal_nan=True)
+    assert len(viewer.layers[GRID_LAYER].data) == grid.valid.sum()
+    assert state.first.threshold == p.threshold
 
 
 def _toy_assignment():

@@ -8,6 +8,7 @@ so each widget module can be read (and tested) on its own.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -20,7 +21,9 @@ if TYPE_CHECKING:
     import napari
     from napari.layers import Image
 
+    from .._cli_machine import RigOptions
     from ..engine.pipeline import Analysis, FirstFrame
+    from ..engine.rig import RigResult
 
 __all__ = [
     "GRID_LAYER",
@@ -32,6 +35,7 @@ __all__ = [
     "TRACKS_LAYER",
     "AnalysisState",
     "LayerFrames",
+    "RunInputs",
     "roi_layer_kwargs",
     "upsert_layer",
 ]
@@ -86,6 +90,25 @@ class LayerFrames(Sequence):
         return np.asarray(frame, dtype=np.float32)
 
 
+@dataclass(frozen=True)
+class RunInputs:
+    """What a tracking run is computed from, to tell whether its results are still current.
+
+    Attributes
+    ----------
+    image_id : int
+        ``id()`` of the image layer tracked.
+    corners : tuple of (row, col), or None
+    params : Parameters
+    corrections : Corrections
+    """
+
+    image_id: int
+    corners: tuple[tuple[float, float], ...] | None
+    params: Parameters
+    corrections: Corrections
+
+
 class AnalysisState:
     """The analysis being built in one viewer, and signals when any part of it changes.
 
@@ -109,6 +132,36 @@ class AnalysisState:
         self.first: FirstFrame | None = None
         self.corrections = Corrections()
         self.analysis: Analysis | None = None
+        #: The inputs of :attr:`analysis` (None without one): a project saves its results
+        #: only while they still are the inputs on screen.
+        self.analysis_inputs: RunInputs | None = None
+        self._run_inputs: RunInputs | None = None
+        #: The analysis as tracked, before any plates were applied (None when unknown:
+        #: restored from a project's results). Plates are applied to it, never twice.
+        self.tracked: Analysis | None = None
+        #: The plates result applied to :attr:`analysis` and the options it came from
+        #: (both None: none applied; only ``rig`` None: restored from a project's results).
+        self.rig: RigResult | None = None
+        self.rig_options: RigOptions | None = None
+
+    def inputs(self) -> RunInputs:
+        """The image, corners, parameters and corrections as they are now."""
+        corners = None if self.corners is None else tuple(map(tuple, self.corners.tolist()))
+        return RunInputs(id(self.image_layer), corners, self.params, self.corrections)
+
+    def begin_run(self, inputs: RunInputs | None = None) -> None:
+        """Note the inputs of the analysis to come: the next :meth:`set_analysis` gets them.
+
+        Parameters
+        ----------
+        inputs : RunInputs, optional
+            Default :meth:`inputs`; a restored analysis gives those it was computed from.
+        """
+        self._run_inputs = inputs if inputs is not None else self.inputs()
+
+    def analysis_is_current(self) -> bool:
+        """Whether there is an analysis and its inputs are still those on screen."""
+        return self.analysis is not None and self.analysis_inputs == self.inputs()
 
     def frames(self) -> LayerFrames:
         """The frames of the chosen image layer."""
@@ -153,7 +206,26 @@ class AnalysisState:
             self.corrections_changed.emit(corrections)
 
     def set_analysis(self, analysis: Analysis | None) -> None:
-        self.analysis = analysis
+        """A tracked analysis (or None), with no plates applied."""
+        self._set_analysis(analysis, analysis, None, None)
+
+    def set_rig(
+        self,
+        analysis: Analysis,
+        rig: RigResult | None,
+        options: RigOptions,
+        tracked: Analysis | None,
+    ) -> None:
+        """An analysis with the plates of ``options`` applied to ``tracked``.
+
+        ``rig`` None (and ``tracked`` None): restored from a project's current results.
+        """
+        self._set_analysis(analysis, tracked, rig, options)
+
+    def _set_analysis(self, analysis, tracked, rig, options) -> None:
+        self.analysis, self.tracked = analysis, tracked
+        self.rig, self.rig_options = rig, options
+        self.analysis_inputs = self._run_inputs if analysis is not None else None
         self.analysis_changed.emit(analysis)
 
 

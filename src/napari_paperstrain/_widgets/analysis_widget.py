@@ -8,7 +8,10 @@ from qtpy.QtWidgets import QGroupBox, QPushButton, QScrollArea, QVBoxLayout, QWi
 
 from ._state import AnalysisState
 from .correct import CorrectWidget
+from .geometry import GeometryWidget
+from .plates import PlatesWidget
 from .plots import PlotsWidget
+from .project import ProjectWidget
 from .results import ResultsWidget
 from .roi import RoiWidget
 from .track import TrackWidget
@@ -46,20 +49,36 @@ class PaperStrainWidget(QScrollArea):
         self.state = AnalysisState(viewer)
         self.roi = RoiWidget(viewer, self.state)
         self.tune = TuneWidget(viewer, self.state)
+        self.camera_geometry = GeometryWidget(viewer, self.state)
         self.correct = CorrectWidget(viewer, self.state)
-        self.track = TrackWidget(viewer, self.state, before_start=self.tune.flush)
+        self.track = TrackWidget(viewer, self.state, before_start=self._before_track)
         self.plots = PlotsWidget(viewer, self.state)
         self.results = ResultsWidget(viewer, self.state, save_figure=self.plots.save)
+        self.plates = PlatesWidget(viewer, self.state)
+        self.project = ProjectWidget(
+            viewer,
+            self.state,
+            select_image=lambda layer: self.roi.image_combo.setCurrentText(layer.name),
+            roi_layer=self.roi.roi_layer,
+            show_parameters=self.tune.set_parameters,
+            refresh=self.tune.flush,
+            show_tracked=self.track.add_layers,
+            plate_options=self.plates.options,
+            show_plates=self.plates.show_options,
+        )
         self._plots_docked = False
         self.plots_button = QPushButton("Show plots")
 
         body = QWidget()
         layout = QVBoxLayout(body)
+        layout.addWidget(_group("Project", self.project))
         layout.addWidget(_group("1. Frames and ROI corners", self.roi))
         layout.addWidget(_group("2. Parameters (live preview)", self.tune))
+        layout.addWidget(_group("Camera geometry and grid quality", self.camera_geometry))
         layout.addWidget(_group("3. Correct the frame-0 grid", self.correct))
         layout.addWidget(_group("4. Track", self.track))
         layout.addWidget(_group("5. Results", self.results))
+        layout.addWidget(_group("6. Reference plates and testing machine", self.plates))
         layout.addWidget(self.plots_button)
         layout.addStretch(1)
         self.setWidget(body)
@@ -68,6 +87,10 @@ class PaperStrainWidget(QScrollArea):
 
         self.plots_button.clicked.connect(self.show_plots)
         self.state.analysis_changed.connect(lambda a: a is not None and self.show_plots())
+
+    def _before_track(self) -> None:
+        self.tune.flush()  # a pending preview: the parameters on screen
+        self.state.begin_run()  # what the results will be of, for "Save project"
 
     def show_plots(self) -> None:
         """Dock the plots at the bottom of the viewer window (once)."""

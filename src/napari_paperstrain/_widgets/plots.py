@@ -25,10 +25,24 @@ __all__ = ["PlotsWidget"]
 class PlotsWidget(QWidget):
     """A matplotlib canvas with nu(Sy) and the strain profiles, following the current frame.
 
+    Following the frame must keep up with the frame slider: a full redraw of the figure
+    takes about 0.1 s, so the artists that change with the frame are "animated" and
+    blitted onto a saved background instead (a few ms). Each full draw (first show,
+    resize, toolbar zoom) saves the new background.
+
     Parameters
     ----------
     viewer : napari.viewer.Viewer
     state : AnalysisState
+
+    Attributes
+    ----------
+    shown_frame : int or None
+        The frame the plots show (None before the first analysis).
+    frame_marker : matplotlib.lines.Line2D
+        The ring around the shown frame's point in the nu(Sy) plot.
+    frame_label : matplotlib.text.Text
+        "frame f" in the corner of the profile plot.
     """
 
     def __init__(self, viewer: napari.viewer.Viewer, state: AnalysisState) -> None:
@@ -45,11 +59,40 @@ class PlotsWidget(QWidget):
         layout.addWidget(self.canvas)
         self.ax_nu, self.ax_profile = self.figure.subplots(1, 2)
         self.shown_frame: int | None = None
+        self.frame_marker = None
+        self.frame_label = None
+        self._prof_x = self._prof_y = None
+        self._background = None  # the figure without the frame's artists, for blitting
         self._draw_empty()
+        self.canvas.mpl_connect("draw_event", self._on_draw)
         state.analysis_changed.connect(self.show_analysis)
         viewer.dims.events.current_step.connect(self._on_step)
 
+    def _frame_artists(self) -> list:
+        artists = (self.frame_marker, self._prof_y, self._prof_x, self.frame_label)
+        return [a for a in artists if a is not None]
+
+    def _on_draw(self, event) -> None:
+        # savefig draws on another canvas: its background is not this one's.
+        if event is not None and event.canvas is not self.canvas:
+            return
+        self._background = self.canvas.copy_from_bbox(self.figure.bbox)
+        for artist in self._frame_artists():
+            self.figure.draw_artist(artist)
+
+    def _blit(self) -> None:
+        if self._background is None:
+            self.canvas.draw_idle()  # the full draw blits the frame's artists too
+            return
+        self.canvas.restore_region(self._background)
+        for artist in self._frame_artists():
+            self.figure.draw_artist(artist)
+        # Not canvas.blit(): it repaints at once, and with it the whole napari window.
+        # update() paints the new buffer with the window's next paint.
+        self.canvas.update()
+
     def _draw_empty(self) -> None:
+        self.frame_marker = self.frame_label = self._prof_x = self._prof_y = None
         for ax, text in ((self.ax_nu, "Poisson's ratio"), (self.ax_profile, "Strain profile")):
             ax.clear()
             ax.set_title(text, fontsize=9)
@@ -73,6 +116,7 @@ class PlotsWidget(QWidget):
         self._draw_poisson(analysis)
         self._draw_profile_axes(analysis)
         self.shown_frame = None
+        self._background = None  # new axes: the next update is a full draw
         self._on_step()
 
     def _draw_poisson(self, a: Analysis) -> None:
@@ -96,7 +140,9 @@ class PlotsWidget(QWidget):
                 label=rf"fit, $\nu_0$ = {fit.intercept:.3f}",
             )
             ax.plot([0.0], [fit.intercept], "D", color="C3", ms=5)
-        (self._nu_marker,) = ax.plot([], [], "o", ms=10, mfc="none", mec="k", mew=1.5)
+        (self.frame_marker,) = ax.plot(
+            [], [], "o", ms=10, mfc="none", mec="k", mew=1.5, animated=True
+        )
         ax.set_xlabel(r"mean strain $S_y$", fontsize=8)
         ax.set_ylabel(r"$\nu = -S_x / S_y$", fontsize=8)
         ax.set_title("Poisson's ratio vs strain (Fig. 6)", fontsize=9)
@@ -108,22 +154,28 @@ class PlotsWidget(QWidget):
             hi = max(finite.max(), fit.intercept if np.isfinite(fit.intercept) else -np.inf)
             ax.set_ylim(lo - pad, hi + pad)
         ax.tick_params(labelsize=7)
-        ax.legend(fontsize=7, loc="best")
+        # Not "best": that moves the legend with the blitted artists' data, off the
+        # saved background.
+        ax.legend(fontsize=7, loc="upper right")
 
     def _draw_profile_axes(self, a: Analysis) -> None:
         ax = self.ax_profile
         ax.clear()
         (self._prof_y,) = ax.plot(
-            [], [], "o-", ms=3, color="C0", label=r"$\varepsilon_y$ (mean per row)"
+            [], [], "o-", ms=3, color="C0", label=r"$\varepsilon_y$ (mean per row)", animated=True
         )
         (self._prof_x,) = ax.plot(
-            [], [], "s--", ms=3, color="C1", label=r"$\varepsilon_x$ (mean per row)"
+            [], [], "s--", ms=3, color="C1", label=r"$\varepsilon_x$ (mean per row)", animated=True
         )
+        self.frame_label = ax.text(
+            0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=8, animated=True
+        )
+        ax.set_title("Strain profile (Fig. 5)", fontsize=9)
         ax.axhline(0.0, color="0.7", lw=0.8)
         ax.set_xlabel("distance from the bottom row (mm)", fontsize=8)
         ax.set_ylabel("local strain", fontsize=8)
         ax.tick_params(labelsize=7)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="center right")
         both = np.concatenate([a.profile_y.ravel(), a.profile_x.ravel()])
         both = both[np.isfinite(both)]
         if both.size:
@@ -142,16 +194,25 @@ class PlotsWidget(QWidget):
         if f == self.shown_frame:
             return
         self.shown_frame = f
-        self._nu_marker.set_data([a.strain.mean_y[f]], [a.poisson[f]])
+        self.frame_marker.set_data([a.strain.mean_y[f]], [a.poisson[f]])
         self._prof_y.set_data(a.profile_distance_mm, a.profile_y[f])
         self._prof_x.set_data(a.profile_distance_mm, a.profile_x[f])
-        self.ax_profile.set_title(f"Strain profile, frame {f} (Fig. 5)", fontsize=9)
-        self.canvas.draw_idle()
+        self.frame_label.set_text(f"frame {f}")
+        self._blit()
 
     def save(self, path: str | Path) -> Path:
         """Write the figure; the format follows the suffix (.png, .svg, .pdf)."""
         path = Path(path)
         if path.suffix.lower() not in (".png", ".svg", ".pdf"):
             raise ValueError(f"{path.name}: save the figure as .png, .svg or .pdf")
-        self.figure.savefig(path, dpi=150)
+        # Animated artists are left out of ordinary draws, savefig's included.
+        artists = self._frame_artists()
+        for artist in artists:
+            artist.set_animated(False)
+        try:
+            self.figure.savefig(path, dpi=150)
+        finally:
+            for artist in artists:
+                artist.set_animated(True)
+            self.canvas.draw_idle()
         return path

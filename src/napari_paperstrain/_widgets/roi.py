@@ -11,6 +11,7 @@ from qtpy.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushBut
 
 from ..engine.grid import order_corners
 from ._state import ROI_LAYER, ROI_SHAPE_LAYER, ROLE_KEY, AnalysisState, roi_layer_kwargs
+from .propose import add_propose_button
 
 if TYPE_CHECKING:
     import napari
@@ -58,6 +59,7 @@ class RoiWidget(QWidget):
         viewer.layers.events.inserted.connect(self._on_layers_changed)
         viewer.layers.events.removed.connect(self._on_layers_changed)
         self._on_layers_changed()
+        self.propose_button = add_propose_button(self)
 
     # -- frames ---------------------------------------------------------------------
     def _image_layers(self) -> list[Image]:

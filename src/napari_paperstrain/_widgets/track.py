@@ -151,7 +151,7 @@ class TrackWidget(QWidget):
 
     def _on_returned(self, analysis: Analysis) -> None:
         self.last_run_seconds = time.perf_counter() - self._t0
-        self._add_layers(analysis)
+        self.add_layers(analysis)
         self.state.set_analysis(analysis)
         n = int(analysis.valid.sum())
         self.status.setText(
@@ -176,7 +176,11 @@ class TrackWidget(QWidget):
             self._progress.close()
             self._progress = None
 
-    def _add_layers(self, analysis: Analysis) -> None:
+    def add_layers(self, analysis: Analysis) -> None:
+        """Show ``analysis`` as the tracked-marker Points and the Tracks layers.
+
+        Called when a run returns, and by "Open project" for the analysis it restores.
+        """
         stack = self.state.frame_ndim == 3
         points, features = marker_points(analysis, stack)
         colours = np.where(

@@ -3,14 +3,19 @@
 Moving the threshold slider (or any other control) re-runs the detection on the ROI of
 the current frame and the grid assignment of frame 0 after a short pause, so that the
 user sees at once which dots a threshold keeps and which grid nodes stay empty.
+
+The computation (:mod:`._preview`) runs in a napari ``thread_worker`` so that a large
+frame never freezes the slider; at most one preview runs at a time, the latest request
+waits for it, and a result that no longer answers the latest request is dropped.
 """
 
 from __future__ import annotations
 
-import time
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+from napari.qt.threading import FunctionWorker, thread_worker
 from napari.utils.notifications import show_error
 from qtpy.QtCore import Qt, QTimer
 from qtpy.QtWidgets import (
@@ -24,9 +29,8 @@ from qtpy.QtWidgets import (
     QWidget,
 )
 
-from ..engine.dots import detect_dots
 from ..engine.params import Parameters
-from ..engine.pipeline import setup_first_frame
+from ._preview import FrameCache, PreviewRequest, PreviewResult, compute_preview
 from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, upsert_layer
 
 if TYPE_CHECKING:
@@ -35,7 +39,7 @@ if TYPE_CHECKING:
 __all__ = ["TuneWidget"]
 
 _SLIDER_STEPS = 1000
-_DEBOUNCE_MS = 120
+_DEBOUNCE_MS = 80  # coalesces a drag; the worker keeps the GUI free meanwhile
 
 
 def _spin(lo: float, hi: float, decimals: int, step: float, auto: bool) -> QDoubleSpinBox:
@@ -67,6 +71,10 @@ class TuneWidget(QWidget):
         self._first_key: tuple | None = None
         self._last_error = ""
         self._slider_max = 1.0  # threshold at the slider's end; set by the first estimate
+        self._worker: FunctionWorker | None = None
+        self._queued: PreviewRequest | None = None  # the next request, while one runs
+        self._serial = 0  # of the latest request; older results are dropped
+        self._frames = FrameCache()
 
         self.res = _spin(0.0, 5000.0, 3, 0.1, auto=True)
         self.pitch = _spin(0.05, 100.0, 3, 0.1, auto=False)
@@ -117,8 +125,13 @@ class TuneWidget(QWidget):
 
     # -- parameters ----------------------------------------------------------------
     def parameters(self) -> Parameters:
-        """The controls as engine Parameters ("auto" is None: estimated by the engine)."""
-        return Parameters(
+        """The controls as engine Parameters ("auto" is None: estimated by the engine).
+
+        Fields this widget has no control for (camera geometry, lens) keep the shared
+        state's values, so a preview or an opened project does not reset them.
+        """
+        return replace(
+            self.state.params,
             res_px_per_mm=self.res.value() or None,
             pitch_mm=self.pitch.value(),
             dot_mm=self.dot.value() or None,
@@ -129,6 +142,8 @@ class TuneWidget(QWidget):
 
     def set_parameters(self, params: Parameters) -> None:
         """Show ``params`` in the controls (None shows "auto") and refresh the preview."""
+        # Geometry and lens have no control here: they come from the state from now on.
+        self.state.set_params(params)
         boxes = (self.res, self.pitch, self.dot, self.threshold, self.base_m, self.fraction)
         values = (
             params.res_px_per_mm,
@@ -163,47 +178,33 @@ class TuneWidget(QWidget):
     def _slider_to_threshold(self, position: int) -> None:
         self.threshold.setValue(self._slider_max * position / _SLIDER_STEPS)
 
-    def estimate(self) -> bool:
-        """Fill RES, dot size and threshold with the engine's estimates from frame 0.
+    def estimate(self) -> None:
+        """Replace RES, dot size and threshold with the engine's estimates from frame 0.
 
-        Returns
-        -------
-        bool
-            False (after a notification) when there is no ROI or the estimate failed.
+        The estimate runs in the preview's worker; the controls show it when it is done.
         """
         if self.state.corners is None or self.state.image_layer is None:
             self._error("set the image and the 4 ROI corners before estimating parameters")
-            return False
-        p = self.parameters()
-        auto = Parameters(
-            pitch_mm=p.pitch_mm, base_m=p.base_m, min_strain_fraction=p.min_strain_fraction
-        )
-        try:
-            first = setup_first_frame(
-                self.state.frames()[0], self.state.corners, auto, self.state.corrections
-            )
-        except ValueError as exc:
-            self._error(str(exc))
-            return False
-        self.set_parameters(
-            Parameters(
-                first.res_px_per_mm,
-                p.pitch_mm,
-                first.dot_mm,
-                first.threshold,
-                p.base_m,
-                p.min_strain_fraction,
-            )
-        )
-        return True
+            return
+        for box in (self.res, self.dot, self.threshold):
+            box.blockSignals(True)
+            box.setValue(box.minimum())  # "auto"
+            box.blockSignals(False)
+        self.update_preview()
 
     # -- preview ---------------------------------------------------------------------
+    @property
+    def busy(self) -> bool:
+        """True while a preview is waiting for the debounce, running or queued."""
+        return self._timer.isActive() or self._worker is not None or self._queued is not None
+
     def schedule_preview(self, *args) -> None:
         """Run :meth:`update_preview` once the controls have been still for a moment."""
+        self._serial += 1  # an input changed: a preview running now is already stale
         self._timer.start()
 
     def flush(self) -> None:
-        """Run a pending preview now, so the state holds the parameters on screen."""
+        """Start a pending preview now, so the state holds the parameters on screen."""
         if self._timer.isActive() or self.state.params != self.parameters():
             self.update_preview()
 
@@ -212,7 +213,12 @@ class TuneWidget(QWidget):
         self.schedule_preview()
 
     def update_preview(self) -> None:
-        """Detect the dots in the ROI of the current frame and assign the frame-0 grid."""
+        """Preview the dots of the current frame's ROI and the frame-0 grid, in a worker.
+
+        Only the latest request counts: one made while a preview runs waits for it (a
+        newer one replaces it), and the result of a request that is no longer the latest
+        is dropped. Layers change in the worker's ``returned`` callback, on this thread.
+        """
         self._timer.stop()
         try:
             params = self.parameters()
@@ -222,24 +228,68 @@ class TuneWidget(QWidget):
         self.state.set_params(params)
         corners = self.state.corners
         if corners is None or self.state.image_layer is None:
+            self._serial += 1  # whatever is running now answers an outdated question
             self._clear_maxima()
             return
-        if None in (params.res_px_per_mm, params.dot_mm, params.threshold):
-            # First ROI: start from the engine's estimates, as the CLI would.
-            if self.estimate():
-                self.update_preview()
+        layer = self.state.image_layer
+        key = (params, corners.tobytes(), self.state.corrections, id(layer))
+        self._serial += 1
+        request = PreviewRequest(
+            serial=self._serial,
+            frames=self.state.frames(),
+            source=layer.data,
+            index=self.state.current_frame(),
+            corners=np.array(corners, float),
+            params=params,
+            corrections=self.state.corrections,
+            grid_key=None if key == self._first_key else key,
+        )
+        if self._worker is None:
+            self._start(request)
+        else:
+            self._queued = request
+
+    def _start(self, request: PreviewRequest) -> None:
+        connect = {
+            "returned": self._on_result,
+            "errored": self._on_errored,
+            "finished": self._on_finished,
+        }
+        worker = thread_worker(compute_preview, start_thread=False, connect=connect)(
+            request, self._frames
+        )
+        self._worker = worker
+        worker.start()
+
+    def _on_finished(self) -> None:
+        self._worker = None
+        if self._queued is not None:
+            request, self._queued = self._queued, None
+            self._start(request)
+
+    def _on_errored(self, exc: Exception) -> None:
+        # Not an engine ValueError (those come back in the result): a bug or an I/O error.
+        self._error(f"Preview failed: {' '.join(str(exc).split()) or type(exc).__name__}")
+
+    def _on_result(self, result: PreviewResult) -> None:
+        request = result.request
+        if request.serial != self._serial:
+            return  # the controls, ROI or frame changed meanwhile: a newer request follows
+        if result.estimated is not None:
+            self.set_parameters(result.estimated)  # previews again with the values shown
             return
-        t0 = time.perf_counter()
-        try:
-            self._preview_maxima(params, corners)
-            self._preview_grid(params, corners)
-        except ValueError as exc:
+        if result.maxima is not None:
+            self._show_maxima(result.maxima, request)
+        if result.error:
             self._first_key = None
             self.state.set_first(None)
-            self._error(str(exc))
+            self._error(result.error)
             return
-        self.last_preview_seconds = time.perf_counter() - t0
+        self.last_preview_seconds = result.seconds
         self._last_error = ""
+        if result.first is not None:
+            self._first_key = request.grid_key
+            self.state.set_first(result.first)
         first = self.state.first
         grid = ""
         if first is not None:
@@ -249,45 +299,24 @@ class TuneWidget(QWidget):
             f"{self.n_maxima} maxima in the ROI{grid} ({1e3 * self.last_preview_seconds:.0f} ms)"
         )
 
-    def _preview_maxima(self, params: Parameters, corners: np.ndarray) -> None:
-        index = self.state.current_frame()
-        image = self.state.frames()[index]
-        pitch_px = params.res_px_per_mm * params.pitch_mm
-        lo, hi = corners.min(axis=0) - pitch_px, corners.max(axis=0) + pitch_px
-        det = detect_dots(
-            image,
-            params.res_px_per_mm,
-            params.dot_mm,
-            params.pitch_mm,
-            params.threshold,
-            (*lo, *hi),
-        )
-        maxima = det.maxima.astype(float)
+    def _show_maxima(self, maxima: np.ndarray, request: PreviewRequest) -> None:
         self.n_maxima = len(maxima)
-        if self.state.frame_ndim == 3:
-            maxima = np.column_stack([np.full(len(maxima), index), maxima])
+        ndim = self.state.frame_ndim
+        if ndim == 3:
+            maxima = np.column_stack([np.full(len(maxima), request.index), maxima])
         upsert_layer(
             self.viewer,
             MAXIMA_LAYER,
             "points",
-            maxima.reshape(-1, self.state.frame_ndim),
-            ndim=self.state.frame_ndim,
-            size=0.3 * pitch_px,
+            maxima.reshape(-1, ndim),
+            ndim=ndim,
+            size=0.3 * request.params.res_px_per_mm * request.params.pitch_mm,
             symbol="cross",
             face_color="cyan",
             border_width=0,
             opacity=0.8,
             metadata={ROLE_KEY: "preview"},
         )
-
-    def _preview_grid(self, params: Parameters, corners: np.ndarray) -> None:
-        corrections = self.state.corrections
-        key = (params, corners.tobytes(), corrections, id(self.state.image_layer))
-        if key == self._first_key:
-            return
-        first = setup_first_frame(self.state.frames()[0], corners, params, corrections)
-        self._first_key = key
-        self.state.set_first(first)
 
     def _clear_maxima(self) -> None:
         if MAXIMA_LAYER in self.viewer.layers:

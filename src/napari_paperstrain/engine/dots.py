@@ -7,7 +7,8 @@ Three steps of section 2.2, each a function:
    paper's brightness and its slow variations vanish;
 2. :func:`find_maxima` keeps the local maxima above a threshold
    (:func:`default_threshold` needs no tuning);
-3. :func:`refine_subpixel` finds the centre of each dot to a few thousandths of a pixel.
+3. :func:`refine_subpixel` (in :mod:`.subpixel`) finds the centre of each dot to a few
+   thousandths of a pixel.
 
 Why not the paper's elliptic-paraboloid fit for step 3: a paraboloid fitted to the 3x3
 or 5x5 samples around a peak is biased towards the nearest pixel ("pixel locking"), by
@@ -29,8 +30,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.signal import fftconvolve
 from skimage.feature import peak_local_max
+
+from .subpixel import DotTemplate, refine_subpixel
 
 __all__ = [
     "Detections",
@@ -38,6 +42,7 @@ __all__ = [
     "default_threshold",
     "detect_dots",
     "dot_kernel",
+    "filter_at",
     "filter_dots",
     "find_maxima",
     "refine_subpixel",
@@ -101,6 +106,43 @@ def filter_dots(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     return out.astype(np.float32, copy=False)
 
 
+def filter_at(image: np.ndarray, points: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """:func:`filter_dots` evaluated only at the integer pixels ``points``.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        Grey image.
+    points : ndarray of shape (K, 2), int
+        (row, col) pixels.
+    kernel : ndarray
+        Mask from :func:`dot_kernel` (symmetric, so correlation and convolution agree).
+
+    Returns
+    -------
+    response : ndarray of shape (K,)
+        ``filter_dots(image, kernel)[points]``, with the same zero padding at the border.
+
+    Notes
+    -----
+    A direct sum over one kernel window per point: for a few hundred points it costs a
+    few million multiplications, where the FFT of the whole image costs ~20 times more
+    at full size.
+    """
+    half = kernel.shape[0] // 2
+    pts = np.asarray(points, dtype=np.intp).reshape(-1, 2)
+    if len(pts) == 0:
+        return np.zeros(0)
+    m, n = image.shape
+    lo, hi = pts.min(axis=0) - half, pts.max(axis=0) + half
+    if lo.min() < 0 or hi[0] >= m or hi[1] >= n:
+        image = np.pad(image, half)  # the zero padding of filter_dots at the border
+        pts = pts + half
+    # Windows copied row by row from a strided view: no per-pixel index arrays.
+    windows = sliding_window_view(image, kernel.shape)[pts[:, 0] - half, pts[:, 1] - half]
+    return -np.tensordot(windows, kernel.astype(windows.dtype), axes=2).astype(np.float64)
+
+
 def default_threshold(response: np.ndarray, pitch_px: float) -> float:
     """A threshold on the filtered image that separates dots from paper texture.
 
@@ -128,218 +170,6 @@ def find_maxima(response: np.ndarray, threshold: float, min_distance: int) -> np
         threshold_abs=threshold,
         exclude_border=False,
     )
-
-
-# Gauss-Legendre nodes over the unit pixel: the template is integrated over each pixel,
-# as the sensor integrates the image. A pixel-integrated template sums to the same value
-# at every sub-pixel phase, so a background level cannot pull the centre (without it,
-# dots of half the pitch show ~0.003 px of pixel locking).
-_GL = 3
-_gl_x, _gl_w = np.polynomial.legendre.leggauss(_GL)
-_PIXEL_NODES = [(0.5 * a, 0.5 * b) for a in _gl_x for b in _gl_x]
-_PIXEL_WEIGHTS = [0.25 * wa * wb for wa in _gl_w for wb in _gl_w]
-
-
-@dataclass(frozen=True, eq=False)
-class DotTemplate:
-    """The smooth symmetric template used for sub-pixel refinement.
-
-    ``h(q) = w(q) (p(q) - c)`` as a function of ``q = r**2``: a disc of radius ``radius``
-    with a logistic edge of width ``edge``, a flat-topped window that falls smoothly to
-    zero at ``support``, and the constant ``c`` making its integral zero. Written in
-    ``q`` so that it is smooth at the centre and its derivatives are cheap.
-    """
-
-    radius: float
-    edge: float
-    flat: float
-    support: float
-    offset: float
-    table: np.ndarray | None = None
-    table_step: float = 1.0
-
-    @classmethod
-    def for_dot(cls, radius_px: float, pitch_px: float) -> DotTemplate:
-        edge = 0.8 + 0.1 * radius_px
-        # The template must not reach the neighbouring dots' blurred edges.
-        support = min(radius_px + 4 * edge + 1.0, pitch_px - radius_px - 2.5 * edge)
-        support = max(support, radius_px + edge)
-        flat = min(radius_px + 2 * edge, 0.5 * (radius_px + support))
-        t = cls(radius_px, edge, flat, support, 0.0)
-        q = np.linspace(0.0, support**2, 20001)
-        w = t._window(q)[0]
-        p = t._profile(q)[0]
-        # Integral over the plane of f(r^2) is pi * integral of f(q) dq.
-        offset = float(np.trapezoid(w * p, q) / np.trapezoid(w, q))
-        exact = cls(radius_px, edge, flat, support, offset)
-        # The Newton loop evaluates h, h' and h'' millions of times per frame: tabulate
-        # them in q and interpolate linearly. The tabulated template is still radial, so
-        # the symmetry argument holds exactly; the table is fine enough (8192
-        # steps over the support) that the interpolated derivatives are smooth to 1e-7.
-        step = support**2 / 8192
-        q = np.arange(0.0, support**2 + 2 * step, step)
-        table = np.stack(exact._exact_values(q), axis=0)
-        table[:, q >= support**2] = 0.0
-        # Six contiguous rows: h, h', h'' at the knots, then their slopes to the next knot.
-        table = np.concatenate([table[:, :-1], np.diff(table, axis=1)], axis=0)
-        return cls(radius_px, edge, flat, support, offset, np.ascontiguousarray(table), step)
-
-    def _profile(self, q):
-        s = 2.0 * self.radius * self.edge
-        z = np.clip((q - self.radius**2) / s, -60, 60)
-        e = np.exp(z)
-        p = 1.0 / (1.0 + e)
-        dp = -e * p * p / s
-        d2p = dp * (1.0 - 2.0 * (1.0 - p)) / s
-        return p, dp, d2p
-
-    def _window(self, q):
-        a, b = self.flat**2, self.support**2
-        t = np.clip((q - a) / (b - a), 0.0, 1.0)
-        # Smootherstep: continuous up to the second derivative at both ends.
-        w = 1.0 - t**3 * (10 - 15 * t + 6 * t * t)
-        dw = -30 * t * t * (1 - t) ** 2 / (b - a)
-        d2w = -60 * t * (1 - t) * (1 - 2 * t) / (b - a) ** 2
-        return w, dw, d2w
-
-    def values(self, q):
-        """``h``, ``dh/dq`` and ``d2h/dq2`` at ``q = r**2`` (zero beyond the support)."""
-        if self.table is None:
-            return self._exact_values(q)
-        t = self.table
-        last = t.shape[1] - 1
-        pos = np.minimum(q * (1.0 / self.table_step), last)
-        i = pos.astype(np.intp)
-        f = pos - i
-        # np.take on contiguous 1-D rows is several times faster than fancy indexing.
-        return tuple(np.take(t[j], i) + f * np.take(t[j + 3], i) for j in range(3))
-
-    def _exact_values(self, q):
-        p, dp, d2p = self._profile(q)
-        w, dw, d2w = self._window(q)
-        pc = p - self.offset
-        return w * pc, dw * pc + w * dp, d2w * pc + 2 * dw * dp + w * d2p
-
-
-def _footprint(tpl: DotTemplate) -> np.ndarray:
-    """Pixel offsets (P, 2) that can meet the template: within its support plus the
-    half-pixel of rounding and the quadrature nodes."""
-    k = int(np.ceil(tpl.support)) + 1
-    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
-    inside = oy**2 + ox**2 <= (tpl.support + 1.5) ** 2
-    return np.stack([oy[inside], ox[inside]], axis=1)
-
-
-def _newton_step(img, c, tpl, offsets, nodes, weights):
-    """One Newton step of the template correlation for the dots at ``c`` (all inside)."""
-    base = np.round(c).astype(int)
-    rows = base[:, 0, None] + offsets[None, :, 0]
-    cols = base[:, 1, None] + offsets[None, :, 1]
-    patch = img[rows, cols]
-    patch = patch - patch.mean(axis=1, keepdims=True)
-    ry = rows - c[:, 0, None]
-    rx = cols - c[:, 1, None]
-    gy = gx = hyy = hxx = hyx = h_sum = 0.0
-    for (uy, ux), wq in zip(nodes, weights, strict=True):
-        dy, dx = ry + uy, rx + ux
-        h, h1, h2 = tpl.values(dy * dy + dx * dx)
-        ph1, ph2 = patch * (wq * h1), patch * (wq * h2)
-        # C = -sum I h;  grad = 2 sum I h' d;  Hess = -4 sum I h'' d d^T - 2 sum I h' 1.
-        s1 = ph1.sum(axis=1)
-        gy = gy + 2 * np.sum(ph1 * dy, axis=1)
-        gx = gx + 2 * np.sum(ph1 * dx, axis=1)
-        ph2y = ph2 * dy
-        hyy = hyy - 4 * np.sum(ph2y * dy, axis=1) - 2 * s1
-        hyx = hyx - 4 * np.sum(ph2y * dx, axis=1)
-        hxx = hxx - 4 * np.sum(ph2 * dx * dx, axis=1) - 2 * s1
-        h_sum = h_sum + wq * np.sum(patch * h, axis=1)
-    det = hyy * hxx - hyx * hyx
-    # A maximum needs a negative-definite Hessian; elsewhere step up the gradient.
-    concave = (det > 0) & (hyy < 0)
-    safe = np.where(concave, det, 1.0)
-    sy = np.where(concave, -(hxx * gy - hyx * gx) / safe, 0.5 * np.sign(gy))
-    sx = np.where(concave, -(hyy * gx - hyx * gy) / safe, 0.5 * np.sign(gx))
-    step = np.stack([sy, sx], axis=1)
-    norm = np.hypot(sy, sx)
-    # Never jump more than a pixel: far from the peak the quadratic model is wrong.
-    step *= np.minimum(1.0, 1.0 / np.maximum(norm, 1e-300))[:, None]
-    return step, norm, -h_sum
-
-
-def refine_subpixel(
-    image: np.ndarray,
-    peaks: np.ndarray,
-    dot_radius_px: float,
-    pitch_px: float,
-    iterations: int = 8,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-pixel dot centres by maximising the continuous template correlation.
-
-    Parameters
-    ----------
-    image : ndarray of shape (M, N)
-        Grey image (dark dots).
-    peaks : ndarray of shape (K, 2)
-        Starting points (row, col), within about a dot radius of the centres.
-    dot_radius_px : float
-        Dot radius in px.
-    pitch_px : float
-        Grid pitch in px (limits the template's reach).
-    iterations : int
-        Maximum Newton steps of each of the two phases.
-
-    Returns
-    -------
-    positions : ndarray of shape (K, 2)
-        Refined (row, col); NaN where refinement failed.
-    ok : ndarray of shape (K,), bool
-        Converged, stayed within a dot radius of the start, and not cut by the border.
-    strength : ndarray of shape (K,)
-        The correlation at the centre divided by the template energy: the dot's depth
-        (contrast). A quality measure: fibres and half-printed dots are weak.
-
-    Notes
-    -----
-    Each step solves ``H d = -g`` with the analytic gradient ``g`` and Hessian ``H`` of
-    ``C(c) = -sum_p (I(p) - mean) h(|p - c|^2)`` over a window around ``c``. A first
-    phase samples ``h`` at pixel centres (cheap, converges to ~0.003 px); the second
-    integrates ``h`` over each pixel by Gauss-Legendre quadrature, which removes the
-    pixel-phase dependence, and polishes the centre to ~1e-5 px, usually in one step.
-    """
-    tpl = DotTemplate.for_dot(dot_radius_px, pitch_px)
-    img = np.asarray(image, dtype=np.float64)
-    start = np.asarray(peaks, dtype=np.float64).reshape(-1, 2)
-    c = start.copy()
-    offsets = _footprint(tpl)
-    k = int(np.abs(offsets).max())
-    m, n = img.shape
-    ok = np.isfinite(c).all(axis=1)
-    strength = np.zeros(len(c))
-    converged = np.zeros(len(c), dtype=bool)
-    # Newton converges quadratically: after a step of length s the error left is about
-    # s**2 / radius, so a last step under 0.005 px leaves ~1e-5 px and needs no repeat.
-    phases = (([(0.0, 0.0)], [1.0], 0.02), (_PIXEL_NODES, _PIXEL_WEIGHTS, 0.005))
-    for nodes, weights, tolerance in phases:
-        active = ok.copy()
-        for _ in range(iterations):
-            base = np.round(np.where(ok[:, None], c, 0)).astype(int)
-            inside = (base[:, 0] - k >= 0) & (base[:, 0] + k < m)
-            inside &= (base[:, 1] - k >= 0) & (base[:, 1] + k < n)
-            ok &= inside
-            active &= ok
-            idx = np.flatnonzero(active)
-            if len(idx) == 0:
-                break
-            step, norm, st = _newton_step(img, c[idx], tpl, offsets, nodes, weights)
-            c[idx] += step
-            strength[idx] = st
-            done = norm < tolerance
-            converged[idx] = done
-            active[idx[done]] = False
-    energy = np.sum(tpl.values(np.sum(offsets**2, axis=1).astype(float))[0] ** 2)
-    ok &= converged & (np.hypot(*(c - start).T) <= max(dot_radius_px, 1.0))
-    c[~ok] = np.nan
-    return c, ok, strength / energy
 
 
 @dataclass(frozen=True)

@@ -63,8 +63,10 @@ __all__ = [
 
 # Limits of quality_report's warnings.
 TILT_LIMIT_DEG = 2.0
-RESIDUAL_LIMIT_PX = 0.05
-GRADIENT_LIMIT = 10e-6  # per mm of sample motion
+# Dot-centre noise from paper texture and fibres is ~0.05-0.1 px RMS and constant through
+# a test (it cancels in displacements): only more than that says the view is not a grid.
+RESIDUAL_LIMIT_PX = 0.1
+GRADIENT_LIMIT = 10e-6  # apparent strain of a 1 mm rigid motion
 PITCH_LIMIT = 0.01
 
 
@@ -206,18 +208,22 @@ def assign_projective(
     return GridAssignment(grid, np.isfinite(grid).all(-1), nodes.reshape(n_rows, n_cols, 2))
 
 
-def _log_scale(mapping, q: np.ndarray, step: float) -> np.ndarray:
-    """ln of the local areal scale (px per mm) of ``mapping`` at plane points ``q``."""
-    ey, ex = np.array([step, 0.0]), np.array([0.0, step])
-    dy = (mapping(q + ey) - mapping(q - ey)) / (2 * step)
-    dx = (mapping(q + ex) - mapping(q - ex)) / (2 * step)
-    return 0.5 * np.log(np.abs(dy[:, 0] * dx[:, 1] - dy[:, 1] * dx[:, 0]))
+def _apparent_strain(view, read, q: np.ndarray, shift_mm: float = 1.0) -> float:
+    """Largest mean strain a rigid shift of the sample shows when measured wrongly.
 
-
-def _gradient(values: np.ndarray, q: np.ndarray) -> float:
-    """|grad| per mm of the plane fitted to ``values`` at plane points ``q``."""
-    design = np.column_stack([np.ones(len(q)), q])
-    return float(np.hypot(*np.linalg.lstsq(design, values, rcond=None)[0][1:]))
+    The nodes ``q`` (plane mm) are imaged by ``view`` (plane -> px), shifted by
+    ``shift_mm`` along y and then x, and read back by ``read`` (px -> plane); the strain
+    is the symmetric part of the affine map between the two readings minus identity. A
+    tilt shows in proportion to the shift; a lens mostly to its square (the curvature of
+    its scale does not average out over the grid), so a slope alone would miss it.
+    """
+    before = read(view(q))
+    design = np.column_stack([before, np.ones(len(q))])
+    worst = 0.0
+    for shift in np.eye(2) * shift_mm:
+        a = np.linalg.lstsq(design, read(view(q + shift)), rcond=None)[0][:2].T
+        worst = max(worst, float(np.abs(0.5 * (a + a.T) - np.eye(2)).max()))
+    return worst
 
 
 def _rel_std(d: np.ndarray) -> float:
@@ -258,15 +264,17 @@ def quality_report(
         ``total``), ``focal_px``, ``focal_estimated``, ``distortion_px`` (largest lens
         shift in the image, at a corner), ``distortion_estimated``, ``pitch_uniformity``
         (relative std of the local spacing in the plane), ``image_pitch_variation`` (the
-        same in the image), ``scale_gradient_per_mm`` (apparent strain of a single scale
-        per mm of sample motion), ``lens_gradient_per_mm`` (the same from the lens alone,
-        left after the homography), ``missing_nodes``, ``empty_rows`` / ``empty_cols``,
-        ``incomplete_rows`` / ``incomplete_cols`` and ``warnings`` (strings).
+        same in the image), ``scale_gradient_per_mm`` (largest mean strain that a rigid
+        1 mm shift of the sample shows under a single scale), ``lens_gradient_per_mm``
+        (the same from the lens, under the homography alone), ``missing_nodes``,
+        ``empty_rows`` / ``empty_cols``, ``incomplete_rows`` / ``incomplete_cols`` and
+        ``warnings`` (strings).
     """
     g = np.asarray(grid_positions, dtype=float)
     raw = fit_homography(g, pitch_mm, image_shape)
     lens = distortion or estimate_distortion(g, pitch_mm, image_shape, ("k1",))
     pts = lens.undistort(g) if distortion is not None else g
+    valid = np.isfinite(g).all(-1)
     hom = lens.homography if distortion is not None else raw
     tilt = hom.tilt_deg(focal_px)
     plane = hom.to_plane(pts)
@@ -274,14 +282,12 @@ def quality_report(
         np.linalg.norm(np.diff(a, axis=ax), axis=-1).ravel() for a in (plane, g) for ax in (0, 1)
     ]
     res = np.linalg.norm(hom.residuals[hom.inliers], axis=-1)
-    valid = np.isfinite(g).all(-1)
-    # A marker moving by 1 mm across a scale gradient g shows as a strain g under one scale.
-    q = plane[np.isfinite(plane).all(-1)]
-    step = 1e-3 * pitch_mm
-    log_hom = _log_scale(hom.to_image, q, step)
-    gradient = _gradient(log_hom, q)
-    lens_chain = _log_scale(lambda x: lens.distort(hom.to_image(x)), q, step)
-    lens_gradient = _gradient(lens_chain - log_hom, q)
+    # What a 1 mm rigid motion shows as: under one scale (px read as they are, the scale
+    # cancels in a strain), and under the homography alone through the lens.
+    q = _nodes_mm(g.shape[:2], pitch_mm)[valid]
+    gradient = _apparent_strain(hom.to_image, lambda p: p, q)
+    lens_view = lens.homography.to_image
+    lens_gradient = _apparent_strain(lambda x: lens.distort(lens_view(x)), raw.to_plane, q)
     report = {
         "residual_px": hom.residual_px,
         "residual_max_px": float(res.max()),
@@ -306,22 +312,22 @@ def quality_report(
     if tilt.total > TILT_LIMIT_DEG and not homography_corrected:
         warn.append(
             f"the optical axis is {tilt.total:.1f} deg from the sample normal (limit "
-            f"{TILT_LIMIT_DEG:g}): with one scale (eq. 4) every mm the sample moves shows as "
+            f"{TILT_LIMIT_DEG:g}): with one scale (eq. 4) a 1 mm motion of the sample shows as "
             f"~{gradient * 1e6:.0f} microstrain; map markers with the grid homography"
         )
-    if distortion is None and (
-        raw.residual_px > RESIDUAL_LIMIT_PX or lens_gradient > GRADIENT_LIMIT
-    ):
+    if distortion is None and lens_gradient > GRADIENT_LIMIT:
         warn.append(
             f"the grid departs from a projective square grid by {raw.residual_px:.3f} px RMS: "
             f"lens distortion (~{report['distortion_px']:.1f} px at the image corner, "
-            f"~{lens_gradient * 1e6:.0f} microstrain per mm of sample motion) or a sample "
+            f"a 1 mm motion shows as ~{lens_gradient * 1e6:.0f} microstrain) or a sample "
             "that is not flat; correct the lens with estimate_distortion"
         )
     elif hom.residual_px > RESIDUAL_LIMIT_PX:
+        after = "after the lens correction " if distortion is not None else ""
         warn.append(
-            f"after the lens correction the grid still departs from a square grid by "
-            f"{hom.residual_px:.2f} px RMS: the sample is not flat or the print is uneven"
+            f"{after}the grid departs from a square grid by {hom.residual_px:.2f} px RMS "
+            f"(a lens fit leaves {lens.homography.residual_px:.2f}): the sample is not flat, "
+            "the print is uneven or dot centres are disturbed (fibres, dirt)"
         )
     if report["pitch_uniformity"] > PITCH_LIMIT:
         warn.append(

@@ -122,15 +122,26 @@ def _edge_gaps(a: np.ndarray, b: np.ndarray, positions: np.ndarray, pitch_px: fl
     t = np.sort(along[keep])
     if len(t) < 2:
         return int(round(length / pitch_px))
-    # Drop near-duplicates (a fibre beside a dot) before measuring gaps.
+    # The typical spacing, from gaps with near-duplicates (a fibre beside a dot) dropped.
     kept = [t[0]]
     for v in t[1:]:
         if v - kept[-1] > 0.4 * pitch_px:
             kept.append(v)
-    gaps = np.diff(kept)
-    if len(gaps) == 0:
+    if len(kept) < 2:
         return int(round(length / pitch_px))
-    typical = np.median(gaps)
+    typical = float(np.median(np.diff(kept)))
+    # Walk from corner a to corner b, taking the next maximum at least 0.6 of the spacing
+    # on: a fibre between two dots is stepped over instead of splitting a gap in two,
+    # while perspective (spacing changing by tens of per cent along an edge) is not.
+    walk = [0.0]
+    for v in t[(t > 0.3 * typical) & (t < length - 0.3 * typical)]:
+        if v - walk[-1] >= 0.6 * typical:
+            walk.append(float(v))
+    if length - walk[-1] < 0.6 * typical and len(walk) > 1:
+        walk[-1] = length
+    else:
+        walk.append(length)
+    gaps = np.diff(walk)
     return int(max(1, np.sum(np.maximum(np.round(gaps / typical), 1))))
 
 
@@ -149,8 +160,18 @@ def grid_shape(
         height = 0.5 * (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr))
         return int(round(height / pitch_px)) + 1, int(round(width / pitch_px)) + 1
     pos = np.asarray(positions, dtype=float)
-    cols = max(_edge_gaps(tl, tr, pos, pitch_px), _edge_gaps(bl, br, pos, pitch_px))
-    rows = max(_edge_gaps(tl, bl, pos, pitch_px), _edge_gaps(tr, br, pos, pitch_px))
+
+    def count(a0, a1, b0, b1) -> int:
+        first, second = _edge_gaps(a0, a1, pos, pitch_px), _edge_gaps(b0, b1, pos, pitch_px)
+        if first == second:
+            return first
+        # Opposite edges hold the same number of dots: where a fibre or a gap in the print
+        # makes them disagree, the count nearer the edge lengths over the pitch wins.
+        by_length = 0.5 * (np.linalg.norm(a1 - a0) + np.linalg.norm(b1 - b0)) / pitch_px
+        return min((first, second), key=lambda n: (abs(n - by_length), -n))
+
+    rows = count(tl, bl, tr, br)
+    cols = count(tl, tr, bl, br)
     return rows + 1, cols + 1
 
 
@@ -207,6 +228,19 @@ def _nearest_unique(nodes: np.ndarray, positions: np.ndarray, radius: float) -> 
             taken[idx[node]] = True
             owner[node] = idx[node]
     return owner
+
+
+def _acceptance_radius(residuals: np.ndarray, pitch_px: float) -> float:
+    """How far from its smooth-grid node a dot may sit, from the fit's own residuals.
+
+    The printed grid, seen through the lens, is a smooth surface to a few hundredths of a
+    pitch, so once the nodes are refitted a maximum a quarter pitch off its node is a fibre
+    beside an undetected dot, not the dot: half a pitch (the paper's rule) only seeds the
+    fit. Six robust sigmas of the residuals keep every real dot of a curved or tilted view.
+    """
+    dist = np.linalg.norm(residuals, axis=-1)
+    sigma = 1.4826 * float(np.median(dist)) if len(dist) else 0.0
+    return float(np.clip(6.0 * sigma, 0.2 * pitch_px, 0.5 * pitch_px))
 
 
 @dataclass(frozen=True)
@@ -267,14 +301,16 @@ def assign_grid(
     nodes = grid_nodes(corners, n_rows, n_cols).reshape(-1, 2)
     rr, cc = np.divmod(np.arange(n_rows * n_cols), n_cols)
     design = _quadratic_design(rr / max(n_rows - 1, 1), cc / max(n_cols - 1, 1))
-    for _ in range(3):
-        owner = _nearest_unique(nodes, positions, 0.5 * pitch_px)
+    radius = 0.5 * pitch_px
+    for _ in range(4):
+        owner = _nearest_unique(nodes, positions, radius)
         hit = owner >= 0
         if hit.sum() < 2 * design.shape[1]:
             break
         coef, *_ = np.linalg.lstsq(design[hit], positions[owner[hit]], rcond=None)
         nodes = design @ coef
-    owner = _nearest_unique(nodes, positions, 0.5 * pitch_px)
+        radius = _acceptance_radius(positions[owner[hit]] - nodes[hit], pitch_px)
+    owner = _nearest_unique(nodes, positions, radius)
     grid = np.full((n_rows * n_cols, 2), np.nan)
     grid[owner >= 0] = positions[owner[owner >= 0]]
     grid = grid.reshape(n_rows, n_cols, 2)

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from math import isfinite
 
-__all__ = ["Parameters"]
+__all__ = ["GEOMETRIES", "Parameters"]
+
+#: The pixel-to-mm mappings of :attr:`Parameters.geometry`.
+GEOMETRIES = ("scale", "projective")
 
 
 @dataclass(frozen=True)
@@ -25,6 +29,18 @@ class Parameters:
         Half-base of the local strains in pitches (base B = 2 m pitches, eq. 7).
     min_strain_fraction : float
         Frames used in the Poisson fit: ``|Sy| >= fraction * max |Sy|``.
+    geometry : {"scale", "projective"}
+        How marker pixels become mm: ``"scale"`` is the paper's single RES (eq. 4, the
+        camera looking along the sample normal); ``"projective"`` maps every frame with
+        the homography of the first frame's grid and assigns that grid with projective
+        node prediction (:mod:`.camera`), for a tilted camera.
+    lens_distortion : bool
+        With ``"projective"``: also fit a radial and tangential lens to the first frame's
+        grid and correct the marker coordinates with it. Off by default.
+    lens_coefficients : (k1, k2, p1, p2) or None
+        With ``"projective"``: a lens calibrated beforehand (:func:`.camera.lens_from_image`
+        on a photograph of a grid filling the view), about the image centre with radii
+        over the half-diagonal, used instead of fitting one to the first frame.
     """
 
     res_px_per_mm: float | None = None
@@ -33,8 +49,14 @@ class Parameters:
     threshold: float | None = None
     base_m: int = 2
     min_strain_fraction: float = 0.3
+    geometry: str = "scale"
+    lens_distortion: bool = False
+    lens_coefficients: tuple[float, float, float, float] | None = None
 
     def __post_init__(self):
+        if self.lens_coefficients is not None:
+            # A list (from JSON or a caller) would make the frozen parameters unhashable.
+            object.__setattr__(self, "lens_coefficients", tuple(self.lens_coefficients))
         checks = [
             (self.res_px_per_mm is None or self.res_px_per_mm > 0, "res must be > 0 px/mm"),
             (self.pitch_mm > 0, "pitch must be > 0 mm"),
@@ -47,6 +69,29 @@ class Parameters:
                 "base m must be an integer >= 1",
             ),
             (0 <= self.min_strain_fraction < 1, "min strain fraction must be in [0, 1)"),
+            (
+                self.geometry in GEOMETRIES,
+                f"geometry {self.geometry!r} is not one of {', '.join(GEOMETRIES)}",
+            ),
+            (
+                not self.lens_distortion or self.geometry == "projective",
+                "lens distortion correction needs geometry 'projective' (--geometry projective)",
+            ),
+            (
+                self.lens_coefficients is None
+                or (
+                    len(self.lens_coefficients) == 4 and all(map(isfinite, self.lens_coefficients))
+                ),
+                "lens coefficients must be 4 finite numbers k1, k2, p1, p2",
+            ),
+            (
+                self.lens_coefficients is None or self.geometry == "projective",
+                "a calibrated lens needs geometry 'projective' (--geometry projective)",
+            ),
+            (
+                self.lens_coefficients is None or not self.lens_distortion,
+                "give either a calibrated lens or lens distortion fitting, not both",
+            ),
         ]
         for ok, message in checks:
             if not ok:

@@ -12,11 +12,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from skimage.draw import polygon
 
+from .camera import PlaneMapping, fit_mapping, plane_strains
+from .corner_pitch import resolution_from_roi
 from .dots import detect_dots, refine_subpixel
+from .fast_track import track_predicted
+from .frames import prefetch
+from .geometry import assign_projective
 from .grid import Corrections, GridAssignment, assign_grid, order_corners, snap_corners
 from .params import Parameters
 from .poisson import PoissonFit, fit_poisson, jaw_slip, poisson_ratio, strain_profiles
-from .resolution import estimate_dot_diameter, estimate_resolution
+from .resolution import estimate_dot_diameter
 from .strain import StrainResult, scale_from_grid
 from .track import TrackState, track_frame
 
@@ -41,6 +46,7 @@ class FirstFrame:
         return self.res_px_per_mm * self._pitch_mm
 
     _pitch_mm: float = 1.0
+    image_shape: tuple[int, int] | None = None
 
 
 def roi_mask(shape: tuple[int, int], corners: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -82,7 +88,7 @@ def setup_first_frame(
         mask = roi_mask(image.shape, ordered, margin=0.05 * span + 5)
     res = params.res_px_per_mm
     if res is None:
-        res = estimate_resolution(image, params.pitch_mm, mask=mask)
+        res = resolution_from_roi(image, ordered, params.pitch_mm, mask=mask)
     pitch_px = res * params.pitch_mm
     dot_mm = params.dot_mm
     if dot_mm is None:
@@ -99,7 +105,9 @@ def setup_first_frame(
         refined, ok, _ = refine_subpixel(image, starts, 0.5 * dot_mm * res, pitch_px)
         # The user placed these by hand: keep the click where refinement cannot converge.
         forced = np.where(ok[:, None], refined, starts)
-    assignment = assign_grid(snapped, det.positions, pitch_px, corrections, forced)
+    # A bilinear patch between the corners misses dots on strongly tilted views.
+    assign = assign_projective if params.geometry == "projective" else assign_grid
+    assignment = assign(snapped, det.positions, pitch_px, corrections, forced)
     n_rows, n_cols = assignment.valid.shape
     m = params.base_m
     if n_rows <= 2 * m or n_cols <= 2 * m:
@@ -124,6 +132,7 @@ def setup_first_frame(
         res_estimated=params.res_px_per_mm is None,
         dot_estimated=params.dot_mm is None,
         _pitch_mm=params.pitch_mm,
+        image_shape=tuple(image.shape[:2]),
     )
 
 
@@ -145,6 +154,8 @@ class Analysis:
     profile_y: np.ndarray
     profile_x: np.ndarray
     corrections: Corrections = field(default_factory=Corrections)
+    #: Pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
+    mapping: PlaneMapping | None = None
 
     @property
     def n_frames(self) -> int:
@@ -166,8 +177,12 @@ def analyze_tracks(
     """Step 8 on tracked positions: mm, displacements, strains, Poisson's ratio."""
     pos = np.where(valid[..., None], positions, np.nan)
     scale = params.res_px_per_mm or scale_from_grid(pos[0], params.pitch_mm)
-    origin = first.corners[0]
-    strain = StrainResult.compute(pos, scale, origin, params.base_m)
+    mapping = None
+    if params.geometry == "projective":
+        mapping = fit_mapping(pos[0], params, first.image_shape)
+        strain = plane_strains(pos, mapping, params.base_m)
+    else:
+        strain = StrainResult.compute(pos, scale, first.corners[0], params.base_m)
     nu = poisson_ratio(strain.mean_x, strain.mean_y)
     fit = fit_poisson(strain.mean_y, nu, params.min_strain_fraction)
     slip = jaw_slip(strain.displacement_mm, valid)
@@ -188,6 +203,7 @@ def analyze_tracks(
         prof_y,
         prof_x,
         corrections or Corrections(),
+        mapping,
     )
 
 
@@ -230,14 +246,21 @@ def iter_analyze(
     strength[0] = first.strength
     yield 1, n
     state = TrackState(positions[0], None, first.strength, first.threshold)
-    for i in range(1, n):
-        frame = np.asarray(frames[i])
+    # The next frame is decoded in a thread while this one is analysed.
+    for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):
+        frame = np.asarray(raw_frame)
+        del raw_frame  # one reference: the frame is freed as soon as it is analysed
         if frame.shape != shape0:
             raise ValueError(
                 f"frame {i} is {frame.shape[0]}x{frame.shape[1]} px but the first frame is "
                 f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
             )
-        pos, ok, st = track_frame(frame, state, first.res_px_per_mm, first.dot_mm, params.pitch_mm)
+        scale = (first.res_px_per_mm, first.dot_mm, params.pitch_mm)
+        # Nodes refined from their predictions (no full-ROI filter); if any is not
+        # confirmed, the full search of track.py with its recovery logic decides.
+        tracked = track_predicted(frame, state, *scale)
+        pos, ok, st = tracked if tracked is not None else track_frame(frame, state, *scale)
+        del frame
         positions[i], valid[i], strength[i] = pos, ok, st
         state = TrackState(pos, state.previous, first.strength, first.threshold)
         yield i + 1, n

@@ -142,7 +142,10 @@ def _coarse_lattice(spec: _Spectrum, support: tuple[int, int]) -> NDArray:
     dy, dx = off[:, None], off[None, :]
     r = np.hypot(dy, dx)
     region = (r >= 0.9 * _MIN_PITCH) & (r <= size - 2) & ((dx > 0) | ((dx == 0) & (dy > 0)))
-    iy, ix = np.nonzero(region & (acf > 0.5) & (acf == ndi.maximum_filter(acf, 3)))
+    # Relative to the strongest peak: on a narrow ROI (a few pitches across) the peaks of
+    # the short direction are broad, and their harmonics add up to well below 1.
+    level = 0.5 * acf[region].max()
+    iy, ix = np.nonzero(region & (acf > level) & (acf == ndi.maximum_filter(acf, 3)))
     order = np.argsort(r[iy, ix])
     sub = [[_parabolic(acf[:, x], y), _parabolic(acf[y], x)] for y, x in zip(iy, ix, strict=True)]
     vec = (np.stack([off[iy], off[ix]], axis=1) + np.reshape(sub, (-1, 2)))[order]

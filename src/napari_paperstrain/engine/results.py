@@ -13,7 +13,9 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
     ``jaw_slip_mm``, ``valid_markers``, ``used_in_fit`` (1/0).
 ``summary.json``
     Parameters given and used, estimated RES and dot size, the Poisson fit (``nu0`` is
-    nu at zero strain), markers found, missing and lost.
+    nu at zero strain), markers found, missing and lost; ``break_frame`` (the frame at
+    which the sample broke, or from which no marker was found again; null if neither)
+    and ``last_valid_frame``.
 ``fields.npz``
     Arrays indexed [frame, grid_row, grid_col]: ``eps_x``, ``eps_y`` (eq. 8), ``exx``,
     ``eyy``, ``exy``, ``e1``, ``e2``, ``theta``, ``positions_px`` (.., 2), ``valid``;
@@ -37,8 +39,16 @@ import numpy as np
 
 from .. import __version__
 from .pipeline import Analysis
+from .quality import first_break
 
-__all__ = ["MARKER_COLUMNS", "STRAIN_COLUMNS", "atomic_write", "summary", "write_results"]
+__all__ = [
+    "MARKER_COLUMNS",
+    "STRAIN_COLUMNS",
+    "atomic_write",
+    "break_frame",
+    "summary",
+    "write_results",
+]
 
 MARKER_COLUMNS = (
     "frame",
@@ -176,6 +186,32 @@ def summary(a: Analysis, names: Sequence[str]) -> dict:
         },
         "max_mean_strain_y": _nan_to_none(np.nanmax(np.abs(a.strain.mean_y))),
         "final_jaw_slip_mm": _nan_to_none(a.slip_mm[-1]),
+        **_tracking_summary(a),
+    }
+
+
+def break_frame(a: Analysis) -> int | None:
+    """The frame at which the sample broke, or None if it did not.
+
+    From the tracker's report when the analysis carries one, else found afresh from the
+    tracked positions (:func:`~.quality.first_break`).
+    """
+    report = getattr(a, "tracking", None)
+    if report is not None:
+        return report.break_frame
+    return first_break(a.positions, a.valid, a.first.pitch_px)
+
+
+def _tracking_summary(a: Analysis) -> dict:
+    """``break_frame`` (None: no break) and ``last_valid_frame``.
+
+    Both follow from the tracked positions alone, so that results reloaded from disk
+    give the same summary as the run that wrote them.
+    """
+    broke = break_frame(a)
+    return {
+        "break_frame": broke,
+        "last_valid_frame": a.n_frames - 1 if broke is None else broke - 1,
     }
 
 

@@ -21,9 +21,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-from .synth import Motion
+from .synth import Motion, PaperSpec
 
-__all__ = ["PlateSpec", "motion_matrix", "plate_corners", "render_plate"]
+__all__ = [
+    "PlateSpec",
+    "RigSequence",
+    "motion_matrix",
+    "plate_corners",
+    "render_plate",
+    "rig_sequence",
+]
 
 
 @dataclass(frozen=True)
@@ -194,3 +201,91 @@ def render_plate(
     window = image[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1]
     window[...] = window * (1.0 - cover) + paint
     return plate_corners(spec, m)
+
+
+@dataclass
+class RigSequence:
+    """A generated tensile test photographed with two plates by a drifting camera.
+
+    ``corners`` are the sample's ROI corner dots in frame 0; regions are the plates' boxes
+    (r0, c0, r1, c1) in frame 0; ``camera`` the camera's (3, 3) (row, col) motion per frame;
+    ``jaw_mm`` the moving jaw's true travel away from the sample (mm).
+    """
+
+    frames: list[np.ndarray]
+    corners: np.ndarray
+    spec: PaperSpec
+    true_strain_y: np.ndarray
+    true_strain_x: np.ndarray
+    fixed: PlateSpec
+    moving: PlateSpec
+    fixed_region: tuple[float, float, float, float]
+    moving_region: tuple[float, float, float, float]
+    fixed_corners: np.ndarray
+    moving_corners: np.ndarray
+    camera: np.ndarray
+    jaw_mm: np.ndarray
+
+
+def _region(spec: PlateSpec, margin: float) -> tuple[float, float, float, float]:
+    """The board's bounding box in frame 0 grown by ``margin`` px: (r0, c0, r1, c1)."""
+    h, w = spec.board_size_px
+    box = np.array([[sy * h, sx * w] for sy in (-0.5, 0.5) for sx in (-0.5, 0.5)])
+    pts = box @ _board_axes(spec).T + np.asarray(spec.centre)
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def rig_sequence(
+    strains: np.ndarray,
+    camera_shift_px: tuple[float, float] = (2.3, -1.7),
+    camera_rotation_deg: float = 0.8,
+    poisson: float = 0.3,
+    spec: PaperSpec | None = None,
+    seed: int = 3,
+) -> RigSequence:
+    """Render a tensile test between a fixed (below) and a moving (above) plate.
+
+    The sample strains uniformly between the clamps, just outside its top and bottom dot
+    rows: ``strains`` along the rows, ``-poisson`` times that across. The moving plate
+    travels with the top clamp. The camera drifts linearly to ``camera_shift_px`` and
+    turns to ``camera_rotation_deg`` (about the image centre) over the sequence, moving
+    sample and both plates alike.
+    """
+    from .synth import Motion, _draw_scene, grid_centres, image_centre, render_frame
+
+    spec = spec or PaperSpec(shape=(340, 240), res_px_per_mm=18.0, n_rows=7, n_cols=8,
+                             texture=0.01, seed=seed)  # fmt: skip
+    centre = image_centre(spec)
+    half_h = 0.5 * (spec.n_rows - 1) * spec.pitch_px
+    clamp_fixed, clamp_moving = centre[0] + half_h + 0.5 * spec.pitch_px, centre[0] - half_h
+    clamp_moving -= 0.5 * spec.pitch_px
+    gap = 3.5 * spec.pitch_px  # from the outer dot rows to the plates' centres
+    moving = PlateSpec(pattern=(3, 7), square_px=12.0, centre=(centre[0] - half_h - gap, 123.1))
+    fixed = PlateSpec(pattern=(3, 7), square_px=12.0, centre=(centre[0] + half_h + gap, 117.6))
+    scene = _draw_scene(spec)
+    eps = np.asarray(strains, dtype=float)
+    frames, fixed_c, moving_c, cams = [], [], [], []
+    for i, (e, f) in enumerate(zip(eps, np.linspace(0.0, 1.0, len(eps)), strict=True)):
+        a = np.deg2rad(f * camera_rotation_deg)
+        cam = Motion(np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]),
+                     f * np.asarray(camera_shift_px, dtype=float))  # fmt: skip
+        # Material at row Y moves by e (Y - clamp_fixed): the fixed clamp stays still.
+        sample = Motion(
+            np.diag([1 + e, 1 - poisson * e]), np.array([e * (centre[0] - clamp_fixed), 0])
+        )
+        seen = Motion(cam.matrix @ sample.matrix, cam.matrix @ sample.offset + cam.offset)
+        image = render_frame(spec, seen, i, scene).astype(float)
+        c = motion_matrix(cam, centre)
+        jaw = np.eye(3)
+        jaw[0, 2] = e * (clamp_moving - clamp_fixed)
+        fixed_c.append(render_plate(image, fixed, c))
+        moving_c.append(render_plate(image, moving, c @ jaw))
+        frames.append(image.astype(np.float32))
+        cams.append(c)
+    g0 = grid_centres(spec)
+    corners = np.array([g0[0, 0], g0[0, -1], g0[-1, -1], g0[-1, 0]])
+    jaw_mm = eps * (clamp_fixed - clamp_moving) / spec.res_px_per_mm
+    return RigSequence(frames, corners, spec, eps, -poisson * eps, fixed, moving,
+                       _region(fixed, 6.0), _region(moving, 6.0), np.array(fixed_c),
+                       np.array(moving_c), np.array(cams), jaw_mm)  # fmt: skip

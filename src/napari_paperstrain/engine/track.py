@@ -4,11 +4,22 @@
 previous image." A node's prediction is its previous position plus its previous motion
 (constant velocity), so steady stretching does not eat into the half-pitch matching
 radius; a node lost in the previous frame is predicted from a smooth fit of its
-neighbours' positions instead of its own stale one. Each node takes the nearest local
-maximum closer than half a pitch to its prediction, and is then refined to sub-pixel.
-A node with no maximum there, whose refinement fails, or whose dot is much weaker than
-in the first frame (a fibre across it, dust, a tear) is flagged invalid for that frame:
-its position is NaN, never silently moved to a neighbour.
+neighbours instead of its own stale position. Each node takes the nearest local maximum
+closer than half a pitch to its prediction, and is then refined to sub-pixel. A node
+with no maximum there, whose refinement fails, whose dot is much weaker than in the
+first frame (dust, a tear) or, given the first frame's dot shapes, no longer symmetric
+(a fibre across it) is flagged invalid for that frame: its position is NaN, never
+silently moved to a neighbour.
+
+When the predictions miss (most nodes unmatched; all offset the same way by more than
+a fifth of a pitch: the camera was bumped; or neighbours offset differently by a
+quarter pitch: frames of a tensile test were skipped and part of the grid took its
+neighbours' dots), the whole grid is re-registered first (:mod:`.registration`), then
+matched node by node.
+
+:func:`track_frame` is one step from the positions of the last two frames;
+:class:`~.tracker.Tracker` runs the steps over a sequence with a memory (gaps, texture,
+the break) and flags (:class:`~.tracker.MarkerFlag`).
 """
 
 from __future__ import annotations
@@ -19,21 +30,64 @@ import numpy as np
 
 from .dots import default_threshold, dot_kernel, filter_dots, find_maxima, refine_subpixel
 from .grid import _nearest_unique, _quadratic_design
+from .quality import dot_asymmetry, link_excess
+from .registration import Registration, apply_affine, register_pattern
 
-__all__ = ["TrackState", "predict_positions", "track_frame"]
+__all__ = ["FrameMatch", "TrackState", "match_frame", "predict_positions", "track_frame"]
 
 # A dot whose correlation strength, relative to its first-frame value, falls below this
 # fraction of the frame's typical ratio is not trusted: dust or a tear hides part of it.
 MIN_RELATIVE_STRENGTH = 0.5
+# A dot whose asymmetry (quality.dot_asymmetry) grew by more than this since the first
+# frame is not trusted: something lies across it. Clean dots change by at most 0.012
+# (demo paper, noise 0.01, 0 to 4 % strain); a thin fibre across a dot adds ~0.13.
+MAX_ASYMMETRY_GROWTH = 0.05
+# Re-register the whole grid when fewer than this fraction of the nodes found a maximum,
+# or when their median offset from the predictions exceeds this fraction of a pitch.
+MIN_MATCHED_FRACTION = 0.8
+MAX_COHERENT_OFFSET = 0.2
+#: Largest frame-to-frame jump searched by re-registration, pitches.
+MAX_JUMP_PITCHES = 6.0
 
 
 @dataclass
 class TrackState:
-    """What tracking carries from one frame to the next."""
+    """What tracking carries from one frame to the next.
+
+    ``reference_asymmetry`` (the first frame's :func:`~.quality.dot_asymmetry`) turns on
+    the shape check; without it only the strength is checked.
+    """
 
     previous: np.ndarray
     before_previous: np.ndarray | None
     reference_strength: np.ndarray
+    threshold: float
+    reference_asymmetry: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class FrameMatch:
+    """One frame matched to the grid, before the strength and shape checks (flat nodes).
+
+    Attributes
+    ----------
+    positions : ndarray of shape (K, 2)
+        Refined (row, col), NaN where no maximum was found or refinement failed.
+    strength, asymmetry : ndarray of shape (K,)
+        Dot depth and :func:`~.quality.dot_asymmetry` (NaN where not found).
+    registration : Registration or None
+        The whole-grid registration, when the predictions missed.
+    maxima : ndarray of shape (L, 2)
+        The local maxima searched (for the next frame's texture points).
+    threshold : float
+        The threshold used on the filtered image.
+    """
+
+    positions: np.ndarray
+    strength: np.ndarray
+    asymmetry: np.ndarray
+    registration: Registration | None
+    maxima: np.ndarray
     threshold: float
 
 
@@ -65,6 +119,141 @@ def predict_positions(state: TrackState) -> np.ndarray:
     return pred
 
 
+def _maxima_near(image, nodes, pad, kernel, threshold, pitch_px):
+    """Local maxima of the dot-filtered image over the nodes' bounding box grown by ``pad``."""
+    lo = np.maximum(np.floor(nodes.min(axis=0)).astype(int) - pad, 0)
+    hi = np.minimum(np.ceil(nodes.max(axis=0)).astype(int) + pad + 1, image.shape)
+    if np.any(hi <= lo):
+        return np.zeros((0, 2), int), threshold
+    response = filter_dots(image[lo[0] : hi[0], lo[1] : hi[1]], kernel)
+    if not np.isfinite(threshold):
+        threshold = default_threshold(response, pitch_px)
+    return find_maxima(response, threshold, int(0.35 * pitch_px)) + lo, threshold
+
+
+def _offsets_split(pred, known, hit, offset, grid_shape, pitch_px) -> bool:
+    """Whether neighbouring nodes took maxima offset differently by over a quarter pitch.
+
+    Paper deforms smoothly, so the offsets from the predictions vary smoothly over the
+    grid. A line of neighbours whose offsets differ by a quarter pitch means part of the
+    grid took the neighbouring dots: the motion since the last frame was larger than
+    half a pitch there (frames skipped in a tensile test). One wrong node (a fibre)
+    breaks at most 4 links, so more than that, and more than 1 % of them, are needed.
+    """
+    if grid_shape is None:
+        return False
+    found = np.full((len(pred), 2), np.nan)
+    found[np.flatnonzero(known)[hit]] = pred[known][hit] + offset
+    ok = np.isfinite(found).all(axis=1).reshape(grid_shape)
+    grid = (*grid_shape, 2)
+    # Links join consecutive matched nodes, so a node lost between two that took
+    # different dots (both claimed one maximum) does not hide the split.
+    excess = [link_excess(pred.reshape(grid), found.reshape(grid), ok, a)[3] for a in (0, 1)]
+    excess = np.concatenate(excess)
+    split = int((excess > 0.25 * pitch_px).sum())
+    return split > max(4, 0.01 * len(excess))
+
+
+def match_frame(
+    image: np.ndarray,
+    predicted: np.ndarray,
+    res_px_per_mm: float,
+    dot_mm: float,
+    pitch_mm: float,
+    threshold: float,
+    texture=None,
+    force_registration: bool = False,
+    grid_shape: tuple[int, int] | None = None,
+) -> FrameMatch:
+    """Match the predicted nodes to the dots of a new frame, re-registering if needed.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+    predicted : ndarray of shape (K, 2)
+        Predicted (row, col) of each node, NaN for nodes not tracked.
+    res_px_per_mm, dot_mm, pitch_mm : float
+    threshold : float
+        On the filtered image; NaN or inf for :func:`~.dots.default_threshold`.
+    texture : callable, optional
+        ``texture(affine) -> similarity`` for :func:`~.registration.register_pattern`.
+    force_registration : bool
+        Re-register even when the predictions look right (the texture says otherwise).
+    grid_shape : (R, C), optional
+        The grid's shape (``predicted`` is its nodes, row by row): turns on the check
+        that neighbouring nodes moved alike.
+
+    Returns
+    -------
+    FrameMatch
+    """
+    pitch_px = res_px_per_mm * pitch_mm
+    radius = 0.5 * dot_mm * res_px_per_mm
+    pred = np.asarray(predicted, float).reshape(-1, 2)
+    k = len(pred)
+    out = np.full((k, 2), np.nan)
+    strength = np.zeros(k)
+    asym = np.full(k, np.nan)
+    known = np.isfinite(pred).all(axis=1)
+    if not known.any():
+        return FrameMatch(out, strength, asym, None, np.zeros((0, 2), int), threshold)
+    kernel = dot_kernel(res_px_per_mm, dot_mm)
+    pad = kernel.shape[0] + int(pitch_px)
+    maxima, threshold = _maxima_near(image, pred[known], pad, kernel, threshold, pitch_px)
+    half = 0.5 * pitch_px
+    owner = _nearest_unique(pred[known], maxima.astype(float), half)
+    hit = owner >= 0
+    offset = maxima[owner[hit]] - pred[known][hit]
+    coherent = np.hypot(*np.median(offset, axis=0)) if hit.any() else np.inf
+    registration = None
+    if (
+        force_registration
+        or hit.mean() < MIN_MATCHED_FRACTION
+        or coherent > MAX_COHERENT_OFFSET * pitch_px
+        or _offsets_split(pred, known, hit, offset, grid_shape, pitch_px)
+    ):
+        reach = int(np.ceil(MAX_JUMP_PITCHES * pitch_px))
+        wide, _ = _maxima_near(image, pred[known], pad + reach, kernel, threshold, pitch_px)
+        registration = register_pattern(pred[known], wide, pitch_px, reach, texture)
+        maxima = wide
+        pred = pred.copy()
+        pred[known] = apply_affine(registration.affine, pred[known])
+        owner = _nearest_unique(pred[known], maxima.astype(float), half)
+        hit = owner >= 0
+    idx = np.flatnonzero(known)[hit]
+    if len(idx):
+        pos, ok, st = refine_subpixel(image, maxima[owner[hit]], radius, pitch_px)
+        out[idx[ok]] = pos[ok]
+        strength[idx] = st
+        asym[idx[ok]] = dot_asymmetry(image, pos[ok], radius, st[ok])
+    return FrameMatch(out, strength, asym, registration, maxima, threshold)
+
+
+def trusted(
+    match: FrameMatch,
+    reference_strength: np.ndarray,
+    reference_asymmetry: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which found nodes keep their dot: (weak, asymmetric) boolean arrays of shape (K,).
+
+    ``weak``: the strength relative to the first frame falls below
+    :data:`MIN_RELATIVE_STRENGTH` of the frame's typical ratio (relative to the frame,
+    so that a global change of light does not flag every marker). ``asymmetric``: the
+    dot's asymmetry grew by more than :data:`MAX_ASYMMETRY_GROWTH` since the first frame.
+    """
+    found = np.isfinite(match.positions).all(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = match.strength / np.asarray(reference_strength).reshape(-1)
+    usable = found & np.isfinite(ratio)
+    typical = np.median(ratio[usable]) if usable.any() else 1.0
+    weak = found & ~(ratio >= MIN_RELATIVE_STRENGTH * typical)
+    asymmetric = np.zeros_like(found)
+    if reference_asymmetry is not None:
+        growth = match.asymmetry - np.asarray(reference_asymmetry).reshape(-1)
+        asymmetric = found & ~weak & (growth > MAX_ASYMMETRY_GROWTH)
+    return weak, asymmetric
+
+
 def track_frame(
     image: np.ndarray,
     state: TrackState,
@@ -86,42 +275,23 @@ def track_frame(
     Returns
     -------
     positions : ndarray of shape (R, C, 2)
-        NaN where the node was not found.
+        NaN where the node was not found or not trusted.
     valid : ndarray of shape (R, C), bool
     strength : ndarray of shape (R, C)
     """
-    pitch_px = res_px_per_mm * pitch_mm
-    radius = 0.5 * dot_mm * res_px_per_mm
     pred = predict_positions(state)
     shape = pred.shape[:2]
-    flat_pred = pred.reshape(-1, 2)
-    out = np.full_like(flat_pred, np.nan)
-    strength = np.zeros(len(flat_pred))
-    known = np.isfinite(flat_pred).all(axis=1)
-    if not known.any():
-        return out.reshape(pred.shape), np.zeros(shape, bool), strength.reshape(shape)
-    kernel = dot_kernel(res_px_per_mm, dot_mm)
-    pad = kernel.shape[0] + int(pitch_px)
-    lo = np.maximum(np.floor(flat_pred[known].min(axis=0)).astype(int) - pad, 0)
-    hi = np.minimum(np.ceil(flat_pred[known].max(axis=0)).astype(int) + pad + 1, image.shape)
-    crop = image[lo[0] : hi[0], lo[1] : hi[1]]
-    response = filter_dots(crop, kernel)
-    threshold = state.threshold
-    if not np.isfinite(threshold):
-        threshold = default_threshold(response, pitch_px)
-    maxima = find_maxima(response, threshold, int(0.35 * pitch_px)) + lo
-    owner = _nearest_unique(flat_pred[known], maxima.astype(float), 0.5 * pitch_px)
-    idx = np.flatnonzero(known)[owner >= 0]
-    if len(idx):
-        pos, ok, st = refine_subpixel(image, maxima[owner[owner >= 0]], radius, pitch_px)
-        out[idx[ok]] = pos[ok]
-        strength[idx] = st
-    ratio = strength / state.reference_strength.reshape(-1)
-    found = np.isfinite(out).all(axis=1) & np.isfinite(ratio)
-    # Relative to the frame's typical ratio, so that a global change of light or
-    # exposure does not flag every marker, only the dots that faded on their own.
-    typical = np.median(ratio[found]) if found.any() else 1.0
-    weak = ~(ratio >= MIN_RELATIVE_STRENGTH * typical)
-    out[weak] = np.nan
+    match = match_frame(
+        image,
+        pred.reshape(-1, 2),
+        res_px_per_mm,
+        dot_mm,
+        pitch_mm,
+        state.threshold,
+        grid_shape=shape,
+    )
+    weak, asymmetric = trusted(match, state.reference_strength, state.reference_asymmetry)
+    out = match.positions.copy()
+    out[weak | asymmetric] = np.nan
     valid = np.isfinite(out).all(axis=1)
-    return out.reshape(pred.shape), valid.reshape(shape), strength.reshape(shape)
+    return out.reshape(pred.shape), valid.reshape(shape), match.strength.reshape(shape)

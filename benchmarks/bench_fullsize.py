@@ -1,0 +1,346 @@
+"""Full-size speed (issue 7): RAW decode, grey conversion and each engine step per frame.
+
+Usage: ``python benchmarks/bench_fullsize.py [--frames 6] [--compare 3] [--rss-frames 500]``.
+
+* Decode: rawpy alone on every RAW file of ``../shared/data/raw`` and on a generated
+  6240 x 4160 DNG: unpack (reading the photosites: the floor), LibRaw's linear demosaic
+  (the ``"linear"`` route's decode), the RGB-to-grey conversion and the 2x2 binning of
+  the ``"bayer2x2"`` route. Best of three.
+* Analysis: a generated tensile test at 174 px/mm (14 x 30 dots, 6240 x 4160 px,
+  :mod:`_fullsize_data`), each step timed on its own (median over the tracked frames),
+  for both RAW routes, with the displacement error against the exact centres; then the
+  whole pipeline end to end over the DNG files (decoding in its prefetch thread).
+* trackpy.locate and a correlation locator on the same frames (:mod:`_fullsize_rivals`).
+* Memory: a ``--rss-frames`` run of the pipeline in a fresh process over the DNG files
+  read back and forth, with its peak RSS (``--rss-frames 0`` skips it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rawpy
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import _fullsize_data
+import _fullsize_rivals
+
+from napari_paperstrain.engine import _decode
+from napari_paperstrain.engine.dots import (
+    dot_kernel,
+    filter_at,
+    filter_dots,
+    find_maxima,
+    refine_subpixel,
+)
+from napari_paperstrain.engine.fast_track import track_predicted
+from napari_paperstrain.engine.frames import FrameSequence, read_frame
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import (
+    analyze_tracks,
+    iter_analyze,
+    setup_first_frame,
+)
+from napari_paperstrain.engine.track import TrackState, predict_positions, track_frame
+
+RAW_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "raw"
+
+
+def _clock(fn, *args):
+    t = time.perf_counter()
+    out = fn(*args)
+    return time.perf_counter() - t, out
+
+
+def decode_row(path: Path, repeat: int = 3) -> dict:
+    """Best-of-``repeat`` seconds of each RAW stage for one file."""
+    best: dict[str, float] = {}
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        with rawpy.imread(os.fspath(path)) as raw:
+            raw.raw_image_visible  # noqa: B018 -- unpacks the photosites
+            t1 = time.perf_counter()
+            _decode._bin_bayer(raw, path)
+            t2 = time.perf_counter()
+            rgb = raw.postprocess(**_decode._LINEAR_RAW)
+            t3 = time.perf_counter()
+        _decode._rgb16_to_grey(rgb)
+        t4 = time.perf_counter()
+        stages = {"unpack": t1 - t0, "linear": t1 - t0 + t3 - t2, "grey": t4 - t3}
+        stages["bin"] = t2 - t1
+        for k, v in stages.items():
+            best[k] = min(best.get(k, np.inf), v)
+    best["mp"] = rgb.shape[0] * rgb.shape[1] / 1e6
+    best["shape"] = f"{rgb.shape[1]}x{rgb.shape[0]}"
+    return best
+
+
+def engine_steps(frames, corners, truth, res, dot_mm) -> dict:
+    """Each engine step on its own, per frame, and the displacement error (px)."""
+    params = Parameters(res_px_per_mm=res, dot_mm=dot_mm)
+    pitch, radius = res * params.pitch_mm, 0.5 * dot_mm * res
+    kernel = dot_kernel(res, dot_mm)
+    t_first, first = _clock(setup_first_frame, frames[0], corners, params)
+    n = len(frames)
+    positions = np.full((n, *first.assignment.valid.shape, 2), np.nan)
+    positions[0] = first.assignment.positions
+    valid = np.zeros(positions.shape[:-1], bool)
+    valid[0] = first.assignment.valid
+    strength = np.zeros(valid.shape)
+    strength[0] = first.strength
+    state = TrackState(positions[0], None, first.strength, first.threshold)
+    steps: dict[str, list[float]] = {}
+    fallbacks = 0
+    for i in range(1, n):
+        frame = frames[i]
+        t, pred = _clock(predict_positions, state)
+        steps.setdefault("predict", []).append(t)
+        t, (pos, _, _) = _clock(refine_subpixel, frame, pred.reshape(-1, 2), radius, pitch)
+        steps.setdefault("sub-pixel (from prediction)", []).append(t)
+        t, _ = _clock(filter_at, frame, np.round(np.nan_to_num(pos)).astype(int), kernel)
+        steps.setdefault("filter at the nodes", []).append(t)
+        t, tracked = _clock(track_predicted, frame, state, res, dot_mm, params.pitch_mm)
+        if tracked is None:
+            fallbacks += 1
+        else:
+            steps.setdefault("track (all of the above)", []).append(t)
+        # The full search, as every frame needed before: filter the ROI, maxima, refine.
+        box = (np.floor(pred.reshape(-1, 2).min(0)) - kernel.shape[0] - pitch).astype(int)
+        hi = (np.ceil(pred.reshape(-1, 2).max(0)) + kernel.shape[0] + pitch).astype(int)
+        crop = frame[max(box[0], 0) : hi[0], max(box[1], 0) : hi[1]]
+        t, response = _clock(filter_dots, crop, kernel)
+        steps.setdefault("search: filter ROI (FFT)", []).append(t)
+        t, maxima = _clock(find_maxima, response, first.threshold, int(0.35 * pitch))
+        steps.setdefault("search: maxima", []).append(t)
+        t, _ = _clock(refine_subpixel, crop, maxima, radius, pitch)
+        steps.setdefault("search: sub-pixel (from maxima)", []).append(t)
+        t, full = _clock(track_frame, frame, state, res, dot_mm, params.pitch_mm)
+        steps.setdefault("search: track_frame total", []).append(t)
+        pos, ok, st = tracked if tracked is not None else full
+        positions[i], valid[i], strength[i] = pos, ok, st
+        state = TrackState(pos, state.previous, first.strength, first.threshold)
+    t_strain, _ = _clock(analyze_tracks, positions, valid, strength, first, params)
+    # Best of the tracked frames, like the decode's best of three: on a shared machine the
+    # other users only ever add time.
+    out = {k: float(np.min(v)) for k, v in steps.items()}
+    out["first frame (once)"] = t_first
+    out["strain (per frame)"] = t_strain / n
+    out["fallbacks"] = fallbacks
+    err = (positions - positions[0]) - (truth - truth[0])
+    out["error_px"] = float(np.nanstd(err[1:], axis=(1, 2)).mean())
+    out["errors"] = np.nanstd(err, axis=(1, 2))  # per frame, for the comparison
+    out["lost"] = int((~valid).sum())
+    return out
+
+
+def read_alone(paths, route) -> float:
+    """Best seconds of :func:`read_frame` (decode, grey, checks) over the DNG files."""
+    return min(_clock(read_frame, p, route)[0] for p in paths)
+
+
+def end_to_end(paths, route, corners, res, dot_mm) -> float:
+    """Median wall seconds per tracked frame of ``iter_analyze`` reading the DNG files."""
+    params = Parameters(res_px_per_mm=res, dot_mm=dot_mm)
+    gen = iter_analyze(FrameSequence(paths, route), corners, params)
+    stamps = []
+    try:
+        while True:
+            next(gen)
+            stamps.append(time.perf_counter())
+    except StopIteration:
+        pass
+    return float(np.median(np.diff(stamps)))
+
+
+def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:
+    """The pipeline over ``n_frames`` DNG reads (back and forth), with its peak RSS."""
+    order = list(range(len(paths))) + list(range(len(paths) - 2, 0, -1))
+    seq = [paths[order[i % len(order)]] for i in range(n_frames)]
+    params = Parameters(res_px_per_mm=res, dot_mm=dot_mm)
+    samples = {}
+    t = time.perf_counter()
+    gen = iter_analyze(FrameSequence(seq), corners, params)
+    try:
+        while True:
+            done, _ = next(gen)
+            if done in (1, 10, 50, 100, 200, 300, 400, n_frames):
+                samples[done] = _rss_mb()
+    except StopIteration as stop:
+        analysis = stop.value
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+    wall = (time.perf_counter() - t) / n_frames
+    lost = int((~analysis.valid).sum())
+    return {
+        "frames": n_frames,
+        "peak_mb": peak,
+        "rss_mb": samples,
+        "s_per_frame": wall,
+        "lost": lost,
+    }
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument("--compare", type=int, default=3, help="frames for trackpy and NCC")
+    ap.add_argument("--rss-frames", type=int, default=500, help="0: skip the memory run")
+    ap.add_argument("--rss-run", type=int, default=0, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    seq = _fullsize_data.full_sequence(args.frames)
+    spec = seq.spec
+    res, dot = spec.res_px_per_mm, spec.dot_mm
+    if args.rss_run:
+        print(json.dumps(rss_run(args.rss_run, seq.paths, seq.corners, res, dot)))
+        return
+    print(f"machine: {_load()} (start)")
+    print("\nRAW decode by rawpy/LibRaw alone, s/frame (best of 3)")
+    print(
+        f"{'file':28s} {'size':>10s} {'MP':>5s} {'unpack':>7s} {'linear':>7s} "
+        f"{'grey':>6s} {'bin2x2':>7s}"
+    )
+    rows = {}
+    raws = sorted(p for p in RAW_DIR.glob("*") if p.is_file()) if RAW_DIR.is_dir() else []
+    for path in [*raws, seq.paths[0]]:
+        label = path.name if path in raws else "generated 26 MP DNG (full)"
+        rows[label] = r = decode_row(path)
+        print(
+            f"{label:28s} {r['shape']:>10s} {r['mp']:5.1f} {r['unpack']:7.3f} "
+            f"{r['linear']:7.3f} {r['grey']:6.3f} {r['bin']:7.3f}"
+        )
+    full = rows["generated 26 MP DNG (full)"]
+    if "imageio_Blackmagic.dng" in rows:
+        b = rows["imageio_Blackmagic.dng"]
+        scale = full["mp"] / b["mp"]
+        print(
+            f"{'Blackmagic DNG scaled to 26 MP':28s} {'':>10s} {full['mp']:5.1f} "
+            f"{b['unpack'] * scale:7.3f} {b['linear'] * scale:7.3f} {b['grey'] * scale:6.3f} "
+            f"{b['bin'] * scale:7.3f}"
+        )
+
+    routes = {"linear": (1.0, 0.0), "bayer2x2": (2.0, 0.5)}  # full px = k * px + offset
+    results = {}
+    for route, (k, off) in routes.items():
+        frames = [read_frame(p, route) for p in seq.paths]
+        results[route] = engine_steps(
+            frames, (seq.corners - off) / k, (seq.truth - off) / k, res / k, dot
+        )
+        results[route]["frames"] = frames if route == "linear" else None
+    print(
+        f"\nAnalysis per frame at full size: {spec.shape[1]}x{spec.shape[0]} px, {res:g} px/mm,"
+        f" {spec.n_rows}x{spec.n_cols} dots of {dot} mm; s/frame (best of "
+        f"{args.frames - 1} tracked frames)"
+    )
+    print(f"{'step':34s} {'linear (full res)':>18s} {'bayer2x2 (half)':>16s}")
+    decode = {"linear": full["linear"], "bayer2x2": full["unpack"]}
+    convert = {"linear": full["grey"], "bayer2x2": full["bin"]}
+    print(
+        f"{'rawpy decode (linear: + demosaic)':34s} {decode['linear']:18.3f} "
+        f"{decode['bayer2x2']:16.3f}"
+    )
+    print(
+        f"{'grey conversion / 2x2 binning':34s} {convert['linear']:18.3f} "
+        f"{convert['bayer2x2']:16.3f}"
+    )
+    keys = [k for k in results["linear"] if isinstance(results["linear"][k], float)]
+    for key in keys:
+        if key in ("error_px",):
+            continue
+        print(
+            f"{key:34s} {results['linear'][key]:18.3f} "
+            f"{results['bayer2x2'].get(key, np.nan):16.3f}"
+        )
+    after = {}
+    for route in routes:
+        r = results[route]
+        after[route] = convert[route] + r["track (all of the above)"] + r["strain (per frame)"]
+    print(
+        f"{'analysis after decode (conv+track+strain)':34s} {after['linear']:18.3f} "
+        f"{after['bayer2x2']:16.3f}"
+    )
+    print(
+        f"{'analysis/decode ratio':34s} {after['linear'] / decode['linear']:18.2f} "
+        f"{after['bayer2x2'] / decode['bayer2x2']:16.2f}"
+    )
+    ratio_lin_engine = (after["linear"] - convert["linear"]) / decode["linear"]
+    print(
+        f"{'  engine only / decode':34s} {ratio_lin_engine:18.2f} "
+        f"{(after['bayer2x2'] - convert['bayer2x2']) / decode['bayer2x2']:16.2f}"
+    )
+    walls = {
+        r: end_to_end(seq.paths, r, (seq.corners - o) / k, res / k, dot)
+        for r, (k, o) in routes.items()
+    }
+    reads = {r: read_alone(seq.paths, r) for r in routes}
+    print(
+        f"{'read_frame alone (decode+grey)':34s} {reads['linear']:18.3f} {reads['bayer2x2']:16.3f}"
+    )
+    print(
+        f"{'end to end wall s/frame (prefetch)':34s} {walls['linear']:18.3f} "
+        f"{walls['bayer2x2']:16.3f}"
+    )
+    um = {r: 1000 * results[r]["error_px"] / (res / routes[r][0]) for r in routes}
+    print(
+        f"{'displacement error std, px':34s} {results['linear']['error_px']:18.4f} "
+        f"{results['bayer2x2']['error_px']:16.4f}"
+    )
+    print(f"{'displacement error std, um':34s} {um['linear']:18.3f} {um['bayer2x2']:16.3f}")
+    print(
+        f"{'frames sent to the full search':34s} {results['linear']['fallbacks']:18d} "
+        f"{results['bayer2x2']['fallbacks']:16d}"
+    )
+
+    frames = results["linear"]["frames"][: args.compare]
+    rivals = _fullsize_rivals.run(frames, seq.truth, spec.dot_radius_px, spec.pitch_px)
+    ours = results["linear"]["track (all of the above)"]
+    ours_err = float(results["linear"]["errors"][1 : len(frames)].mean())
+    print(f"\nOther locators on the same frames (ROI box, {len(frames)} frames), linear route")
+    print(f"{'method':28s} {'s/frame':>8s} {'err px':>8s} {'time ratio':>11s} {'err ratio':>10s}")
+    print(f"{'paperstrain (tracking)':28s} {ours:8.3f} {ours_err:8.4f}")
+    first = results["linear"]["first frame (once)"]
+    print(f"{'paperstrain (first frame)':28s} {first:8.3f}")
+    for name, (s, e) in rivals.items():
+        print(f"{name:28s} {s:8.3f} {e:8.4f} {s / ours:11.1f} {e / ours_err:10.1f}")
+    print("(ratios: method / paperstrain tracking)")
+    if args.rss_frames:
+        cmd = [
+            sys.executable,
+            __file__,
+            "--frames",
+            str(args.frames),
+            "--rss-run",
+            str(args.rss_frames),
+        ]
+        out = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        print(
+            f"\nMemory: {out['frames']} frames (linear route, DNG decode), peak RSS "
+            f"{out['peak_mb']:.0f} MB; RSS after frame n: "
+            + ", ".join(f"{k}: {v:.0f}" for k, v in out["rss_mb"].items())
+            + f" MB; {out['s_per_frame']:.3f} s/frame wall; {out['lost']} lost"
+        )
+    print(f"\nmachine: {_load()} (end)")
+
+
+if __name__ == "__main__":
+    main()

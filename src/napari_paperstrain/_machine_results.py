@@ -1,0 +1,175 @@
+"""The plate and machine result files: columns added to ``strain.csv``, ``plates.npz``,
+``sync.json``, ``tensile.json`` and the plots (listed in :mod:`._cli_machine`).
+
+Written by ``paperstrain analyze``, ``paperstrain run`` and napari's "Save project" alike.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .engine.results import atomic_write
+from .engine.rig import RigResult, camera_drift
+
+__all__ = ["MACHINE_FILES", "write_machine_results"]
+
+#: Every file :func:`write_machine_results` may add beside the standard results.
+MACHINE_FILES = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png")
+
+
+def _fmt(value: float) -> str:
+    return repr(float(value)) if np.isfinite(value) else ""
+
+
+def _extra_columns(rig: RigResult) -> dict[str, np.ndarray]:
+    cols: dict[str, np.ndarray] = {}
+    if rig.camera is not None:
+        drift = camera_drift(rig.camera, np.nanmean(rig.analysis.first.corners, axis=0))
+        cols |= {"camera_dy_px": drift[:, 0], "camera_dx_px": drift[:, 1]}
+        cols["camera_rotation_deg"] = drift[:, 2]
+    if rig.jaw_mm is not None:
+        cols["jaw_mm"] = rig.jaw_mm
+    if rig.time_s is not None:
+        cols["time_s"] = rig.time_s
+    if rig.force_n is not None:
+        cols["machine_time_s"] = rig.time_s + rig.dt_s
+        cols |= {"force_n": rig.force_n, "crosshead_mm": rig.crosshead_mm}
+        nan = np.full(len(rig.force_n), np.nan)
+        cols["stress_mpa"] = rig.stress_mpa if rig.stress_mpa is not None else nan
+    return cols
+
+
+def _append_columns(path: Path, cols: dict[str, np.ndarray]) -> None:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(rows[0] + list(cols))
+    for i, row in enumerate(rows[1:]):
+        writer.writerow(row + [_fmt(v[i]) for v in cols.values()])
+    atomic_write(path, buf.getvalue().encode())
+
+
+def _json(value):
+    if isinstance(value, float | np.floating):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, tuple | list):
+        return [_json(v) for v in value]
+    return value
+
+
+def _sync_json(rig: RigResult) -> dict:
+    s = rig.sync
+    info = {"dt_s": rig.dt_s, "found": s is not None, "time_source": rig.time_source}
+    if s is not None:
+        info |= {
+            "dt_uncertainty_s": s.dt_uncertainty,
+            "residual_rms_mm": s.residual_rms_mm,
+            "frames_used": s.n_used,
+            "offset_mm": s.offset_mm,
+            "scale": s.scale,
+        }
+    t = rig.time_s
+    info["frame_interval_s"] = float(np.median(np.diff(t))) if len(t) > 1 else None
+    info["machine_log"] = str(rig.log.source) if rig.log.source else None
+    info["log_columns"] = dict(rig.log.columns)
+    return {k: _json(v) for k, v in info.items()}
+
+
+def _tensile_json(rig: RigResult) -> dict:
+    values = asdict(rig.tensile) if rig.tensile is not None else {}
+    spec = {
+        "width_mm": rig.width_mm,
+        "thickness_mm": rig.thickness_mm,
+        "clamp_length_mm": rig.clamp_length_mm,
+        "strain": "mean_strain_y (optical)",
+        "standard": "PN-EN ISO 1924-2",
+        "error": rig.tensile_error,
+    }
+    return {k: _json(v) for k, v in (values | spec).items()}
+
+
+def write_machine_results(
+    rig: RigResult | None, out_dir, quiet: bool = False, command: str = "analyze"
+) -> list[Path]:
+    """Add the plate and machine columns and files to the results in ``out_dir``.
+
+    Parameters
+    ----------
+    rig : RigResult or None
+        None: nothing to add.
+    out_dir : path-like
+        Holding the standard result files already.
+    quiet : bool
+        No summary lines on stdout (problems still go to stderr).
+    command : str
+        The ``paperstrain`` command named in stderr messages.
+
+    Returns
+    -------
+    list of Path
+        The files written or changed (``strain.csv`` first).
+    """
+    if rig is None:
+        return []
+    out = Path(out_dir)
+    _append_columns(out / "strain.csv", _extra_columns(rig))
+    written = [out / "strain.csv"]
+    plates = {}
+    for name, track in (("fixed", rig.fixed), ("moving", rig.moving)):
+        if track is not None:
+            plates |= {f"{name}_corners_px": track.corners, f"{name}_valid": track.valid}
+    if rig.camera is not None:
+        plates["camera_matrix"] = np.array([np.asarray(t.params) for t in rig.camera])
+    if plates:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **plates)
+        atomic_write(out / "plates.npz", buf.getvalue())
+        written.append(out / "plates.npz")
+    say = (lambda *a: None) if quiet else print
+    if rig.camera is not None:
+        d = _extra_columns(rig)
+        shift = np.hypot(d["camera_dy_px"], d["camera_dx_px"]).max()
+        turn = np.abs(d["camera_rotation_deg"]).max()
+        say(f"camera motion removed: up to {shift:.2f} px and {turn:.3f} deg at the sample")
+    if rig.log is None:
+        return written
+    atomic_write(out / "sync.json", json.dumps(_sync_json(rig), indent=2).encode())
+    atomic_write(out / "tensile.json", json.dumps(_tensile_json(rig), indent=2).encode())
+    written += [out / "sync.json", out / "tensile.json"]
+    if rig.sync is not None:
+        s = rig.sync
+        say(
+            f"time shift dt = {s.dt:+.3f} s +- {s.dt_uncertainty:.3f} s "
+            f"(residual {s.residual_rms_mm * 1000:.3g} um over {s.n_used} frames)"
+        )
+    if rig.tensile is not None:
+        p = rig.tensile
+        say(
+            f"tensile strength {p.tensile_strength_kn_m:.4g} kN/m, stretch at break "
+            f"{p.stretch_at_break_pct:.3g} %, TEA {p.tea_j_m2:.4g} J/m2"
+        )
+    else:
+        print(
+            f"paperstrain {command}: no tensile properties: {rig.tensile_error}", file=sys.stderr
+        )
+    from . import _plots_machine
+
+    try:
+        plots = _plots_machine.write_plots(rig, out)
+    except ImportError:
+        print(
+            f"paperstrain {command}: matplotlib is not installed: sync.png and force_strain.png "
+            "skipped (pip install matplotlib)",
+            file=sys.stderr,
+        )
+        return written
+    say("plots: " + ", ".join(p.name for p in plots))
+    return written + plots

@@ -1,0 +1,105 @@
+"""Camera-motion compensation with the fixed plate, and the moving jaw's travel.
+
+A generated tensile test (1 % strain, Poisson's ratio 0.3) between a fixed and a moving
+plate, photographed by a camera that drifts 2.9 px and turns 0.8 degrees over five frames.
+Strains along the image axes (eq. 8) see a turn as a strain of ``cos(angle) - 1``, about
+-100 microstrain here, so compensation must remove it; a shift alone would not show up.
+Frames are noise-free: with sensor noise the tracker's own error on so small a grid would
+exceed the 20 microstrain tolerance and hide what is tested.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from napari_paperstrain.engine import synth_plates as sp
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import analyze
+from napari_paperstrain.engine.rig import RigError, camera_drift, compensate_analysis, run_rig
+
+STRAIN_TOL = 20e-6  # the issue's requirement; measured 2 microstrain
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return sp.rig_sequence(np.linspace(0.0, 0.01, 5))
+
+
+@pytest.fixture(scope="module")
+def raw(seq):
+    params = Parameters(res_px_per_mm=seq.spec.res_px_per_mm, dot_mm=seq.spec.dot_mm)
+    return analyze(seq.frames, seq.corners, params)
+
+
+def _errors(analysis, seq) -> tuple[float, float]:
+    ey = np.abs(analysis.strain.mean_y - seq.true_strain_y).max()
+    ex = np.abs(analysis.strain.mean_x - seq.true_strain_x).max()
+    return float(ey), float(ex)
+
+
+@pytest.mark.parametrize("motion", ["rigid", "similarity"])
+def test_compensated_strains_are_true_and_uncompensated_are_not(seq, raw, motion):
+    rig = run_rig(
+        seq.frames,
+        raw,
+        fixed_region=seq.fixed_region,
+        pattern=(3, 7),
+        motion=motion,
+    )
+    ey, ex = _errors(rig.analysis, seq)
+    assert ey < STRAIN_TOL and ex < STRAIN_TOL
+    raw_ey, raw_ex = _errors(raw, seq)
+    # Without compensation: about -(0.8 deg)^2 / 2 = -97 microstrain in both directions.
+    assert raw_ey > 4 * STRAIN_TOL and raw_ex > 4 * STRAIN_TOL
+    np.testing.assert_allclose(raw.strain.mean_y[-1] - seq.true_strain_y[-1], -97e-6, atol=10e-6)
+
+
+def test_camera_drift_and_jaw_travel_are_recovered(seq, raw):
+    rig = run_rig(
+        seq.frames,
+        raw,
+        fixed_region=seq.fixed_region,
+        moving_region=seq.moving_region,
+        pattern=(3, 7),
+    )
+    assert rig.fixed.valid.all() and rig.moving.valid.all()
+    assert np.abs(rig.fixed.corners - seq.fixed_corners).max() < 0.003
+    centre = seq.corners.mean(axis=0)
+    truth = camera_drift(seq.camera, centre)
+    found = camera_drift(rig.camera, centre)
+    np.testing.assert_allclose(found[:, :2], truth[:, :2], atol=0.003)  # px
+    # Degrees: 0.0007 px corner errors over the 84 px board give ~1e-5 rad; measured 0.001.
+    np.testing.assert_allclose(found[:, 2], truth[:, 2], atol=0.003)
+    # The jaw moves 0.07 mm; the camera's 2.9 px drift (0.16 mm) is removed from it.
+    np.testing.assert_allclose(rig.jaw_mm, seq.jaw_mm, atol=2e-4)
+
+
+def test_still_camera_compensation_changes_nothing():
+    seq = sp.rig_sequence(np.linspace(0.0, 0.01, 3), camera_shift_px=(0, 0), camera_rotation_deg=0)
+    params = Parameters(res_px_per_mm=seq.spec.res_px_per_mm, dot_mm=seq.spec.dot_mm)
+    raw = analyze(seq.frames, seq.corners, params)
+    rig = run_rig(seq.frames, raw, fixed_region=seq.fixed_region, pattern=(3, 7))
+    # The plate's motion estimate adds no noise of its own worth speaking of.
+    np.testing.assert_allclose(rig.analysis.strain.mean_y, raw.strain.mean_y, atol=2e-6)
+    np.testing.assert_allclose(rig.analysis.strain.mean_x, raw.strain.mean_x, atol=2e-6)
+
+
+def test_a_frame_without_the_fixed_plate_has_no_valid_marker(raw):
+    lost = [np.eye(3)] * raw.n_frames
+    lost[2] = np.full((3, 3), np.nan)
+    out = compensate_analysis(raw, lost)
+    assert not out.valid[2].any() and out.valid[1].sum() == raw.valid[1].sum()
+    with pytest.raises(RigError, match="2 camera motions for 5 frames"):
+        compensate_analysis(raw, lost[:2])
+
+
+def test_a_log_without_moving_plate_or_shift_is_refused(seq, raw):
+    from napari_paperstrain.engine.machine import MachineLog
+
+    t = np.arange(10.0)
+    log = MachineLog(t, t, t)
+    with pytest.raises(RigError, match="needs the moving plate"):
+        run_rig(seq.frames, raw, log=log, times=np.arange(5.0))
+    with pytest.raises(RigError, match="one image time per frame"):
+        run_rig(seq.frames, raw, log=log, time_shift_s=0.0)

@@ -1,0 +1,73 @@
+"""The plates widget: a rectangle per plate, corners on screen, compensation applied."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from napari_paperstrain._widgets._state import AnalysisState
+from napari_paperstrain._widgets.plates import (
+    CORNERS_LAYER,
+    FIXED_LAYER,
+    MOVING_LAYER,
+    PlatesWidget,
+)
+from napari_paperstrain.engine import synth_plates as sp
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import analyze
+
+pytestmark = pytest.mark.gui
+
+
+def _rect(region) -> np.ndarray:
+    r0, c0, r1, c1 = region
+    return np.array([[r0, c0], [r0, c1], [r1, c1], [r1, c0]])
+
+
+def test_plate_rectangles_corners_and_compensation(make_napari_viewer, qtbot):
+    seq = sp.rig_sequence(np.linspace(0.0, 0.01, 4))
+    viewer = make_napari_viewer()
+    layer = viewer.add_image(np.stack(seq.frames), name="rig", contrast_limits=[0, 1])
+    state = AnalysisState(viewer)
+    widget = PlatesWidget(viewer, state)
+    qtbot.addWidget(widget)
+    state.set_image(layer)
+    widget.add_regions()
+    assert viewer.layers[FIXED_LAYER].shape_type == ["rectangle"]
+    # The user moves the default rectangles over the plates.
+    viewer.layers[FIXED_LAYER].data = [_rect(seq.fixed_region)]
+    viewer.layers[MOVING_LAYER].data = [_rect(seq.moving_region)]
+    widget.rows.setValue(3)
+    widget.cols.setValue(7)
+    viewer.dims.set_current_step(0, 2)
+    found = widget.find_corners()
+    assert np.abs(found[FIXED_LAYER] - seq.fixed_corners[2]).max() < 0.003
+    assert np.abs(found[MOVING_LAYER] - seq.moving_corners[2]).max() < 0.003
+    corners = viewer.layers[CORNERS_LAYER].data
+    assert corners.shape == (42, 3) and (corners[:, 0] == 2).all()
+
+    params = Parameters(res_px_per_mm=seq.spec.res_px_per_mm, dot_mm=seq.spec.dot_mm)
+    state.set_corners(seq.corners)
+    state.set_params(params)
+    raw = analyze(seq.frames, seq.corners, params)
+    state.begin_run()
+    state.set_analysis(raw)
+    with qtbot.waitSignal(state.analysis_changed, timeout=60000) as blocker:
+        assert widget.apply() is not None
+    qtbot.waitUntil(lambda: widget.worker is None, timeout=10000)
+    compensated = blocker.args[0]
+    assert compensated is widget.rig.analysis and state.analysis_is_current()
+    # The camera turns 0.8 degrees: about -100 microstrain unless compensated (20 allowed).
+    assert np.abs(raw.strain.mean_y - seq.true_strain_y).max() > 80e-6
+    assert np.abs(compensated.strain.mean_y - seq.true_strain_y).max() < 20e-6
+    np.testing.assert_allclose(widget.rig.jaw_mm, seq.jaw_mm, atol=2e-4)
+    assert "camera motion removed" in widget.status.text()
+
+
+def test_apply_before_tracking_is_refused(make_napari_viewer, qtbot):
+    viewer = make_napari_viewer()
+    state = AnalysisState(viewer)
+    widget = PlatesWidget(viewer, state)
+    qtbot.addWidget(widget)
+    assert widget.apply() is None
+    assert widget.find_corners() == {}

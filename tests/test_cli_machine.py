@@ -1,0 +1,166 @@
+"""``paperstrain analyze`` with reference plates and a machine log: added flags and columns.
+
+A generated test (held two frames, then 1 % strain) between two plates, a camera that
+drifts and turns, and a plain-CSV machine log whose clock runs 1.37 s ahead of the images.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import tifffile
+
+from napari_paperstrain.cli import main
+from napari_paperstrain.engine import synth_plates as sp
+from napari_paperstrain.engine.results import STRAIN_COLUMNS
+
+DT, INTERVAL, START = 1.37, 1.0, 3.0  # s: shift, frame interval, machine time of the start
+STIFFNESS = 900.0  # N per mm of crosshead
+WIDTH, THICKNESS = 15.0, 0.1  # mm
+
+
+@pytest.fixture(scope="module")
+def rig_run(tmp_path_factory):
+    t = np.arange(8) * INTERVAL
+    clamp_mm = 7.0  # rig_sequence's clamps: 7 pitches of 1 mm apart
+    speed = 0.0125  # mm/s: 1 % strain at the last frame
+    jaw = speed * np.maximum(t + DT - START, 0.0)
+    seq = sp.rig_sequence(jaw / clamp_mm)
+    np.testing.assert_allclose(seq.jaw_mm, jaw, atol=1e-12)  # the log below is this truth
+    folder = tmp_path_factory.mktemp("rig")
+    frames = folder / "frames"
+    frames.mkdir()
+    for i, frame in enumerate(seq.frames):
+        tifffile.imwrite(frames / f"IMG_{i:03d}.tif", np.round(frame * 65535).astype(np.uint16))
+    mt = np.arange(0.0, 12.0, 0.02)
+    cross = speed * np.maximum(mt - START, 0.0)
+    rows = [f"{a:.2f},{STIFFNESS * c:.5f},{c:.6f}" for a, c in zip(mt, cross, strict=True)]
+    log = folder / "machine.csv"
+    log.write_text("Time [s],Force [N],Crosshead [mm]\n" + "\n".join(rows) + "\n")
+    return seq, frames, log, folder
+
+
+def _box(region) -> str:
+    return ",".join(f"{v:.1f}" for v in region)
+
+
+def _args(seq, frames, log, out, *extra) -> list[str]:
+    roi = ",".join(f"{v:.2f}" for v in seq.corners.ravel())
+    return [
+        "analyze", str(frames), "--roi", roi, "--res", str(seq.spec.res_px_per_mm),
+        "--dot-mm", str(seq.spec.dot_mm), "--out", str(out), "--quiet",
+        "--fixed-plate", _box(seq.fixed_region), "--moving-plate", _box(seq.moving_region),
+        "--plate-pattern", "3,7", "--machine-log", str(log),
+        "--frame-interval", str(INTERVAL), *extra,
+    ]  # fmt: skip
+
+
+def _strain_rows(out):
+    with open(out / "strain.csv") as f:
+        reader = csv.DictReader(f)
+        return reader.fieldnames, list(reader)
+
+
+def test_analyze_with_plates_and_log_adds_columns_and_files(rig_run, tmp_path, capsys):
+    seq, frames, log, _ = rig_run
+    out = tmp_path / "out"
+    args = _args(seq, frames, log, out, "--width-mm", str(WIDTH), "--thickness-mm", "0.1")
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "camera motion removed" in printed and "time shift dt" in printed
+    names, rows = _strain_rows(out)
+    # The contract's columns first and unchanged, the new ones after them.
+    assert tuple(names[: len(STRAIN_COLUMNS)]) == STRAIN_COLUMNS
+    for col in ("jaw_mm", "time_s", "force_n", "stress_mpa", "camera_rotation_deg"):
+        assert col in names[len(STRAIN_COLUMNS) :]
+    col = {k: np.array([float(r[k]) if r[k] else np.nan for r in rows]) for k in names[2:]}
+    # Strains as measured with the camera's motion removed (20 microstrain, the issue's).
+    assert np.abs(col["mean_strain_y"] - seq.true_strain_y).max() < 20e-6
+    assert np.abs(col["mean_strain_x"] - seq.true_strain_x).max() < 20e-6
+    np.testing.assert_allclose(col["time_s"], np.arange(8) * INTERVAL)
+    np.testing.assert_allclose(col["jaw_mm"], seq.jaw_mm, atol=2e-4)
+    np.testing.assert_allclose(col["camera_rotation_deg"], np.linspace(0, 0.8, 8), atol=0.003)
+    sync = json.loads((out / "sync.json").read_text())
+    assert abs(sync["dt_s"] - DT) < 0.1 * INTERVAL  # the issue's requirement
+    assert sync["dt_uncertainty_s"] > 0 and sync["residual_rms_mm"] < 1e-3
+    assert sync["time_source"] == "interval" and sync["frame_interval_s"] == INTERVAL
+    # Force at each frame's synchronised time: the log's, within its dt error times the
+    # force rate (900 N/mm x 0.0125 mm/s x 0.1 s = 1.1 N).
+    truth = STIFFNESS * seq.jaw_mm
+    np.testing.assert_allclose(col["force_n"], truth, atol=1.2)
+    np.testing.assert_allclose(col["stress_mpa"], col["force_n"] / (WIDTH * THICKNESS))
+    tensile = json.loads((out / "tensile.json").read_text())
+    assert tensile["max_force_n"] == pytest.approx(col["force_n"].max())
+    assert tensile["tensile_strength_kn_m"] == pytest.approx(col["force_n"].max() / WIDTH)
+    assert tensile["stretch_at_break_pct"] == pytest.approx(100 * seq.true_strain_y[-1], abs=2e-3)
+    assert tensile["width_mm"] == WIDTH and tensile["error"] is None
+    plates = np.load(out / "plates.npz")
+    assert plates["fixed_corners_px"].shape == (8, 3, 7, 2) and plates["moving_valid"].all()
+    for name in ("sync.png", "force_strain.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_without_matplotlib_the_plots_are_skipped_with_a_message(
+    rig_run, tmp_path, capsys, monkeypatch
+):
+    seq, frames, log, _ = rig_run
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # as if not installed
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    out = tmp_path / "out"
+    assert main(_args(seq, frames, log, out, "--width-mm", str(WIDTH))) == 0
+    assert "matplotlib is not installed" in capsys.readouterr().err
+    assert (out / "sync.json").is_file() and not (out / "sync.png").exists()
+    _, rows = _strain_rows(out)
+    assert all(r["stress_mpa"] == "" for r in rows)  # no thickness: no stress
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--fixed-plate", "1,2,3"], "--fixed-plate '1,2,3': give 4 or 8 comma-separated"),
+        (["--plate-pattern", "3"], "--plate-pattern '3': give 2 comma-separated"),
+        (["--frame-interval", "-1"], "frame interval -1.0 s is not positive"),
+        (["--log-columns", "Time"], "--log-columns 'Time': give TIME,FORCE,CROSSHEAD"),
+    ],
+)
+def test_bad_plate_and_log_flags_are_one_line_errors(rig_run, tmp_path, capsys, extra, message):
+    seq, frames, log, _ = rig_run
+    assert main(_args(seq, frames, log, tmp_path / "out", *extra)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("paperstrain analyze: error: ") and message in err
+    assert len(err.splitlines()) == 1
+
+
+def test_log_without_moving_plate_or_shift_is_refused(rig_run, tmp_path, capsys):
+    seq, frames, log, _ = rig_run
+    roi = ",".join(f"{v:.2f}" for v in seq.corners.ravel())
+    args = ["analyze", str(frames), "--roi", roi, "--out", str(tmp_path / "o"), "--quiet"]
+    assert main([*args, "--machine-log", str(log), "--frame-interval", "1"]) == 2
+    assert "needs the moving plate" in capsys.readouterr().err
+    # A known shift instead of the moving plate: forces, but no sync to find; the log's
+    # columns named by index.
+    extra = ["--frame-interval", "1", "--time-shift", "1.37", "--log-columns", "0,1,2"]
+    assert main([*args, "--machine-log", str(log), *extra]) == 0
+    sync = json.loads((tmp_path / "o" / "sync.json").read_text())
+    assert sync["dt_s"] == DT and sync["found"] is False
+    assert sync["log_columns"] == {
+        "time_s": "Time",
+        "force_n": "Force",
+        "crosshead_mm": "Crosshead",
+    }
+
+
+def test_matplotlib_is_imported_only_to_draw_the_plots():
+    # The engine never needs it, and the CLI loads it only when it writes a plot.
+    code = (
+        "import sys, napari_paperstrain.cli, napari_paperstrain.engine.rig, "
+        "napari_paperstrain._cli_machine, napari_paperstrain._plots_machine\n"
+        "print(any(m.split('.')[0] == 'matplotlib' for m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

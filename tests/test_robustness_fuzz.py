@@ -1,0 +1,178 @@
+"""Property tests on damaged *real* files: the documented error, never another exception.
+
+The fuzz tests beside each reader (tests/engine/test_frames.py, tests/test_project.py,
+tests/engine/test_machine.py) damage small files the tests write themselves. These
+start from what users really have: camera RAW files (whose parsers, in LibRaw, are the
+most fragile code we call), real testing-machine exports, and a saved project, damaged
+byte by byte. The readers must return a valid result or raise their own one-line error
+(FrameError, MachineError, ProjectError).
+"""
+
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tifffile
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from napari_paperstrain.engine import synth
+from napari_paperstrain.engine.frames import FrameError, read_frame
+from napari_paperstrain.engine.machine import MachineError, read_machine_log
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.project import (
+    FrameChangedWarning,
+    Project,
+    ProjectError,
+    load_project,
+    new_project,
+    save_project,
+)
+
+#: ``../shared/data`` relative to the project root, as in conftest.py.
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+pytestmark = pytest.mark.skipif(
+    not SHARED_DATA.is_dir(), reason=f"real test data not found at {SHARED_DATA}"
+)
+
+
+def _seeds(paths: list[Path], head_lines: int | None = None) -> list[tuple[str, bytes]]:
+    out = []
+    for p in paths:
+        data = p.read_bytes()
+        if head_lines is not None:
+            # The header and the first rows hold everything a parser decides on.
+            data = b"".join(data.splitlines(keepends=True)[:head_lines])
+        out.append((p.suffix, data))
+    return out
+
+
+RAW = SHARED_DATA / "raw"
+RAW_SEEDS = (
+    _seeds([RAW / "RAW_KODAK_DC50.KDC", RAW / "RAW_CANON_D30_SRGB.CRW"])
+    + _seeds(sorted((RAW / "broken").iterdir()))
+    if SHARED_DATA.is_dir()
+    else []
+)
+MACHINE = SHARED_DATA / "testing_machine"
+MACHINE_SEEDS = (
+    _seeds([p for p in sorted(MACHINE.rglob("*")) if p.suffix.lower() in (".csv", ".txt")], 80)
+    if SHARED_DATA.is_dir()
+    else []
+)
+
+
+@st.composite
+def damaged(draw: st.DrawFn, seeds: list[tuple[str, bytes]], header: int) -> tuple[str, bytes]:
+    """A seed file truncated, with bytes of its first ``header`` bytes changed, or with
+    a block overwritten by random bytes."""
+    suffix, original = draw(st.sampled_from(seeds))
+    data = bytearray(original)
+    how = draw(st.sampled_from(["truncated", "header", "block"]))
+    if how == "truncated":
+        return suffix, bytes(data[: draw(st.integers(0, len(data) - 1))])
+    if how == "header":
+        index = st.integers(0, min(len(data), header) - 1)
+        for i, value in draw(
+            st.lists(st.tuples(index, st.integers(0, 255)), min_size=1, max_size=8)
+        ):
+            data[i] = value
+        return suffix, bytes(data)
+    start = draw(st.integers(0, len(data) - 1))
+    block = draw(st.binary(min_size=1, max_size=64))
+    data[start : start + len(block)] = block
+    return suffix, bytes(data)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=damaged(RAW_SEEDS, header=4096) if RAW_SEEDS else st.nothing())
+def test_damaged_real_raw_files_give_a_frame_or_frame_error(case):
+    suffix, data = case
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / f"IMG_0001{suffix}"
+        path.write_bytes(data)
+        try:
+            frame = read_frame(path)
+        except FrameError as exc:
+            assert "\n" not in str(exc) and path.name in str(exc)
+        else:
+            assert frame.dtype == np.float32 and frame.ndim == 2
+            assert np.isfinite(frame).all() and 0.0 <= frame.min() <= frame.max() <= 1.0
+
+
+@st.composite
+def damaged_exports(draw: st.DrawFn) -> bytes:
+    """A real export's head, damaged as files are: bytes, a dropped column, text in a row."""
+    _, data = draw(damaged(MACHINE_SEEDS, header=4096))
+    lines = data.splitlines(keepends=True)
+    if not lines:
+        return data
+    edit = draw(st.sampled_from(["none", "drop_column", "text_row", "text_cell"]))
+    sep = next((s for s in (b"\t", b";", b",") if s in data), b",")
+    if edit == "drop_column":
+        k = draw(st.integers(0, 5))
+        lines = [sep.join(c for j, c in enumerate(line.split(sep)) if j != k) for line in lines]
+    elif edit == "text_row":
+        lines[draw(st.integers(0, len(lines) - 1))] = b"abc\tdef;ghi,1.2.3\n"
+    elif edit == "text_cell":
+        i = draw(st.integers(0, len(lines) - 1))
+        cells = lines[i].split(sep)
+        cells[draw(st.integers(0, len(cells) - 1))] = draw(st.sampled_from([b"n/a", b"--", b"x"]))
+        lines[i] = sep.join(cells)
+    return b"".join(lines)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=damaged_exports() if MACHINE_SEEDS else st.nothing())
+def test_damaged_real_machine_exports_give_a_log_or_machine_error(data):
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "export.csv"
+        path.write_bytes(data)
+        try:
+            log = read_machine_log(path)
+        except MachineError as exc:
+            assert "\n" not in str(exc)
+        else:
+            n = len(log.time_s)
+            assert n == len(log.force_n) == len(log.crosshead_mm) > 0
+            assert np.isfinite(log.time_s).all()
+
+
+@pytest.fixture(scope="module")
+def project_bytes(tmp_path_factory):
+    """A saved project of two generated frames, and its folder."""
+    seq = synth.demo_sequence(n_frames=2)
+    where = tmp_path_factory.mktemp("project")
+    (where / "frames").mkdir()
+    for i, frame in enumerate(seq.frames):
+        tifffile.imwrite(
+            where / "frames" / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16)
+        )
+    project = new_project(where / "frames", seq.corners, Parameters(), None, where / "p.json")
+    path = save_project(project).path
+    return path.read_bytes(), where
+
+
+@settings(
+    max_examples=150,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+@given(data=st.data())
+def test_project_loader_on_byte_level_damage(project_bytes, data):
+    original, where = project_bytes
+    _, damaged_file = data.draw(damaged([(".json", original)], header=len(original)))
+    target = where / "damaged.json"
+    target.write_bytes(damaged_file)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FrameChangedWarning)
+            project = load_project(target)
+    except ProjectError as exc:
+        assert len(str(exc).splitlines()) == 1
+    else:
+        assert isinstance(project, Project)
+        project.parameters(), project.corrections(), project.frame_paths()
