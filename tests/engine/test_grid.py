@@ -157,8 +157,8 @@ def test_fibres_along_the_roi_edges_do_not_add_rows_or_columns():
 
 
 def test_a_fibre_beside_an_undetected_dot_is_not_taken_for_it():
-    # Dots of 0.1 pitch with fibres close by: some dots merge with a fibre into one
-    # maximum a quarter to half a pitch off the node. Those nodes are reported missing.
+    # Dots of 0.1 pitch with fibres close by: some fibres make maxima a quarter to half a
+    # pitch off the node, beside a dot. The node takes the dot or is reported missing.
     spec = synth.PaperSpec(
         shape=(331, 229),
         res_px_per_mm=20.825,
@@ -177,6 +177,7 @@ def test_a_fibre_beside_an_undetected_dot_is_not_taken_for_it():
     first = setup_first_frame(seq.frames[0], seq.corners, Parameters(res_px_per_mm=20.825))
     a = first.assignment
     err = np.linalg.norm(a.positions - seq.true_positions[0], axis=-1)
-    # 0.5 px: the worst fibre-biased dot that is still a dot; a false match is 6 px off.
-    assert np.all(err[a.valid] < 0.5)
+    # A dot merged with its fibre is pulled by up to 2.3 px (0.11 pitch) but is still
+    # its dot; the fibre's own maxima, once taken, were 6 and 10 px off.
+    assert np.all(err[a.valid] < 0.15 * spec.pitch_px)
     assert (~a.valid).sum() <= 4

@@ -225,7 +225,9 @@ def detect_dots(
     response = filter_dots(crop, kernel)
     if threshold is None:
         threshold = default_threshold(response, pitch_px)
-    maxima = find_maxima(response, threshold, int(0.35 * pitch_px))
+    # Maxima closer than a dot diameter are one dot; farther, a fibre beside a small dot
+    # must not hide the dot by suppressing its maximum (0.35 pitch did, for dots of 0.1).
+    maxima = find_maxima(response, threshold, int(min(0.35 * pitch_px, max(2.0, 2.4 * radius))))
     positions, ok, strength = refine_subpixel(crop, maxima, radius, pitch_px)
     offset = np.array([r0, c0])
     return Detections(positions[ok] + offset, strength[ok], maxima + offset, float(threshold))

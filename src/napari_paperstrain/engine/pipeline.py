@@ -15,7 +15,6 @@ from skimage.draw import polygon
 from .camera import PlaneMapping, fit_mapping, plane_strains
 from .corner_pitch import resolution_from_roi
 from .dots import detect_dots, refine_subpixel
-from .fast_track import track_predicted
 from .frames import prefetch
 from .geometry import assign_projective
 from .grid import Corrections, GridAssignment, assign_grid, order_corners, snap_corners
@@ -23,7 +22,7 @@ from .params import Parameters
 from .poisson import PoissonFit, fit_poisson, jaw_slip, poisson_ratio, strain_profiles
 from .resolution import estimate_dot_diameter
 from .strain import StrainResult, scale_from_grid
-from .track import TrackState, track_frame
+from .tracker import Tracker, TrackReport
 
 __all__ = ["Analysis", "FirstFrame", "analyze", "iter_analyze", "setup_first_frame"]
 
@@ -156,6 +155,8 @@ class Analysis:
     corrections: Corrections = field(default_factory=Corrections)
     #: Pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
     mapping: PlaneMapping | None = None
+    #: What tracking flagged: gaps, re-registered frames, the break (:mod:`.tracker`).
+    tracking: TrackReport | None = None
 
     @property
     def n_frames(self) -> int:
@@ -236,7 +237,6 @@ def iter_analyze(
     image0 = np.asarray(frames[0])
     first = setup_first_frame(image0, corners, params, corrections)
     shape0 = image0.shape
-    del image0  # keep one frame in memory at a time
     shape = first.assignment.valid.shape
     positions = np.full((n, *shape, 2), np.nan)
     valid = np.zeros((n, *shape), bool)
@@ -245,7 +245,19 @@ def iter_analyze(
     valid[0] = first.assignment.valid
     strength[0] = first.strength
     yield 1, n
-    state = TrackState(positions[0], None, first.strength, first.threshold)
+    # The first frame's dot shapes and paper texture are the tracker's references.
+    a = first.assignment
+    tracker = Tracker(
+        a.positions,
+        a.valid,
+        first.strength,
+        first.threshold,
+        first.res_px_per_mm,
+        first.dot_mm,
+        params.pitch_mm,
+        image0,
+    )
+    del image0  # keep one frame in memory at a time
     # The next frame is decoded in a thread while this one is analysed.
     for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):
         frame = np.asarray(raw_frame)
@@ -255,16 +267,13 @@ def iter_analyze(
                 f"frame {i} is {frame.shape[0]}x{frame.shape[1]} px but the first frame is "
                 f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
             )
-        scale = (first.res_px_per_mm, first.dot_mm, params.pitch_mm)
-        # Nodes refined from their predictions (no full-ROI filter); if any is not
-        # confirmed, the full search of track.py with its recovery logic decides.
-        tracked = track_predicted(frame, state, *scale)
-        pos, ok, st = tracked if tracked is not None else track_frame(frame, state, *scale)
+        # Tracker.step tries fast_track.track_predicted first, then the full search.
+        positions[i], valid[i], strength[i] = tracker.step(frame)
         del frame
-        positions[i], valid[i], strength[i] = pos, ok, st
-        state = TrackState(pos, state.previous, first.strength, first.threshold)
         yield i + 1, n
-    return analyze_tracks(positions, valid, strength, first, params, corrections)
+    analysis = analyze_tracks(positions, valid, strength, first, params, corrections)
+    analysis.tracking = tracker.close()
+    return analysis
 
 
 def analyze(

@@ -154,6 +154,24 @@ def _offsets_split(pred, known, hit, offset, grid_shape, pitch_px) -> bool:
     return split > max(4, 0.01 * len(excess))
 
 
+def _consistent(moves: np.ndarray, ok: np.ndarray, pitch_px: float) -> np.ndarray:
+    """Which matched dots moved like the rest, off the common move by a few robust sigmas.
+
+    Predictions are good to a fraction of a pixel, so a maximum a quarter pitch off its
+    prediction while the grid moved as predicted is a fibre beside a dot that faded, not
+    the dot. The gate follows the spread of the moves (a first tracked frame, without a
+    velocity yet, or skipped frames spread them over a large fraction of a pitch).
+    """
+    keep = ok.copy()
+    if ok.sum() < 3:
+        return keep
+    off = moves - np.median(moves[ok], axis=0)
+    dist = np.hypot(*off.T)
+    sigma = 1.4826 * np.median(dist[ok])
+    gate = np.clip(6.0 * sigma, 0.2 * pitch_px, 0.5 * pitch_px)
+    return keep & (dist <= gate)
+
+
 def match_frame(
     image: np.ndarray,
     predicted: np.ndarray,
@@ -223,6 +241,7 @@ def match_frame(
     idx = np.flatnonzero(known)[hit]
     if len(idx):
         pos, ok, st = refine_subpixel(image, maxima[owner[hit]], radius, pitch_px)
+        ok &= _consistent(pos - pred[idx], ok, pitch_px)
         out[idx[ok]] = pos[ok]
         strength[idx] = st
         asym[idx[ok]] = dot_asymmetry(image, pos[ok], radius, st[ok])
