@@ -16,13 +16,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tifffile
 
 from napari_paperstrain.engine import synth
 
-BLACK, WHITE = 200, 4095
-# R, G / G, B gains of the scene's grey on the photosites (camera RGB, no white balance).
-GAINS = np.array([[0.6, 1.0], [1.0, 0.8]])
+# Re-exported: the DNG writer lives in the package, shared with the GUI tests.
+from napari_paperstrain.engine.synth_raw import GAINS, write_dng
+
+__all__ = ["FullSizeSequence", "full_sequence", "full_spec", "write_dng"]
 
 
 def full_spec(seed: int = 9) -> synth.PaperSpec:
@@ -49,33 +49,6 @@ class FullSizeSequence:
     truth: np.ndarray
     corners: np.ndarray
     spec: synth.PaperSpec
-
-
-def _dng_tags() -> list[tuple]:
-    unit = (10000, 10000)
-    matrix = (*unit, 0, 10000, 0, 10000, 0, 10000, *unit, 0, 10000, 0, 10000, 0, 10000, *unit)
-    return [
-        (50706, "B", 4, (1, 4, 0, 0), True),  # DNGVersion
-        (50708, "s", 0, "paperstrain synthetic", True),  # UniqueCameraModel
-        (33421, "H", 2, (2, 2), True),  # CFARepeatPatternDim
-        (33422, "B", 4, (0, 1, 1, 2), True),  # CFAPattern: RGGB
-        (50710, "B", 3, (0, 1, 2), True),  # CFAPlaneColor
-        (50711, "H", 1, 1, True),  # CFALayout: rectangular
-        (50714, "H", 1, BLACK, True),  # BlackLevel
-        (50717, "H", 1, WHITE, True),  # WhiteLevel
-        (50721, "2i", 9, matrix, True),  # ColorMatrix1 (identity)
-        (50778, "H", 1, 21, True),  # CalibrationIlluminant1: D65
-    ]
-
-
-def write_dng(path: Path, grey: np.ndarray) -> None:
-    """Mosaic a grey scene (M, N) in [0, 1] and write it as a 12-bit CFA DNG."""
-    m, n = grey.shape
-    gain = np.tile(GAINS, (m // 2, n // 2))
-    mosaic = np.round(BLACK + gain * grey * (WHITE - BLACK)).astype(np.uint16)
-    tifffile.imwrite(
-        path, mosaic, photometric=32803, subfiletype=0, extratags=_dng_tags(), metadata=None
-    )
 
 
 def full_sequence(n_frames: int, strain: float = 0.01, cache: Path | None = None):

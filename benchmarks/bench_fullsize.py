@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import _fullsize_data
 import _fullsize_rivals
+import _fullsize_tracker
 
 from napari_paperstrain.engine import _decode
 from napari_paperstrain.engine.dots import (
@@ -52,6 +53,9 @@ from napari_paperstrain.engine.pipeline import (
 )
 from napari_paperstrain.engine.track import TrackState, predict_positions, track_frame
 
+# The pipeline's per-frame tracking, as iter_analyze runs it.
+STEP = "Tracker.step, all markers (fast)"
+LOST = "Tracker.step, 1 missing + 1 lost (windows)"
 RAW_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "raw"
 
 
@@ -139,6 +143,8 @@ def engine_steps(frames, corners, truth, res, dot_mm) -> dict:
     out["error_px"] = float(np.nanstd(err[1:], axis=(1, 2)).mean())
     out["errors"] = np.nanstd(err, axis=(1, 2))  # per frame, for the comparison
     out["lost"] = int((~valid).sum())
+    # The pipeline's tracking step (the Tracker: fast path plus its checks).
+    out.update(_fullsize_tracker.tracker_rows(frames, first, params.pitch_mm))
     return out
 
 
@@ -176,7 +182,7 @@ def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:
                 samples[done] = _rss_mb()
     except StopIteration as stop:
         analysis = stop.value
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+    peak = _peak_mb()
     wall = (time.perf_counter() - t) / n_frames
     lost = int((~analysis.valid).sum())
     return {
@@ -188,12 +194,25 @@ def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:
     }
 
 
-def _rss_mb() -> float:
+def _rss_mb(key: str = "VmRSS") -> float:
     with open("/proc/self/status") as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{key}:"):
                 return int(line.split()[1]) / 1024
     return float("nan")
+
+
+def _peak_mb() -> float:
+    """This process's peak RSS, MB.
+
+    VmHWM, not ``ru_maxrss``: Linux carries ``ru_maxrss`` across ``exec``, so a child
+    started by this benchmark (whose parent holds a dozen frames) would report the
+    parent's peak.
+    """
+    peak = _rss_mb("VmHWM")
+    if np.isfinite(peak):
+        return peak
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
 
 
 def _load() -> str:
@@ -274,7 +293,7 @@ def main() -> None:
     after = {}
     for route in routes:
         r = results[route]
-        after[route] = convert[route] + r["track (all of the above)"] + r["strain (per frame)"]
+        after[route] = convert[route] + r[STEP] + r["strain (per frame)"]
     print(
         f"{'analysis after decode (conv+track+strain)':34s} {after['linear']:18.3f} "
         f"{after['bayer2x2']:16.3f}"
@@ -282,6 +301,11 @@ def main() -> None:
     print(
         f"{'analysis/decode ratio':34s} {after['linear'] / decode['linear']:18.2f} "
         f"{after['bayer2x2'] / decode['bayer2x2']:16.2f}"
+    )
+    lost = {r: convert[r] + results[r][LOST] + results[r]["strain (per frame)"] for r in routes}
+    print(
+        f"{'  ratio, 1 missing + 1 lost marker':34s} {lost['linear'] / decode['linear']:18.2f} "
+        f"{lost['bayer2x2'] / decode['bayer2x2']:16.2f}"
     )
     ratio_lin_engine = (after["linear"] - convert["linear"]) / decode["linear"]
     print(
@@ -313,7 +337,7 @@ def main() -> None:
 
     frames = results["linear"]["frames"][: args.compare]
     rivals = _fullsize_rivals.run(frames, seq.truth, spec.dot_radius_px, spec.pitch_px)
-    ours = results["linear"]["track (all of the above)"]
+    ours = results["linear"][STEP]
     ours_err = float(results["linear"]["errors"][1 : len(frames)].mean())
     print(f"\nOther locators on the same frames (ROI box, {len(frames)} frames), linear route")
     print(f"{'method':28s} {'s/frame':>8s} {'err px':>8s} {'time ratio':>11s} {'err ratio':>10s}")

@@ -23,6 +23,10 @@ deleted after the open are not missed until their frame is shown).
 On the TIFF folder the analysis widget is then docked with an ROI on the dot grid and
 the threshold slider is moved: latency from the last move to the preview layers updated
 (debounce included), and the longest stall of the GUI thread meanwhile.
+
+``--steps``: instead, how long a forward step of the frame slider freezes the window,
+with and without the reader's decode ahead (``_frame_cache``), on generated 26-MP DNGs
+and copies of the real DNG and CRW, after a pause on each frame and without pauses.
 """
 
 from __future__ import annotations
@@ -38,25 +42,18 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _bench_gui import PITCH_PX, dot_grid, painted, reset_hwm, vm_hwm_bytes, wait
 
 RAW_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "raw"
-PITCH_PX = 30  # dot grid of the generated frames: 1 mm pitch at 30 px/mm ...
-DOT_PX = 9  # ... with 0.3 mm dots
 SCROLL = (1, 2, 3, 50, -1)  # frames shown after the first (-1: the last)
-
-
-def _dot_cell() -> np.ndarray:
-    yy, xx = np.mgrid[:PITCH_PX, :PITCH_PX] - (PITCH_PX - 1) / 2
-    return np.hypot(yy, xx) <= DOT_PX / 2
+DWELL_S, N_DWELL, N_QUICK = 2.0, 5, 4  # --steps: pause on a frame; steps with/without it
 
 
 def write_tiffs(folder: Path, n_frames: int, shape: tuple[int, int]) -> None:
     """Write ``n_frames`` uint16 dot-grid frames (fresh noise each) as uncompressed TIFFs."""
     import tifffile
 
-    reps = (-(-shape[0] // PITCH_PX), -(-shape[1] // PITCH_PX))
-    dots = np.tile(_dot_cell(), reps)[: shape[0], : shape[1]]
-    base = np.where(dots, 9000, 52000).astype(np.uint16)
+    base = np.where(dot_grid(shape), 9000, 52000).astype(np.uint16)
     rng = np.random.default_rng(0)
     folder.mkdir()
     for i in range(n_frames):
@@ -71,27 +68,13 @@ def write_raw_copies(folder: Path, source: Path, n_frames: int) -> None:
         shutil.copy(source, folder / f"frame_{i + 1:03d}{source.suffix}")
 
 
-def _vm_hwm_bytes() -> int:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) * 1024
-    raise RuntimeError("no VmHWM in /proc/self/status (Linux only)")
-
-
-def _reset_hwm() -> None:
-    # "5" resets the peak-RSS counter of this process (Linux >= 4.0).
-    Path("/proc/self/clear_refs").write_text("5")
-
-
 class _StallMeter:
     """The longest gap between ticks of a 5 ms GUI-thread timer: how long the GUI froze."""
 
     def __init__(self) -> None:
         from qtpy.QtCore import QTimer
 
-        self.longest = 0.0
-        self._last = time.perf_counter()
-        self._timer = QTimer()
+        self.longest, self._last, self._timer = 0.0, time.perf_counter(), QTimer()
         self._timer.setInterval(5)
         self._timer.timeout.connect(self._tick)
 
@@ -109,25 +92,6 @@ class _StallMeter:
         return self.longest
 
 
-def _wait(condition, timeout: float = 120.0) -> None:
-    from qtpy.QtWidgets import QApplication
-
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise TimeoutError("the viewer did not reach the expected state")
-        QApplication.processEvents()
-        time.sleep(0.002)
-
-
-def _painted(viewer) -> None:
-    """Return once the canvas has painted the current state (a screenshot renders it)."""
-    from qtpy.QtWidgets import QApplication
-
-    QApplication.processEvents()
-    viewer.screenshot(canvas_only=True, flash=False)
-
-
 def measure_open(folder: Path, preview: bool) -> dict:
     """In this process: show a viewer, open ``folder``, scroll; optionally tune a preview."""
     import napari
@@ -140,29 +104,29 @@ def measure_open(folder: Path, preview: bool) -> dict:
     one_decode = time.perf_counter() - t0
     viewer = napari.Viewer(show=True, title="bench_reader")
     viewer.window.resize(1400, 1000)
-    _painted(viewer)
-    base = _vm_hwm_bytes()
-    _reset_hwm()
+    painted(viewer)
+    base = vm_hwm_bytes()
+    reset_hwm()
     stall = _StallMeter()
     t0 = time.perf_counter()
     (layer,) = viewer.open(folder, plugin="napari-paperstrain")
     opened = time.perf_counter() - t0
-    _painted(viewer)
+    painted(viewer)
     first = time.perf_counter() - t0
-    peak_open = _vm_hwm_bytes()
+    peak_open = vm_hwm_bytes()
     steps = []
     for k in SCROLL:
         t0 = time.perf_counter()
         viewer.dims.set_current_step(0, k % len(paths))
-        _painted(viewer)
+        painted(viewer)
         steps.append(time.perf_counter() - t0)
-    peak_scroll = _vm_hwm_bytes()
+    peak_scroll = vm_hwm_bytes()
     # The first open of a session also pays one-time imports (dask.array, napari's unit
     # registry): open the folder again, as a user opening a second test would.
     viewer.dims.set_current_step(0, 0)
     t0 = time.perf_counter()
     (again,) = viewer.open(folder, plugin="napari-paperstrain")
-    _painted(viewer)
+    painted(viewer)
     warm = time.perf_counter() - t0
     viewer.layers.remove(again)
     out = {
@@ -183,7 +147,7 @@ def measure_open(folder: Path, preview: bool) -> dict:
     if preview:
         viewer.dims.set_current_step(0, 0)
         out.update(_measure_preview(viewer, layer, stall))
-        out["peak_preview"] = _vm_hwm_bytes()
+        out["peak_preview"] = vm_hwm_bytes()
     viewer.close()
     return out
 
@@ -204,7 +168,7 @@ def _measure_preview(viewer, layer, stall: _StallMeter) -> dict:
     docked = time.perf_counter() - t0
     tune = widget.tune
     stall.start()  # the estimate and the first preview run in the worker from here
-    _wait(lambda: widget.state.first is not None and not tune.busy)
+    wait(lambda: widget.state.first is not None and not tune.busy)
     estimate = time.perf_counter() - t0 - docked
     estimate_stall = stall.stop()
     maxima = viewer.layers[MAXIMA_LAYER]
@@ -224,12 +188,12 @@ def _measure_preview(viewer, layer, stall: _StallMeter) -> dict:
             time.sleep(0.02)
             QApplication.processEvents()
         t_last = time.perf_counter()
-        _wait(lambda: not tune.busy)
+        wait(lambda: not tune.busy)
         stalls.append(stall.stop())
         latencies.append(updated[-1] - t_last)
         computes.append(tune.last_preview_seconds)
         tune.threshold.setValue(auto)
-        _wait(lambda: not tune.busy)
+        wait(lambda: not tune.busy)
     maxima.events.data.disconnect(on_data)
     return {
         "dock_s": docked,
@@ -240,6 +204,99 @@ def _measure_preview(viewer, layer, stall: _StallMeter) -> dict:
         "preview_stall_s": float(np.max(stalls)),
         "preview_maxima": tune.n_maxima,
     }
+
+
+def write_dngs(folder: Path, n_frames: int, shape: tuple[int, int]) -> None:
+    """``n_frames`` Bayer DNGs of the dot grid under fresh noise (full size: a camera's)."""
+    from napari_paperstrain.engine.synth_raw import write_dng
+
+    base = np.where(dot_grid(shape), 0.15, 0.8)
+    rng = np.random.default_rng(0)
+    folder.mkdir()
+    for i in range(n_frames):
+        write_dng(folder / f"IMG_{i + 1:03d}.dng", base + rng.normal(0, 0.02, shape))
+
+
+def measure_steps(folder: Path, prefetch: bool) -> dict:
+    """In this process: step forward after a pause on each frame, then without pauses.
+
+    napari decodes the frame on its GUI thread, so the time from ``set_current_step`` to
+    the frame painted is the time the window is frozen.
+    """
+    import napari
+
+    from napari_paperstrain._reader import read_sequence
+
+    viewer = napari.Viewer(show=True, title="bench_reader steps")
+    ((data, kwargs, _),) = read_sequence(folder, prefetch=prefetch)
+    viewer.add_image(data, **kwargs)
+    viewer.dims.set_current_step(0, 0)
+    painted(viewer)
+    out: dict = {"name": folder.name, "prefetch": prefetch, "shape": list(data.shape[1:])}
+    quick = range(1 + N_DWELL, 1 + N_DWELL + N_QUICK)
+    for key, dwell, steps in (("dwell", DWELL_S, range(1, 1 + N_DWELL)), ("quick", 0.0, quick)):
+        times = []
+        for i in steps:
+            end = time.perf_counter() + dwell  # the user looks at the frame meanwhile
+            wait(lambda end=end: time.perf_counter() >= end)
+            t0 = time.perf_counter()
+            viewer.dims.set_current_step(0, i)
+            painted(viewer)
+            times.append(time.perf_counter() - t0)
+        out[key] = [float(np.median(times)), float(np.max(times))]
+    # The whole process's peak (napari included): a decode's own buffers come and go, so
+    # a peak above a reset baseline would depend on what the allocator kept from before.
+    out["peak_gb"] = vm_hwm_bytes() / 1e9
+    viewer.close()
+    return out
+
+
+def report_steps(rows: list[dict]) -> None:
+    """The stepping table: GUI freeze per forward step, with and without the prefetch."""
+    head = f"{'folder':<22}{'frame px':>11}{'prefetch':>9}{'paused: median s':>17}{'max s':>7}"
+    print(head + f"{'no pause: median s':>19}{'max s':>7}{'peak GB':>9}\n" + "-" * 99)
+    for r in rows:
+        m, n = r["shape"]
+        print(
+            f"{r['name']:<22}{f'{n}x{m}':>11}{'on' if r['prefetch'] else 'off':>9}"
+            f"{r['dwell'][0]:>17.3f}{r['dwell'][1]:>7.3f}{r['quick'][0]:>19.3f}"
+            f"{r['quick'][1]:>7.3f}{r['peak_gb']:>9.2f}"
+        )
+    print(
+        f"step: set_current_step to the frame painted (GUI thread blocked); paused: {N_DWELL} "
+        f"steps, each after {DWELL_S:.0f} s on the frame; no pause: {N_QUICK} steps back to "
+        f"back; peak: the process's RSS high-water mark; load average "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
+
+
+def _child(folder: Path, flag: str) -> dict | None:
+    run = subprocess.run(
+        [sys.executable, __file__, "--child", str(folder), *([flag] if flag else [])],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+    if run.returncode:
+        print(f"{folder.name}: failed\n{run.stderr[-2000:]}", file=sys.stderr)
+        return None
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def main_steps(shape: tuple[int, int]) -> None:
+    """Write the step folders, measure each with the prefetch off and on, print the table."""
+    tmp, n = Path(tempfile.mkdtemp(prefix="bench_reader_steps_")), 1 + N_DWELL + N_QUICK
+    try:
+        folders = [tmp / f"dng_{n}x{shape[1]}x{shape[0]}"]
+        write_dngs(folders[0], n, shape)
+        for raw in sorted(RAW_DIR.glob("*.*")) if RAW_DIR.is_dir() else []:
+            if raw.is_file() and raw.suffix.lower() in (".dng", ".crw"):
+                folders.append(tmp / f"raw_{raw.suffix[1:].lower()}_{n}")
+                write_raw_copies(folders[-1], raw, n)
+        rows = [_child(f, flag) for f in folders for flag in ("--no-prefetch", "--prefetch")]
+        report_steps([r for r in rows if r is not None])
+    finally:
+        shutil.rmtree(tmp)
 
 
 def _gb(n: int) -> str:
@@ -286,11 +343,20 @@ def main() -> None:
     ap.add_argument("--shape", type=int, nargs=2, default=(4000, 6000), metavar=("M", "N"))
     ap.add_argument("--raw-copies", type=int, default=30)
     ap.add_argument("--no-preview", action="store_true", help="skip the preview figures")
+    ap.add_argument("--steps", action="store_true", help="only the forward-step stalls")
+    ap.add_argument("--step-shape", type=int, nargs=2, default=(4160, 6240), metavar=("M", "N"))
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--preview", action="store_true", help=argparse.SUPPRESS)
+    for hidden in ("--preview", "--prefetch", "--no-prefetch"):
+        ap.add_argument(hidden, action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child is not None and (args.prefetch or args.no_prefetch):
+        print(json.dumps(measure_steps(args.child, args.prefetch)))
+        return
     if args.child is not None:  # one measurement, in a fresh process
         print(json.dumps(measure_open(args.child, args.preview)))
+        return
+    if args.steps:
+        main_steps(tuple(args.step_shape))
         return
     need = args.frames * args.shape[0] * args.shape[1] * 2
     tmp = Path(tempfile.mkdtemp(prefix="bench_reader_"))
@@ -309,17 +375,9 @@ def main() -> None:
             jobs.append((folder, False))
         rows = []
         for folder, preview in jobs:
-            cmd = [sys.executable, __file__, "--child", str(folder)]
-            run = subprocess.run(
-                cmd + (["--preview"] if preview else []),
-                capture_output=True,
-                text=True,
-                env={**os.environ, "PYTHONWARNINGS": "ignore"},
-            )
-            if run.returncode:
-                print(f"{folder.name}: failed\n{run.stderr[-2000:]}", file=sys.stderr)
-                continue
-            rows.append(json.loads(run.stdout.strip().splitlines()[-1]))
+            row = _child(folder, "--preview" if preview else "")
+            if row is not None:
+                rows.append(row)
         report(rows)
     finally:
         shutil.rmtree(tmp)

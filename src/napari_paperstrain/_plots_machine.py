@@ -1,7 +1,11 @@
-"""PNG plots of the synchronisation (Fig. 4b) and of force against strain.
+"""Plots of the synchronisation (Fig. 4b) and of force against strain.
+
+:func:`draw_sync` and :func:`draw_force` draw onto Axes they are given, so the CLI's PNGs
+(:func:`write_plots`) and the napari dock (:mod:`._widgets.machine_plots`) show the same
+curves from the same code.
 
 matplotlib is optional: importing this module does not need it, :func:`write_plots` raises
-ImportError without it. Figures are drawn on their own Agg canvas, never through pyplot,
+ImportError without it. The PNGs are drawn on their own Agg canvas, never through pyplot,
 so a Qt backend already chosen by napari is left alone.
 """
 
@@ -9,16 +13,127 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .engine.results import atomic_write
 from .engine.rig import RigResult
 
-__all__ = ["write_plots"]
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+__all__ = [
+    "draw_force",
+    "draw_sync",
+    "has_force",
+    "has_stress",
+    "has_sync",
+    "jaw_as_crosshead",
+    "write_plots",
+]
 
 
-def _figure(rows: int):
+def has_sync(rig: RigResult) -> bool:
+    """Whether there is a sync plot: the shift was found from the moving plate."""
+    return rig.sync is not None and rig.jaw_mm is not None
+
+
+def has_force(rig: RigResult) -> bool:
+    """Whether there is a force-strain plot: a machine log gave each frame a force."""
+    return rig.force_n is not None
+
+
+def has_stress(rig: RigResult) -> bool:
+    """Whether the force can be shown as tensile stress (width and thickness known)."""
+    return rig.stress_mpa is not None
+
+
+def jaw_as_crosshead(rig: RigResult) -> np.ndarray:
+    """The moving plate's travel (mm) as the crosshead it matched: the sync's fitted offset
+    and scale undone, so that both curves of the sync plot share one axis."""
+    s = rig.sync
+    return (rig.jaw_mm - s.offset_mm) / s.scale
+
+
+def draw_sync(top: Axes, bottom: Axes, rig: RigResult, legend_loc: str = "best") -> dict:
+    """The crosshead against machine time and the jaw at image time + dt (Fig. 4b).
+
+    Parameters
+    ----------
+    top, bottom : matplotlib.axes.Axes
+        The curves, and the residual per frame below them (sharing the time axis).
+    rig : RigResult
+        With a found shift (:func:`has_sync`).
+    legend_loc : str
+        The legend's place; a live plot fixes it, as "best" would follow moving markers.
+
+    Returns
+    -------
+    dict of str to Line2D
+        ``crosshead`` (the log near the frames), ``jaw`` (per frame, shifted) and
+        ``residual`` (um per frame).
+    """
+    s, log = rig.sync, rig.log
+    t = rig.time_s + s.dt
+    lo, hi = np.nanmin(t), np.nanmax(t)
+    pad = 0.05 * (hi - lo) if hi > lo else 1.0
+    near = (log.time_s >= lo - pad) & (log.time_s <= hi + pad)
+    (cross,) = top.plot(log.time_s[near], log.crosshead_mm[near], "-",
+                        color="0.35", lw=1.0, label="machine crosshead")  # fmt: skip
+    (jaw,) = top.plot(t, jaw_as_crosshead(rig), "o", ms=3.5, color="C1",
+                      label="moving plate (images), shifted")  # fmt: skip
+    top.set_ylabel("crosshead (mm)")
+    top.set_title(
+        f"dt = {s.dt:+.3f} s +- {s.dt_uncertainty:.3f} s, residual "
+        f"{s.residual_rms_mm * 1000:.3g} um over {s.n_used} frames"
+    )
+    top.legend(loc=legend_loc, fontsize=8)
+    bottom.axhline(0.0, color="0.6", lw=0.8)
+    (residual,) = bottom.plot(t, s.residual_mm * 1000, ".", color="C1")
+    bottom.set_ylabel("residual (um)")
+    bottom.set_xlabel("machine time (s)")
+    return {"crosshead": cross, "jaw": jaw, "residual": residual}
+
+
+def draw_force(
+    ax: Axes, rig: RigResult, stress: bool = False, legend_loc: str = "best"
+) -> dict[str, Line2D]:
+    """Force (or tensile stress) at each frame against its mean optical strains.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    rig : RigResult
+        With a machine log (:func:`has_force`).
+    stress : bool
+        Tensile stress (MPa) instead of force; needs :func:`has_stress`.
+    legend_loc : str
+        As in :func:`draw_sync`.
+
+    Returns
+    -------
+    dict of str to Line2D
+        ``sy`` and ``sx`` (x in %, one point per frame), and ``break`` when the tensile
+        properties were computed.
+    """
+    a = rig.analysis
+    y = rig.stress_mpa if stress else rig.force_n
+    lines = {}
+    (lines["sy"],) = ax.plot(100 * a.strain.mean_y, y, "o-", ms=3, label="Sy (tensile direction)")
+    (lines["sx"],) = ax.plot(100 * a.strain.mean_x, y, "s-", ms=3, label="Sx (across)")
+    if rig.tensile is not None:
+        b = rig.tensile.break_index
+        (lines["break"],) = ax.plot(100 * a.strain.mean_y[b], y[b], "kx", ms=8, label="break")
+    ax.set_xlabel("mean optical strain (%)")
+    ax.set_ylabel("tensile stress (MPa)" if stress else "force (N)")
+    ax.legend(loc=legend_loc, fontsize=8)
+    return lines
+
+
+def _figure(rows: int) -> Figure:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -27,44 +142,16 @@ def _figure(rows: int):
     return fig
 
 
-def _sync_figure(rig: RigResult):
-    s, log = rig.sync, rig.log
+def _sync_figure(rig: RigResult) -> Figure:
     fig = _figure(2)
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
-    t = rig.time_s + s.dt
-    lo, hi = np.nanmin(t), np.nanmax(t)
-    pad = 0.05 * (hi - lo) if hi > lo else 1.0
-    near = (log.time_s >= lo - pad) & (log.time_s <= hi + pad)
-    top.plot(log.time_s[near], log.crosshead_mm[near], "-",
-             color="0.35", lw=1.0, label="machine crosshead")  # fmt: skip
-    # The jaw as the crosshead it matched: its fitted offset and scale undone.
-    top.plot(t, (rig.jaw_mm - s.offset_mm) / s.scale, "o", ms=3.5, color="C1",
-             label="moving plate (images), shifted")  # fmt: skip
-    top.set_ylabel("crosshead (mm)")
-    top.set_title(
-        f"dt = {s.dt:+.3f} s +- {s.dt_uncertainty:.3f} s, residual "
-        f"{s.residual_rms_mm * 1000:.3g} um over {s.n_used} frames"
-    )
-    top.legend(loc="best", fontsize=8)
-    bottom.axhline(0.0, color="0.6", lw=0.8)
-    bottom.plot(t, s.residual_mm * 1000, ".", color="C1")
-    bottom.set_ylabel("residual (um)")
-    bottom.set_xlabel("machine time (s)")
+    draw_sync(top, bottom, rig)
     return fig
 
 
-def _force_figure(rig: RigResult):
-    a = rig.analysis
+def _force_figure(rig: RigResult) -> Figure:
     fig = _figure(1)
-    ax = fig.subplots()
-    ax.plot(100 * a.strain.mean_y, rig.force_n, "o-", ms=3, label="Sy (tensile direction)")
-    ax.plot(100 * a.strain.mean_x, rig.force_n, "s-", ms=3, label="Sx (across)")
-    if rig.tensile is not None:
-        b = rig.tensile.break_index
-        ax.plot(100 * a.strain.mean_y[b], rig.force_n[b], "kx", ms=8, label="break")
-    ax.set_xlabel("mean optical strain (%)")
-    ax.set_ylabel("force (N)")
-    ax.legend(loc="best", fontsize=8)
+    draw_force(fig.subplots(), rig)
     return fig
 
 
@@ -83,9 +170,9 @@ def write_plots(rig: RigResult, out_dir: str | Path) -> list[Path]:
     """
     out, written = Path(out_dir), []
     figures = []
-    if rig.sync is not None and rig.jaw_mm is not None:
+    if has_sync(rig):
         figures.append(("sync.png", _sync_figure(rig)))
-    if rig.force_n is not None:
+    if has_force(rig):
         figures.append(("force_strain.png", _force_figure(rig)))
     for name, fig in figures:
         buf = io.BytesIO()

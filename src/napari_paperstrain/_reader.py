@@ -8,8 +8,12 @@ frame is read up front, for the frame shape and the contrast limits.
 The layer is opened with napari's dask cache off (``cache=False``): by default napari
 keeps every frame it has shown, up to a quarter of the machine's memory, so scrolling
 through a sequence of 26-megapixel frames (100 MB each as float32) would grow the
-process by gigabytes. Without it the memory stays at about two frames whatever the
+process by gigabytes. Without it the memory stays at a few frames whatever the
 scrolling, and showing a frame again costs one decode (``benchmarks/bench_reader.py``).
+
+Once a frame has been asked for, the next one is decoded in a background thread
+(:mod:`._frame_cache`: at most two frames held besides frame 0), so stepping forward
+through the sequence finds the frame ready instead of freezing the window for a decode.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ from typing import Any
 import dask.array as da
 import numpy as np
 
-from .engine.frames import IMAGE_EXTENSIONS, RAW_EXTENSIONS, FrameError, list_frames, read_frame
+from ._frame_cache import PrefetchCache
+from .engine.frames import IMAGE_EXTENSIONS, RAW_EXTENSIONS, FrameError, list_frames
 
 __all__ = ["FRAME_PATHS_KEY", "lazy_stack", "napari_get_reader", "read_sequence"]
 
@@ -62,77 +67,56 @@ def napari_get_reader(path: PathOrPaths) -> Callable[[PathOrPaths], list[LayerDa
     return read_sequence
 
 
-class _FrameBlocks:
-    """The block function of the stack: block (i, 0, 0) is frame i as a (1, M, N) array.
-
-    Frame 0 is decoded once, up front, and kept (it gives the shape and the contrast
-    limits, and the ROI is picked on it); the others are decoded each time they are
-    asked for.
-    """
-
-    def __init__(self, paths: Sequence[Path]) -> None:
-        self.paths = list(paths)
-        self.frame0 = read_frame(self.paths[0])
-
-    def __call__(self, block_id: tuple[int, int, int]) -> np.ndarray:
-        i = block_id[0]
-        if i == 0:
-            return self.frame0[np.newaxis]
-        path = self.paths[i]
-        frame = read_frame(path)
-        if frame.shape != self.frame0.shape:
-            (m, n), (m0, n0) = frame.shape, self.frame0.shape
-            raise FrameError(
-                f"{path.name}: frame is {m} x {n} px but the first frame "
-                f"{self.paths[0].name} is {m0} x {n0} px; all frames of a sequence "
-                "must have the same size",
-                path,
-            )
-        return frame[np.newaxis]
-
-
-def lazy_stack(paths: Sequence[Path]) -> tuple[da.Array, np.ndarray]:
+def lazy_stack(paths: Sequence[Path], prefetch: bool = True) -> tuple[da.Array, np.ndarray]:
     """A dask (F, M, N) float32 stack decoding one file per frame, on demand.
 
     Parameters
     ----------
     paths : sequence of Path
         Frame files in sequence order.
+    prefetch : bool
+        Decode frame i + 1 in a background thread once frame i is asked for, so that
+        stepping forward does not wait a whole decode (:mod:`._frame_cache`; False only
+        to measure what it saves).
 
     Returns
     -------
     stack : dask.array.Array
         One chunk per frame; frame 0 is the already-read array, the others are read
-        when computed.
+        when computed (:func:`._frame_cache.cache_of` gives the cache behind it).
     frame0 : ndarray (M, N)
         The first frame (read to learn the shape).
     """
-    blocks = _FrameBlocks(paths)
-    m, n = blocks.frame0.shape
+    cache = PrefetchCache(paths, prefetch=prefetch)
+    m, n = cache.frame0.shape
+    # Named, not tokenized: dask would hash the whole of frame 0 to name the stack.
+    name = f"paperstrain-frames-{uuid.uuid4().hex}"
     stack = da.map_blocks(
-        blocks,
-        chunks=((1,) * len(blocks.paths), (m,), (n,)),
+        cache.block,
+        chunks=((1,) * len(cache), (m,), (n,)),
         dtype=np.float32,
         meta=np.empty((0, 0, 0), np.float32),
-        # Named, not tokenized: dask would hash the whole of frame 0 to name the stack.
-        name=f"paperstrain-frames-{uuid.uuid4().hex}",
+        name=name,
     )
-    return stack, blocks.frame0
+    cache.register(name)
+    return stack, cache.frame0
 
 
-def read_sequence(path: PathOrPaths) -> list[LayerData]:
+def read_sequence(path: PathOrPaths, prefetch: bool = True) -> list[LayerData]:
     """Read a folder or list of frames as one lazy image layer.
 
     Parameters
     ----------
     path : str, os.PathLike or sequence of them
+    prefetch : bool
+        As in :func:`lazy_stack` (napari calls this with the path only: prefetch on).
 
     Returns
     -------
     list of (data, kwargs, "image")
     """
     paths = list_frames(path)
-    stack, frame0 = lazy_stack(paths)
+    stack, frame0 = lazy_stack(paths, prefetch=prefetch)
     source = Path(paths[0]).parent if len(paths) > 1 else Path(paths[0])
     kwargs = {
         "name": source.name or str(source),

@@ -17,6 +17,7 @@ from tqdm import tqdm
 from ._cli_geometry import add_geometry_arguments, calibrated_lens, choose_corners, report_geometry
 from ._cli_machine import add_machine_arguments, apply_machine, write_machine_results
 from ._cli_project import add_project_commands
+from .engine._decode import STDERR_LOCK
 from .engine.frames import FrameError, open_sequence
 from .engine.numbering import numbering_gaps
 from .engine.params import Parameters
@@ -276,7 +277,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (UsageError, FrameError, ValueError, OSError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"paperstrain {args.command}: error: {message}", file=sys.stderr)
+        # Under the lock: a RAW frame decoding in the prefetch thread meanwhile has fd 2
+        # pointed at the null device (LibRaw's own messages), which would swallow the line.
+        with STDERR_LOCK:
+            print(f"paperstrain {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"paperstrain {args.command}: interrupted", file=sys.stderr)

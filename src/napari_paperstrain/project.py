@@ -58,7 +58,7 @@ from .engine.frames import list_frames, open_sequence, read_frame
 from .engine.grid import Corrections
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, analyze_tracks, iter_analyze, setup_first_frame
-from .engine.results import atomic_write, write_results
+from .engine.results import atomic_write, read_tracking, write_results
 from .engine.rig import RigResult
 
 __all__ = [
@@ -334,10 +334,11 @@ def save_results(
 def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis | None:
     """The analysis held in a project's current results folder, or None if not current.
 
-    Tracked positions, validity and dot strengths are read back from the files; the
-    first-frame setup and every strain are recomputed from them by the engine, so the
-    result equals the analysis that wrote the folder (the strength of lost markers,
-    which no file records, is NaN).
+    Tracked positions, validity, dot strengths and the tracking report (flags, gaps,
+    re-registered frames, break) are read back from the files; the first-frame setup and
+    every strain are recomputed from them by the engine, so the result equals the
+    analysis that wrote the folder (the strength of lost markers, which no file records,
+    is NaN).
 
     Raises
     ------
@@ -358,7 +359,12 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
             "fit the project's frames and grid; run the project again"
         )
     strength = _read_strength(folder / "markers.csv", valid.shape)
-    return analyze_tracks(positions, valid, strength, first, params, corrections)
+    analysis = analyze_tracks(positions, valid, strength, first, params, corrections)
+    try:  # the flags, gaps and re-registrations: written again byte for byte
+        analysis.tracking = read_tracking(folder, valid.shape)
+    except ValueError as exc:
+        raise ProjectError(f"results folder {folder}: {exc}; run the project again") from None
+    return analysis
 
 
 def _read_strength(path: Path, shape: tuple[int, ...]) -> np.ndarray:

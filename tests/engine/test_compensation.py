@@ -90,6 +90,8 @@ def test_a_frame_without_the_fixed_plate_has_no_valid_marker(raw):
     lost[2] = np.full((3, 3), np.nan)
     out = compensate_analysis(raw, lost)
     assert not out.valid[2].any() and out.valid[1].sum() == raw.valid[1].sum()
+    # Flags, gaps and the break are the tracker's, about the markers: they carry over.
+    assert raw.tracking is not None and out.tracking is raw.tracking
     with pytest.raises(RigError, match="2 camera motions for 5 frames"):
         compensate_analysis(raw, lost[:2])
 

@@ -6,12 +6,10 @@ import io
 import struct
 import zlib
 from pathlib import Path
-from types import SimpleNamespace
 
 import imageio.v3 as iio
 import numpy as np
 import pytest
-import rawpy
 import tifffile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -20,21 +18,13 @@ from napari_paperstrain.engine import frames
 from napari_paperstrain.engine.frames import (
     GREY_WEIGHTS,
     FrameError,
-    FrameSequence,
     list_frames,
-    natural_sort_key,
     open_sequence,
     read_frame,
 )
 
 RNG_SEED = 20240611
 W = np.array(GREY_WEIGHTS)
-REAL_RAW = {  # file in ../shared/data/raw -> (rows, cols) of the linear route
-    "RAW_CANON_D30_SRGB.CRW": (1448, 2176),
-    "RAW_KODAK_DC50.KDC": (512, 768),
-    "imageio_Blackmagic.dng": (2176, 4128),
-}
-BROKEN_RAW = ["CanonRaw.cr2", "CanonRaw.cr3", "CanonRaw.crw", "DNG.dng", "Nikon.nef"]
 
 
 def _rng() -> np.random.Generator:
@@ -235,71 +225,6 @@ def test_float_tiff_outside_unit_range_or_nan_is_refused(tmp_path):
         _assert_one_line(exc, name)
 
 
-# ----------------------------------------------------------------------------- real RAW
-
-
-@pytest.mark.parametrize(("name", "shape"), REAL_RAW.items())
-def test_real_raw_decodes_deterministically(shared_data, name, shape):
-    path = shared_data / "raw" / name
-    first = read_frame(path)
-    _assert_frame(first, shape)
-    assert first.std() > 0.01  # a real photograph, not a flat frame
-    assert np.array_equal(first, read_frame(path))
-
-
-@pytest.mark.parametrize("name", REAL_RAW)
-def test_real_raw_bayer2x2_route_matches_reference_and_linear_route(shared_data, name):
-    path = shared_data / "raw" / name
-    with rawpy.imread(str(path)) as raw:  # independent reshape-and-sum reference
-        data = raw.raw_image_visible.astype(np.float64)
-        colours = raw.raw_colors_visible.copy()
-        black = np.asarray(raw.black_level_per_channel, np.float64)[colours]
-        white, desc = float(raw.white_level), raw.color_desc.decode()
-    weight_of = {"R": W[0], "G": W[1] / 2, "B": W[2]}
-    weights = np.vectorize(lambda c: weight_of[desc[c]])(colours)
-    m, n = data.shape[0] // 2 * 2, data.shape[1] // 2 * 2
-    weighted = (np.clip((data - black) / (white - black), 0, 1) * weights)[:m, :n]
-    reference = weighted.reshape(m // 2, 2, n // 2, 2).sum(axis=(1, 3))
-
-    binned = read_frame(path, raw_route="bayer2x2")
-    _assert_frame(binned, (REAL_RAW[name][0] // 2, REAL_RAW[name][1] // 2))
-    np.testing.assert_allclose(binned, reference, rtol=0, atol=1e-5)
-    # Both routes are linear with the same black/white levels and bilinear interpolation keeps
-    # each channel's mean to ~1e-4, so the means agree; LibRaw's default per-image maximum
-    # adjustment would shift the linear route by 0.1-0.4 % on these files.
-    linear = read_frame(path)
-    assert linear.mean(dtype=np.float64) == pytest.approx(binned.mean(dtype=np.float64), rel=5e-4)
-
-
-def test_raw_extension_is_case_insensitive(shared_data, tmp_path):
-    real = shared_data / "raw" / "RAW_KODAK_DC50.KDC"
-    (tmp_path / "lower.kdc").symlink_to(real)
-    (tmp_path / "Mixed.Kdc").symlink_to(real)
-    expected = read_frame(real)
-    for name in ("lower.kdc", "Mixed.Kdc"):
-        assert np.array_equal(read_frame(tmp_path / name), expected)
-
-
-@pytest.mark.parametrize("raw_route", frames.RAW_ROUTES)
-@pytest.mark.parametrize("name", BROKEN_RAW)
-def test_broken_raw_gives_one_line_frame_error(shared_data, name, raw_route):
-    path = shared_data / "raw" / "broken" / name
-    if not path.exists():
-        pytest.skip(f"{path} not found")
-    with pytest.raises(FrameError) as exc:
-        read_frame(path, raw_route=raw_route)
-    _assert_one_line(exc, name)
-
-
-def test_every_file_in_raw_broken_gives_frame_error(shared_data):
-    broken = sorted((shared_data / "raw" / "broken").iterdir())
-    assert broken
-    for path in broken:
-        with pytest.raises(FrameError) as exc:
-            read_frame(path)
-        _assert_one_line(exc, path.name)
-
-
 # ---------------------------------------------------------------------------- bad inputs
 
 
@@ -363,132 +288,6 @@ def test_raw_mixed_with_ordinary_images_is_refused(tmp_path):
         open_sequence([tmp_path / "IMG_0001.CR2", tmp_path / "IMG_0002.JPG"])
 
 
-# ------------------------------------------------------------------------------ ordering
-
-
-def test_natural_sort_key():
-    names = ["IMG_10.CR2", "img_9.cr2", "IMG_1.CR2", "IMG_0002.CR2", "IMG_2.CR2", "b", "A"]
-    ordered = sorted(names, key=natural_sort_key)
-    assert ordered == [
-        "A",
-        "b",
-        "IMG_1.CR2",
-        "IMG_0002.CR2",
-        "IMG_2.CR2",
-        "img_9.cr2",
-        "IMG_10.CR2",
-    ]
-    assert natural_sort_key("IMG_0002.CR2") != natural_sort_key("IMG_2.CR2")
-    assert natural_sort_key("x²1.png") < natural_sort_key("x²2.png")  # non-ASCII digit: text
-
-
-def test_folder_listing_natural_order_skips_hidden_sidecars_and_subfolders(tmp_path):
-    for name in (
-        "IMG_10.png",
-        "IMG_2.png",
-        "img_9.PNG",
-        "IMG_1.png",
-        ".IMG_0.png",
-        "._IMG_1.png",
-        "IMG_1.xmp",
-        "IMG_2.png.json",
-        "notes.txt",
-        "Thumbs.db",
-    ):
-        (tmp_path / name).write_bytes(b"not read")
-    (tmp_path / "IMG_3.png").mkdir()
-    names = [p.name for p in list_frames(tmp_path)]
-    assert names == ["IMG_1.png", "IMG_2.png", "img_9.PNG", "IMG_10.png"]
-    assert [p.name for p in list_frames([str(tmp_path)])] == names  # a folder in a list
-    given_order = [tmp_path / "IMG_10.png", tmp_path / "IMG_1.png"]
-    assert list_frames(given_order) == given_order
-    assert list_frames(str(tmp_path / "IMG_2.png")) == [tmp_path / "IMG_2.png"]
-
-
-# ---------------------------------------------------------------------------- sequences
-
-
-def _write_pngs(folder: Path, count: int, shape: tuple[int, int] = (6, 8)) -> list[Path]:
-    paths = []
-    for k in range(count):
-        arr = np.zeros(shape, np.uint8)
-        arr.flat[k % arr.size] = 255  # frames differ, so cached vs re-read is visible
-        paths.append(folder / f"frame_{k}.png")
-        iio.imwrite(paths[-1], arr)
-    return paths
-
-
-def test_sequence_is_lazy_and_caches_one_frame(tmp_path, monkeypatch):
-    paths = _write_pngs(tmp_path, 50)
-    calls: list[Path] = []
-    real_read = frames.read_frame
-
-    def spy(path, raw_route="linear"):
-        calls.append(Path(path))
-        return real_read(path, raw_route)
-
-    monkeypatch.setattr(frames, "read_frame", spy)
-    seq = open_sequence(tmp_path)
-    assert len(seq) == 50 and seq.paths == tuple(paths)
-    assert "50 frames" in repr(seq) and "unknown" in repr(seq)
-    assert calls == []  # nothing read at construction, len, paths or repr
-
-    assert seq.frame_shape == (6, 8)
-    assert calls == [paths[0]]
-    assert seq[0][0, 0] == 1.0  # frame 0 served from the cache
-    assert calls == [paths[0]]
-    frame = seq[-1]
-    assert frame.flat[49 % 48] == 1.0 and frame.sum() == 1.0
-    assert calls == [paths[0], paths[49]]
-    seq[-1]
-    assert len(calls) == 2
-    seq[0]  # only the last frame is kept: frame 0 must be read again
-    assert calls[-1] == paths[0] and len(calls) == 3
-    with pytest.raises(ValueError, match="read-only"):
-        seq[0][0, 0] = 0.5
-    assert len(list(seq)) == 50
-
-
-def test_sequence_of_unreadable_files_fails_only_when_read(tmp_path):
-    for k in range(50):
-        (tmp_path / f"junk_{k}.png").write_text("not an image")
-    seq = open_sequence(tmp_path)  # no file is opened yet
-    assert len(seq) == 50
-    with pytest.raises(FrameError, match=r"junk_0\.png"):
-        seq[0]
-
-
-def test_sequence_indexing_and_slices(tmp_path):
-    paths = _write_pngs(tmp_path, 5)
-    seq = FrameSequence(paths)
-    assert np.array_equal(seq[-2], seq[3])
-    with pytest.raises(IndexError):
-        seq[5]
-    with pytest.raises(IndexError):
-        seq[-6]
-    part = seq[1:4]
-    assert isinstance(part, FrameSequence) and part.paths == tuple(paths[1:4])
-    assert part.frame_shape == (6, 8)
-    assert np.array_equal(part[0], read_frame(paths[1]))
-    assert seq[::-1].paths == tuple(reversed(paths))
-    assert len(seq[5:]) == 0 and "0 frames" in repr(seq[5:])
-    with pytest.raises(FrameError, match="empty"):
-        _ = FrameSequence([]).frame_shape
-    assert seq[np.int64(2)].shape == (6, 8)
-
-
-def test_sequence_of_mixed_frame_sizes_fails_on_the_odd_frame(tmp_path):
-    paths = _write_pngs(tmp_path, 3)
-    odd = tmp_path / "frame_1.png"
-    iio.imwrite(odd, _rng().integers(0, 256, (7, 8), dtype=np.uint8))
-    seq = open_sequence(paths)
-    with pytest.raises(FrameError) as exc:
-        seq[1]  # read before frame 0: frame 0 is still the reference
-    _assert_one_line(exc, "frame_1.png")
-    assert "7 x 8" in str(exc.value) and "frame_0.png is 6 x 8" in str(exc.value)
-    assert seq[2].shape == (6, 8)
-
-
 # ------------------------------------------------------------------------ fuzz (hypothesis)
 
 
@@ -535,38 +334,3 @@ def test_arbitrary_bytes_give_a_valid_frame_or_frame_error(tmp_path, suffix, dat
     else:
         assert frame.dtype == np.float32 and frame.ndim == 2
         assert np.isfinite(frame).all() and 0.0 <= frame.min() <= frame.max() <= 1.0
-
-
-def _fake_raw(data: np.ndarray, black: int = 64, white: int = 4095) -> SimpleNamespace:
-    return SimpleNamespace(
-        sizes=SimpleNamespace(raw_height=data.shape[0], raw_width=data.shape[1]),
-        raw_type=rawpy.RawType.Flat,
-        raw_image_visible=data,
-        black_level_per_channel=[black] * 4,
-        white_level=white,
-    )
-
-
-def test_raw_data_checks_catch_empty_pixels_and_bad_levels(tmp_path):
-    # A stripped RAW (e.g. raw/broken/DNG.dng) leaves LibRaw decoding uninitialised memory:
-    # mostly zeros in a fresh process, stray or earlier data later on. The file-size check
-    # catches those files; these checks are the second line, tested on fake LibRaw objects.
-    path = tmp_path / "fake.dng"
-    path.write_bytes(b"\0" * 4096)  # 0.25 byte per photosite: passes the size check
-    data = np.zeros((128, 128), np.uint16)
-    data[:10, :10] = 900  # under 1 % of the photosites are non-zero
-    with pytest.raises(FrameError, match="99 % of its photosites are 0"):
-        frames._check_raw_data(_fake_raw(data), path)
-    data[:, :20] = 900
-    frames._check_raw_data(_fake_raw(data), path)  # a dark but real-looking frame passes
-    with pytest.raises(FrameError, match="black level 8864 >= white level 4095"):
-        frames._check_raw_data(_fake_raw(data, black=8864), path)
-    with pytest.raises(FrameError, match="is only 4 kB for a 1024 x 1024 sensor"):
-        frames._check_raw_data(_fake_raw(np.ones((1024, 1024), np.uint16)), path)
-
-
-def test_bayer2x2_route_refuses_non_bayer_sensors(tmp_path):
-    fake = _fake_raw(np.ones((8, 8), np.uint16))
-    fake.raw_type, fake.color_desc, fake.raw_pattern = rawpy.RawType.Stack, b"RGBG", None
-    with pytest.raises(FrameError, match="needs a 2x2 RGB Bayer sensor"):
-        frames._bin_bayer(fake, tmp_path / "xtrans.raf")

@@ -218,9 +218,12 @@ def test_summary_reports_the_break(torn):
     assert s["break_frame"] == 6 and s["last_valid_frame"] == 5
     assert np.isnan(a.strain.mean_y[6:]).all()
     np.testing.assert_allclose(a.strain.mean_y[:6], seq.true_strain_y[:6], atol=1e-4)
-    # The tracker's own report, where the analysis carries it, says the same.
+    # The tracker's own report, where the analysis carries it, says the same about the
+    # break (it also knows the re-registrations, which the positions alone do not show).
     a.tracking = report
-    assert summary(a, names) == s
+    with_report = summary(a, names)
+    for key in ("break_frame", "last_valid_frame"):
+        assert with_report[key] == s[key], key
     # Frame-by-frame tracking (the pipeline's) goes on past the break: the summary
     # finds the crack in the positions.
     b = analyze(seq.frames, seq.corners, _params(seq))

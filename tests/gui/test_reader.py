@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import dask.array as da
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 from npe2 import PluginManifest
 
+from napari_paperstrain._frame_cache import EXTRA_FRAMES, CacheStats, PrefetchCache, cache_of
 from napari_paperstrain._reader import FRAME_PATHS_KEY, napari_get_reader
 from napari_paperstrain.engine.frames import (
     IMAGE_EXTENSIONS,
@@ -118,3 +120,46 @@ def test_real_raw_sequence_opens_lazily(shared_data, tmp_path, name):
     np.testing.assert_array_equal(data[5].compute(), expected)
     with pytest.raises(FrameError, match=rf"frame_2{source.suffix}"):
         data[1].compute()
+
+
+def test_stepping_forward_serves_the_next_frame_decoded_ahead(
+    make_napari_viewer, demo, demo_folder, qtbot
+):
+    viewer = make_napari_viewer()
+    (layer,) = viewer.open(demo_folder, plugin="napari-paperstrain")
+    cache = cache_of(layer.data)
+    assert cache is not None and cache.prefetch
+    for i in range(3, 8):
+        viewer.dims.set_current_step(0, i)
+        # While frame i is on screen, frame i + 1 is decoded in the background.
+        qtbot.waitUntil(lambda i=i: cache.is_held(i + 1), timeout=10000)
+        assert len(cache.held()) <= EXTRA_FRAMES
+        before = cache.stats
+        viewer.dims.set_current_step(0, i + 1)  # napari asks for frame i + 1: no decode
+        after = cache.stats
+        assert after.on_demand == before.on_demand
+        assert after.served_kept + after.served_ahead > before.served_kept + before.served_ahead
+    assert cache.stats.ahead >= 5
+    np.testing.assert_array_equal(layer.data[8].compute(), demo.frames[8])
+    # A frame jumped to is decoded by the caller, as without the prefetch.
+    before = cache.stats.on_demand
+    viewer.dims.set_current_step(0, 15)
+    assert cache.stats.on_demand == before + 1
+
+
+def test_frames_read_from_many_threads_at_once_are_the_right_ones(demo, demo_folder):
+    paths = sorted(demo_folder.glob("IMG_*.tif"), key=lambda p: int(p.stem[4:]))
+    cache = PrefetchCache(paths)
+    order = [list(range(len(paths))), list(range(len(paths)))[::-1], [5, 6, 7, 5, 6, 7, 1]]
+    with ThreadPoolExecutor(3) as pool:
+        runs = list(pool.map(lambda idx: [(i, cache.get(i)) for i in idx], order))
+    for run in runs:
+        for i, frame in run:
+            np.testing.assert_array_equal(frame, demo.frames[i])
+    cache.wait_ahead()
+    assert len(cache.held()) <= EXTRA_FRAMES
+    # Without the prefetch nothing is decoded ahead.
+    plain = PrefetchCache(paths, prefetch=False)
+    np.testing.assert_array_equal(plain.get(3), demo.frames[3])
+    plain.get(4)
+    assert plain.stats == CacheStats(on_demand=2)

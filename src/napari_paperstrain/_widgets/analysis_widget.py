@@ -9,6 +9,7 @@ from qtpy.QtWidgets import QGroupBox, QPushButton, QScrollArea, QVBoxLayout, QWi
 from ._state import AnalysisState
 from .correct import CorrectWidget
 from .geometry import GeometryWidget
+from .machine_plots import MachinePlotsWidget
 from .plates import PlatesWidget
 from .plots import PlotsWidget
 from .project import ProjectWidget
@@ -55,6 +56,7 @@ class PaperStrainWidget(QScrollArea):
         self.plots = PlotsWidget(viewer, self.state)
         self.results = ResultsWidget(viewer, self.state, save_figure=self.plots.save)
         self.plates = PlatesWidget(viewer, self.state)
+        self.machine_plots = MachinePlotsWidget(viewer, self.state)
         self.project = ProjectWidget(
             viewer,
             self.state,
@@ -87,6 +89,10 @@ class PaperStrainWidget(QScrollArea):
 
         self.plots_button.clicked.connect(self.show_plots)
         self.state.analysis_changed.connect(lambda a: a is not None and self.show_plots())
+        # Plates applied: the sync and force plots, in a tab beside the strain plots.
+        self.state.analysis_changed.connect(
+            lambda a: self.state.rig is not None and self.machine_plots.dock()
+        )
 
     def _before_track(self) -> None:
         self.tune.flush()  # a pending preview: the parameters on screen

@@ -1,5 +1,9 @@
 """Step 4: track the grid through every frame in a worker thread, with progress and cancel.
 
+The tracked markers are coloured by what tracking saw (the ``flags`` of markers.csv, also
+in the layer's ``features``): green valid, blue found again after a gap, orange hidden or
+distrusted (dust, a fibre across the dot: drawn where interpolated), red not found.
+
 The engine's :func:`~napari_paperstrain.engine.pipeline.iter_analyze` is a generator, so
 it runs unchanged in napari's ``thread_worker``: each ``yield`` moves the progress bar
 and gives the user a chance to cancel. Layers change only in the worker's signals,
@@ -20,16 +24,47 @@ from napari.utils.notifications import show_error, show_info
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
 
 from ..engine.pipeline import Analysis, iter_analyze
+from ..engine.results import marker_flags
+from ..engine.tracker import MarkerFlag
 from ._state import ROLE_KEY, TRACKED_LAYER, TRACKS_LAYER, AnalysisState, upsert_layer
 
 if TYPE_CHECKING:
     import napari
 
-__all__ = ["TrackWidget", "marker_points"]
+__all__ = ["TrackWidget", "marker_points", "point_colours"]
+
+
+# Point colours (RGBA). Hidden by dust or a fibre, or out of step with the neighbours:
+# the marker's dot is there but not trusted; not found: no dot at all.
+VALID_COLOUR = (0.2, 1.0, 0.2, 1.0)
+RECOVERED_COLOUR = (0.2, 0.8, 1.0, 1.0)
+DISTRUSTED_COLOUR = (1.0, 0.6, 0.0, 1.0)
+INVALID_COLOUR = (1.0, 0.2, 0.2, 1.0)
+_DISTRUSTED = MarkerFlag.WEAK | MarkerFlag.ASYMMETRIC | MarkerFlag.INCONSISTENT
+
+
+def _gap_positions(positions: np.ndarray, valid: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Positions of markers inside a gap, interpolated in time between the valid frames
+    on either side (NaN where ``usable`` is False or the gap is not closed)."""
+    out = np.full(positions.shape, np.nan)
+    frames = np.arange(valid.shape[0])
+    for r, c in zip(*np.nonzero(usable.any(axis=0)), strict=True):
+        seen = np.flatnonzero(valid[:, r, c])
+        if len(seen) < 2:
+            continue
+        inside = usable[:, r, c] & (frames > seen[0]) & (frames < seen[-1])
+        for k in range(2):
+            out[inside, r, c, k] = np.interp(frames[inside], seen, positions[seen, r, c, k])
+    return out
 
 
 def marker_points(analysis: Analysis, stack: bool = True) -> tuple[np.ndarray, pd.DataFrame]:
-    """Tracked markers as points (frame, row, col) with their grid node as features.
+    """Tracked markers as points (frame, row, col) with their grid node and flags as features.
+
+    Every valid marker is a point. A marker lost for some frames and found again is drawn
+    in those frames too, so the user sees what was flagged (a fibre across the dot, say):
+    at the position interpolated in time between its valid frames, for display only
+    (``valid`` False; no result file holds that position).
 
     Parameters
     ----------
@@ -40,17 +75,42 @@ def marker_points(analysis: Analysis, stack: bool = True) -> tuple[np.ndarray, p
     Returns
     -------
     points : ndarray (K, 3) or (K, 2)
-        One point per marker per frame where it has a position.
+        One point per marker per frame where it has a position, or a gap position.
     features : DataFrame
-        ``frame``, ``grid_row``, ``grid_col``, ``valid`` per point.
+        ``frame``, ``grid_row``, ``grid_col``, ``valid`` and ``flags`` (the
+        :class:`~napari_paperstrain.engine.tracker.MarkerFlag` bits of markers.csv) per
+        point.
     """
-    f, r, c = np.nonzero(np.isfinite(analysis.positions).all(axis=-1))
-    yx = analysis.positions[f, r, c]
+    flags = marker_flags(analysis)
+    valid = analysis.valid & np.isfinite(analysis.positions).all(axis=-1)
+    # Frames from the break on hold no sample to show, nor do nodes never tracked.
+    lost = ~valid & valid[0] & (flags & np.uint8(MarkerFlag.BROKEN) == 0)
+    gap = _gap_positions(analysis.positions, valid, lost)
+    pos = np.where(valid[..., None], analysis.positions, gap)
+    f, r, c = np.nonzero(np.isfinite(pos).all(axis=-1))
+    yx = pos[f, r, c]
     points = np.column_stack([f, yx]) if stack else yx
     features = pd.DataFrame(
-        {"frame": f, "grid_row": r, "grid_col": c, "valid": analysis.valid[f, r, c]}
+        {
+            "frame": f,
+            "grid_row": r,
+            "grid_col": c,
+            "valid": valid[f, r, c],
+            "flags": flags[f, r, c].astype(int),
+        }
     )
     return points, features
+
+
+def point_colours(features: pd.DataFrame) -> np.ndarray:
+    """(K, 4) RGBA per point: valid, recovered after a gap, distrusted (fibre, dust), lost."""
+    flags = features["flags"].to_numpy().astype(int)
+    valid = features["valid"].to_numpy().astype(bool)
+    colours = np.tile(np.array(INVALID_COLOUR), (len(flags), 1))
+    colours[~valid & (flags & int(_DISTRUSTED) != 0)] = DISTRUSTED_COLOUR
+    colours[valid] = VALID_COLOUR
+    colours[valid & (flags & int(MarkerFlag.RECOVERED) != 0)] = RECOVERED_COLOUR
+    return colours
 
 
 class TrackWidget(QWidget):
@@ -183,9 +243,7 @@ class TrackWidget(QWidget):
         """
         stack = self.state.frame_ndim == 3
         points, features = marker_points(analysis, stack)
-        colours = np.where(
-            features["valid"].to_numpy()[:, None], [[0.2, 1.0, 0.2, 1.0]], [[1.0, 0.2, 0.2, 1.0]]
-        )
+        colours = point_colours(features)
         size = 0.3 * analysis.first.pitch_px
         upsert_layer(
             self.viewer,
@@ -202,10 +260,12 @@ class TrackWidget(QWidget):
         )
         if not stack:
             return
-        # One track per grid node, in (track_id, frame, row, col) order as Tracks wants.
+        # One track per grid node, in (track_id, frame, row, col) order as Tracks wants;
+        # through measured positions only, not the drawn gap positions.
         n_cols = analysis.grid_shape[1]
+        measured = features["valid"].to_numpy().astype(bool)
         ids = features["grid_row"].to_numpy() * n_cols + features["grid_col"].to_numpy()
-        tracks = np.column_stack([ids, points])
+        tracks = np.column_stack([ids, points])[measured]
         tracks = tracks[np.lexsort((tracks[:, 1], tracks[:, 0]))]
         upsert_layer(
             self.viewer,

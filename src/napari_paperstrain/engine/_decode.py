@@ -29,14 +29,26 @@ decodes the next frame in a thread while the current one is analysed (threads, n
 ``fork``: LibRaw's OpenMP deadlocks in a forked child). The RGB-to-grey step runs on
 blocks of rows that stay in the core's cache, several times faster than whole-frame
 array passes, with the same float32 arithmetic.
+
+LibRaw's own messages: for some damaged files (e.g. truncated ones) LibRaw prints a line of
+its own (``...: Unexpected end of file``) straight to the process's file descriptor 2,
+before rawpy raises. Our :class:`FrameError` already says what is wrong and what to do, so
+every rawpy call runs with fd 2 pointed at the null device (:func:`libraw_quiet`). The
+redirection is process-wide: :data:`STDERR_LOCK` is held while it lasts, and a message that
+must not be lost while a frame decodes in the prefetch thread (the CLI's one-line error) is
+written under that lock.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import struct
+import sys
+import threading
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -44,7 +56,7 @@ import numpy as np
 import rawpy
 import tifffile
 
-__all__ = ["GREY_WEIGHTS", "FrameError"]
+__all__ = ["GREY_WEIGHTS", "STDERR_LOCK", "FrameError", "libraw_quiet"]
 
 GREY_WEIGHTS: tuple[float, float, float] = (0.2126, 0.7152, 0.0722)  # R, G, B (Rec. 709)
 # What decoders raise on damaged files (Pillow uses SyntaxError and EOFError internally);
@@ -78,6 +90,41 @@ _LINEAR_RAW = {
     "highlight_mode": rawpy.HighlightMode.Clip,
     "median_filter_passes": 0,
 }
+
+
+#: Held while fd 2 points at the null device (:func:`libraw_quiet`); take it to write to
+#: stderr what must not be lost while a frame decodes in another thread.
+STDERR_LOCK = threading.RLock()
+
+
+@contextlib.contextmanager
+def libraw_quiet() -> Iterator[None]:
+    """Point file descriptor 2 at the null device for the block, then restore it.
+
+    LibRaw writes its messages to fd 2 with C stdio, below Python's ``sys.stderr``, so only
+    swapping the descriptor silences them. Python's own buffered stderr text is flushed
+    first so that none of it is lost, and the lock keeps two decoding threads from
+    saving each other's redirected descriptor. If fd 2 cannot be duplicated (a process
+    without stderr), the block runs unchanged.
+    """
+    with STDERR_LOCK:
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            sys.stderr.flush()
+        try:
+            saved = os.dup(2)
+        except OSError:
+            yield
+            return
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            try:
+                os.dup2(null, 2)
+            finally:
+                os.close(null)
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
 
 
 class FrameError(ValueError):
@@ -273,7 +320,7 @@ def _bin_bayer(raw: rawpy.RawPy, path: Path) -> np.ndarray:
 
 def _read_raw(path: Path, raw_route: str) -> np.ndarray:
     try:
-        with rawpy.imread(os.fspath(path)) as raw:  # closing frees LibRaw's buffers
+        with libraw_quiet(), rawpy.imread(os.fspath(path)) as raw:  # closing frees buffers
             _check_raw_data(raw, path)
             if raw_route == "bayer2x2":
                 return _bin_bayer(raw, path)

@@ -16,9 +16,12 @@ tests the full search would apply:
 * its strength relative to the first frame passes the same test as in the full search.
 
 Otherwise (a node lost, a jump, a dot hidden by dust) the caller runs the full search
-with its recovery logic. The centres accepted here are the refinement's fixed points,
-which do not depend on where Newton's method started: the positions the full search
-returns, to the ~1e-5 px that the refinement's stopping rule leaves.
+with its recovery logic. :func:`refine_confirmed` gives the verdict node by node, so that
+:class:`~.tracker.Tracker` can take the fast path over the nodes it saw in the previous
+frame while it searches windows around the ones it lost (:mod:`.tracker_fast`). The
+centres accepted here are the refinement's fixed points, which do not depend on where
+Newton's method started: the positions the full search returns, to the ~1e-5 px that
+the refinement's stopping rule leaves.
 """
 
 from __future__ import annotations
@@ -28,10 +31,62 @@ import numpy as np
 from .dots import dot_kernel, filter_at, refine_subpixel
 from .track import MIN_RELATIVE_STRENGTH, TrackState, predict_positions
 
-__all__ = ["track_predicted"]
+__all__ = ["refine_confirmed", "track_predicted"]
 
 # Largest accepted move from the prediction, in dot radii.
 MAX_MOVE_RADII = 0.25
+
+
+def refine_confirmed(
+    image: np.ndarray,
+    predicted: np.ndarray,
+    reference_strength: np.ndarray,
+    threshold: float,
+    res_px_per_mm: float,
+    dot_mm: float,
+    pitch_mm: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nodes refined from their predictions, each confirmed or not by the search's tests.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        The new grey frame.
+    predicted : ndarray of shape (K, 2)
+        Finite predicted (row, col) of the nodes to refine.
+    reference_strength : ndarray of shape (K,)
+        Their first-frame strengths.
+    threshold : float
+        The sequence's threshold on the dot-filtered image.
+    res_px_per_mm, dot_mm, pitch_mm : float
+
+    Returns
+    -------
+    positions : ndarray of shape (K, 2)
+        Refined (row, col); NaN where refinement failed.
+    confirmed : ndarray of shape (K,), bool
+        Converged near the prediction, above the threshold, and not much weaker than the
+        other confirmed nodes relative to the first frame.
+    strength : ndarray of shape (K,)
+    """
+    pitch_px = res_px_per_mm * pitch_mm
+    radius = 0.5 * dot_mm * res_px_per_mm
+    flat = np.asarray(predicted, float).reshape(-1, 2)
+    pos, ok, strength = refine_subpixel(image, flat, radius, pitch_px)
+    with np.errstate(invalid="ignore"):
+        ok &= np.hypot(*(pos - flat).T) <= MAX_MOVE_RADII * radius
+    if ok.any():
+        kernel = dot_kernel(res_px_per_mm, dot_mm)
+        response = filter_at(image, np.round(pos[ok]).astype(int), kernel)
+        ok[np.flatnonzero(ok)] = response >= threshold
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = strength / np.asarray(reference_strength, float).reshape(-1)
+    ok &= np.isfinite(ratio)
+    if ok.any():
+        # Relative to the frame's typical ratio, as the full search (a change of light
+        # dims every dot alike).
+        ok &= ratio >= MIN_RELATIVE_STRENGTH * np.median(ratio[ok])
+    return pos, ok, strength
 
 
 def track_predicted(
@@ -61,23 +116,14 @@ def track_predicted(
     if not np.isfinite(state.threshold) or getattr(state, "reference_asymmetry", None) is not None:
         # No threshold yet, or a dot-shape check asked for: the full search applies them.
         return None
-    pitch_px = res_px_per_mm * pitch_mm
-    radius = 0.5 * dot_mm * res_px_per_mm
     pred = predict_positions(state)
     flat = pred.reshape(-1, 2)
     if not np.isfinite(flat).all():
         return None
-    pos, ok, strength = refine_subpixel(image, flat, radius, pitch_px)
-    if not ok.all() or (np.hypot(*(pos - flat).T) > MAX_MOVE_RADII * radius).any():
-        return None
-    response = filter_at(image, np.round(pos).astype(int), dot_kernel(res_px_per_mm, dot_mm))
-    if not (response >= state.threshold).all():
-        return None
-    ratio = strength / state.reference_strength.reshape(-1)
-    if (
-        not np.isfinite(ratio).all()
-        or not (ratio >= MIN_RELATIVE_STRENGTH * np.median(ratio)).all()
-    ):
+    pos, ok, strength = refine_confirmed(
+        image, flat, state.reference_strength, state.threshold, res_px_per_mm, dot_mm, pitch_mm
+    )
+    if not ok.all():
         return None
     shape = pred.shape[:2]
     return pos.reshape(pred.shape), np.ones(shape, bool), strength.reshape(shape)

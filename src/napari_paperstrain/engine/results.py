@@ -5,8 +5,9 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
 ``markers.csv``
     One row per marker per frame: ``frame`` (0-based), ``file``, ``grid_row``,
     ``grid_col``, ``y_px``, ``x_px``, ``y_mm``, ``x_mm``, ``dy_mm``, ``dx_mm`` (eq. 5),
-    ``valid`` (1/0), ``strength`` (dot contrast, a quality measure). Invalid markers
-    have empty coordinates.
+    ``valid`` (1/0), ``strength`` (dot contrast, a quality measure), ``flags`` (what
+    tracking saw: an integer, the sum of the :class:`~.tracker.MarkerFlag` bits, 0 for a
+    clean marker; see :func:`marker_flags`). Invalid markers have empty coordinates.
 ``strain.csv``
     One row per frame: ``frame``, ``file``, ``mean_strain_x``, ``mean_strain_y``
     (fractions), ``mean_strain_xy`` (tensor shear), ``poisson`` (eq. 9),
@@ -14,12 +15,19 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
 ``summary.json``
     Parameters given and used, estimated RES and dot size, the Poisson fit (``nu0`` is
     nu at zero strain), markers found, missing and lost; ``break_frame`` (the frame at
-    which the sample broke, or from which no marker was found again; null if neither)
-    and ``last_valid_frame``.
+    which the sample broke, or from which no marker was found again; null if neither),
+    ``last_valid_frame``, ``gaps`` (markers lost for some frames: ``grid_row``,
+    ``grid_col``, ``first_lost_frame``, ``recovered_frame``, null if never found again)
+    and ``reregistered_frames`` (``frame`` and the grid's ``shift_px`` (rows, cols) where
+    the whole grid was matched afresh after a jump).
 ``fields.npz``
     Arrays indexed [frame, grid_row, grid_col]: ``eps_x``, ``eps_y`` (eq. 8), ``exx``,
-    ``eyy``, ``exy``, ``e1``, ``e2``, ``theta``, ``positions_px`` (.., 2), ``valid``;
-    ``profile_distance_mm`` (R,), ``profile_y`` and ``profile_x`` (F, R).
+    ``eyy``, ``exy``, ``e1``, ``e2``, ``theta``, ``positions_px`` (.., 2), ``valid``,
+    ``flags`` (uint8, as in markers.csv); ``profile_distance_mm`` (R,), ``profile_y`` and
+    ``profile_x`` (F, R).
+
+:func:`read_tracking` rebuilds the tracking report from fields.npz and summary.json, so
+that results read back from disk write the very same files again.
 
 Every file is written to a temporary name in the same folder and renamed, so a crash
 never leaves a half-written result.
@@ -38,14 +46,16 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ._results_tracking import break_frame, marker_flags, read_tracking, tracking_summary
 from .pipeline import Analysis
-from .quality import first_break
 
 __all__ = [
     "MARKER_COLUMNS",
     "STRAIN_COLUMNS",
     "atomic_write",
     "break_frame",
+    "marker_flags",
+    "read_tracking",
     "summary",
     "write_results",
 ]
@@ -63,6 +73,7 @@ MARKER_COLUMNS = (
     "dx_mm",
     "valid",
     "strength",
+    "flags",
 )
 STRAIN_COLUMNS = (
     "frame",
@@ -104,7 +115,7 @@ def _csv_bytes(header: Sequence[str], rows) -> bytes:
     return buf.getvalue().encode()
 
 
-def _marker_rows(a: Analysis, names: Sequence[str]):
+def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray):
     pos_mm = a.strain.positions_mm
     disp = a.strain.displacement_mm
     n_rows, n_cols = a.grid_shape
@@ -125,6 +136,7 @@ def _marker_rows(a: Analysis, names: Sequence[str]):
                     _fmt(disp[f, r, c, 1]),
                     int(ok),
                     _fmt(a.strength[f, r, c]) if ok else "",
+                    int(flags[f, r, c]),
                 )
 
 
@@ -186,32 +198,7 @@ def summary(a: Analysis, names: Sequence[str]) -> dict:
         },
         "max_mean_strain_y": _nan_to_none(np.nanmax(np.abs(a.strain.mean_y))),
         "final_jaw_slip_mm": _nan_to_none(a.slip_mm[-1]),
-        **_tracking_summary(a),
-    }
-
-
-def break_frame(a: Analysis) -> int | None:
-    """The frame at which the sample broke, or None if it did not.
-
-    From the tracker's report when the analysis carries one, else found afresh from the
-    tracked positions (:func:`~.quality.first_break`).
-    """
-    report = getattr(a, "tracking", None)
-    if report is not None:
-        return report.break_frame
-    return first_break(a.positions, a.valid, a.first.pitch_px)
-
-
-def _tracking_summary(a: Analysis) -> dict:
-    """``break_frame`` (None: no break) and ``last_valid_frame``.
-
-    Both follow from the tracked positions alone, so that results reloaded from disk
-    give the same summary as the run that wrote them.
-    """
-    broke = break_frame(a)
-    return {
-        "break_frame": broke,
-        "last_valid_frame": a.n_frames - 1 if broke is None else broke - 1,
+        **tracking_summary(a),
     }
 
 
@@ -244,7 +231,9 @@ def write_results(
             ("fields", "fields.npz"),
         )
     }
-    atomic_write(paths["markers"], _csv_bytes(MARKER_COLUMNS, _marker_rows(analysis, names)))
+    flags = marker_flags(analysis)
+    rows = _marker_rows(analysis, names, flags)
+    atomic_write(paths["markers"], _csv_bytes(MARKER_COLUMNS, rows))
     atomic_write(paths["strain"], _csv_bytes(STRAIN_COLUMNS, _strain_rows(analysis, names)))
     text = json.dumps(summary(analysis, names), indent=2)
     atomic_write(paths["summary"], text.encode())
@@ -262,6 +251,7 @@ def write_results(
         theta=t["theta"],
         positions_px=analysis.positions,
         valid=analysis.valid,
+        flags=flags,
         profile_distance_mm=analysis.profile_distance_mm,
         profile_y=analysis.profile_y,
         profile_x=analysis.profile_x,

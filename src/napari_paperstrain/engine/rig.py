@@ -122,7 +122,10 @@ def compensate_analysis(analysis: Analysis, camera: Sequence) -> Analysis:
     pos = compensate(analysis.positions, list(camera))
     valid = analysis.valid & np.isfinite(pos).all(axis=-1)
     a = analysis
-    return analyze_tracks(pos, valid, a.strength, a.first, a.params, a.corrections)
+    out = analyze_tracks(pos, valid, a.strength, a.first, a.params, a.corrections)
+    # The tracker's flags, gaps and break are about the markers, not the camera: keep them.
+    out.tracking = a.tracking
+    return out
 
 
 def camera_drift(camera: Sequence, point) -> np.ndarray:

@@ -17,6 +17,10 @@ real test needs on top of it:
   its neighbours (:func:`~.quality.outlier_nodes`) is flagged, not trusted;
 * when the sample breaks (:func:`~.quality.find_break`) tracking ends: that frame and
   all later ones are invalid and :attr:`TrackReport.break_frame` says where.
+
+Each frame first takes the fast path (:mod:`.tracker_fast`: the nodes seen in the
+previous frame refined from their predictions, the lost ones searched in windows) and
+falls back to the full search of :func:`~.track.match_frame` when a seen node fails.
 """
 
 from __future__ import annotations
@@ -27,11 +31,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .dots import dot_kernel
-from .fast_track import track_predicted
-from .grid import _quadratic_design
-from .quality import dot_asymmetry, find_break, outlier_nodes
-from .registration import compose_affine, fit_affine, texture_points, texture_similarity
-from .track import FrameMatch, TrackState, _maxima_near, match_frame, trusted
+from .quality import find_break, outlier_nodes
+from .registration import compose_affine, fit_affine, texture_points
+from .track import FrameMatch, _maxima_near, match_frame, trusted
+from .tracker_fast import fast_match, local_asymmetry, local_texture_similarity
+from .tracker_fast import fill_smooth as _fill_smooth
 
 __all__ = ["MarkerFlag", "TrackReport", "Tracker"]
 
@@ -68,33 +72,24 @@ class TrackReport:
     gaps : list of (grid_row, grid_col, first_lost_frame, recovered_frame or None)
     break_frame : int or None
         The frame at which the sample broke; tracking ended there.
+    paths : list of str
+        How each frame was matched: ``"first"`` (frame 0), ``"fast"`` (every tracked
+        node refined from its prediction), ``"windows"`` (the nodes seen in the previous
+        frame refined from their predictions, the lost ones searched in windows),
+        ``"search"`` (the full search, re-registering when needed) or ``"broken"``.
     """
 
     flags: np.ndarray
     reregistered: list[tuple[int, tuple[float, float]]] = field(default_factory=list)
     gaps: list[tuple[int, int, int, int | None]] = field(default_factory=list)
     break_frame: int | None = None
+    paths: list[str] = field(default_factory=lambda: ["first"])
 
     @property
     def last_valid_frame(self) -> int:
         """The last frame tracked before the break (the last frame without a break)."""
         n = self.flags.shape[0]
         return n - 1 if self.break_frame is None else self.break_frame - 1
-
-
-def _fill_smooth(values: np.ndarray, have: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Fill ``values`` (K, 2) where not ``have`` by a quadratic fit over grid indices."""
-    out = values.copy()
-    if have.all() or not have.any():
-        return out
-    rr, cc = np.divmod(np.arange(len(values)), shape[1])
-    design = _quadratic_design(rr / max(shape[0] - 1, 1), cc / max(shape[1] - 1, 1))
-    if have.sum() >= 2 * design.shape[1]:
-        coef, *_ = np.linalg.lstsq(design[have], values[have], rcond=None)
-        out[~have] = design[~have] @ coef
-    else:
-        out[~have] = values[have].mean(axis=0)
-    return out
 
 
 def _with_ring(grid: np.ndarray) -> np.ndarray:
@@ -161,6 +156,7 @@ class Tracker:
         self.reference_asymmetry = None
         self.report = TrackReport(np.zeros((1, *self.shape), np.uint8))
         self._open_gap: dict[int, int] = {}
+        self._path = "first"  # how the current frame is being matched
         # Of the previous frame only the paper between the dots is kept: its pixels and
         # their values, not the frame.
         self._texture_values: np.ndarray | None = None
@@ -182,7 +178,7 @@ class Tracker:
             self._remember_image(
                 image, FrameMatch(pos, self.reference_strength, none, None, maxima, threshold)
             )
-            self.reference_asymmetry = dot_asymmetry(image, pos, radius, self.reference_strength)
+            self.reference_asymmetry = local_asymmetry(image, pos, radius, self.reference_strength)
 
     # ------------------------------------------------------------------ prediction
     def predict(self) -> np.ndarray:
@@ -224,34 +220,37 @@ class Tracker:
             image.shape, match.positions[good], dots, radius, self.pitch_px
         )
         rows, cols = self._texture_points.T
-        self._texture_values = np.asarray(image, np.float32)[rows, cols]
+        # Gathered first, then converted: a float64 frame is never copied whole.
+        self._texture_values = np.asarray(image)[rows, cols].astype(np.float32)
 
     def _texture_of(self, image: np.ndarray, src: np.ndarray, dst: np.ndarray) -> float:
         if self._texture_values is None or len(src) < 3:
             return float("nan")
         motion = fit_affine(src, dst)
-        return texture_similarity(self._texture_values, image, self._texture_points, motion)
+        return local_texture_similarity(self._texture_values, image, self._texture_points, motion)
 
     # ------------------------------------------------------------------ one frame
-    def _fast(self, image, pred) -> FrameMatch | None:
-        """Every node refined from its prediction (:mod:`.fast_track`), or None."""
-        if not self.tracked.all() or not np.isfinite(pred).all():
-            return None
-        state = TrackState(
-            pred.reshape(*self.shape, 2), None, self.reference_strength, self.threshold
+    def _fast(self, image, pred) -> tuple[FrameMatch, str] | None:
+        """:func:`~.tracker_fast.fast_match` from the nodes seen last frame, or None."""
+        seen = np.isfinite(self.history[-1]).all(axis=1) & self.tracked
+        return fast_match(
+            image,
+            pred,
+            seen,
+            self.reference_strength,
+            self.threshold,
+            self.res,
+            self.dot_mm,
+            self.pitch_mm,
+            self.shape,
         )
-        got = track_predicted(image, state, self.res, self.dot_mm, self.pitch_mm)
-        if got is None:
-            return None
-        pos, strength = got[0].reshape(-1, 2), got[2].ravel()
-        radius = 0.5 * self.dot_mm * self.res
-        asym = dot_asymmetry(image, pos, radius, strength)
-        return FrameMatch(pos, strength, asym, None, pos, self.threshold)
 
     def _match(self, image, pred, force=False) -> FrameMatch:
         fast = None if force else self._fast(image, pred)
         if fast is not None:
-            return fast
+            self._path = fast[1]
+            return fast[0]
+        self._path = "search"
         prev = self.history[-1]
         seen = np.isfinite(prev).all(axis=1) & np.isfinite(pred).all(axis=1)
         texture = None
@@ -261,7 +260,7 @@ class Tracker:
             def texture(affine):
                 # Previous frame -> prediction -> the candidate motion onto the new frame.
                 motion = compose_affine(affine, base)
-                return texture_similarity(
+                return local_texture_similarity(
                     self._texture_values, image, self._texture_points, motion
                 )
 
@@ -290,6 +289,7 @@ class Tracker:
         frame = len(self.history)
         k = len(self.tracked)
         flags = np.zeros(k, np.uint8)
+        self._path = "broken"
         if self.report.break_frame is not None:
             return self._finish(
                 np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
@@ -335,6 +335,7 @@ class Tracker:
             self.pitch_px,
         ):
             self.report.break_frame = frame
+            self._path = "broken"
             return self._finish(
                 np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
             )
@@ -372,6 +373,7 @@ class Tracker:
         self.history.append(positions)
         self.valid_history.append(valid)
         self.report.flags = np.concatenate([self.report.flags, flags.reshape(1, *self.shape)])
+        self.report.paths.append(self._path)
         s = self.shape
         return positions.reshape(*s, 2), valid.reshape(s), np.asarray(strength).reshape(s)
 

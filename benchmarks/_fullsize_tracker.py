@@ -1,0 +1,126 @@
+"""The pipeline's tracking step at full size: :meth:`Tracker.step` and what it adds.
+
+Used by ``bench_fullsize.py``. Three runs of the :class:`~.tracker.Tracker` over the same
+frames, each step timed:
+
+* every marker tracked and visible: the ``"fast"`` path;
+* one marker reported missing in the first frame (never tracked) and one hidden from
+  frame 1 on (lost for good): after the frame of the loss, the ``"windows"`` path;
+* the same with the fast path turned off: the full search every frame, which is what
+  such a sequence cost before the windowed search.
+
+Then the Tracker's own checks on one frame: :func:`~.quality.dot_asymmetry` and
+:func:`~.registration.texture_similarity` given the whole frame, against the windowed
+versions the Tracker calls (:mod:`~.tracker_fast`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from napari_paperstrain.engine import tracker as tracker_module
+from napari_paperstrain.engine.quality import dot_asymmetry
+from napari_paperstrain.engine.registration import fit_affine, texture_similarity
+from napari_paperstrain.engine.tracker import Tracker
+from napari_paperstrain.engine.tracker_fast import local_asymmetry, local_texture_similarity
+
+
+def _tracker(first, frame0, pitch_mm, missing=None):
+    a = first.assignment
+    valid = a.valid.copy()
+    if missing is not None:
+        valid[missing] = False  # as if the first frame had not found it
+    return Tracker(
+        a.positions,
+        valid,
+        first.strength,
+        first.threshold,
+        first.res_px_per_mm,
+        first.dot_mm,
+        pitch_mm,
+        frame0,
+    )
+
+
+def _run(frames, first, pitch_mm, missing=None) -> dict[str, float]:
+    """Best seconds of one Tracker.step per path taken."""
+    t = _tracker(first, frames[0], pitch_mm, missing)
+    times: dict[str, list[float]] = {}
+    for frame in frames[1:]:
+        start = time.perf_counter()
+        t.step(frame)
+        times.setdefault(t.report.paths[-1], []).append(time.perf_counter() - start)
+    return {path: float(np.min(v)) for path, v in times.items()}
+
+
+def _hide(frames, centre, radius):
+    """Cover the dot at ``centre`` with paper in frames 1..; returns what to restore."""
+    r0, c0 = np.floor(np.asarray(centre) - radius - 2).astype(int)
+    size = int(2 * radius + 5)
+    yy, xx = np.mgrid[r0 : r0 + size, c0 : c0 + size]
+    disc = np.hypot(yy - centre[0], xx - centre[1]) <= radius
+    saved = []
+    for frame in frames[1:]:
+        window = frame[r0 : r0 + size, c0 : c0 + size]
+        saved.append(window.copy())
+        window[disc] = np.percentile(window, 95)  # the paper around the dot
+    return r0, c0, size, saved
+
+
+def tracker_rows(frames, first, pitch_mm) -> dict[str, float]:
+    """Seconds per frame of Tracker.step on each path, and of its checks."""
+    out = {}
+    clean = _run(frames, first, pitch_mm)
+    out["Tracker.step, all markers (fast)"] = clean.get("fast", np.nan)
+    a = first.assignment
+    n_rows, n_cols = a.valid.shape
+    missing, lost = (1, 1), (n_rows // 2, n_cols // 2)
+    pitch_px = first.res_px_per_mm * pitch_mm
+    r0, c0, size, saved = _hide(frames, a.positions[lost], 0.32 * pitch_px)
+    try:
+        windows = _run(frames, first, pitch_mm, missing)
+        out["Tracker.step, 1 missing + 1 lost (windows)"] = windows.get("windows", np.nan)
+        out["  the frame of the loss (search)"] = windows.get("search", np.nan)
+        real = tracker_module.fast_match
+        tracker_module.fast_match = lambda *args, **kwargs: None
+        try:
+            forced = _run(frames, first, pitch_mm, missing)
+        finally:
+            tracker_module.fast_match = real
+        out["  same, fast path off (search)"] = forced.get("search", np.nan)
+    finally:
+        for frame, window in zip(frames[1:], saved, strict=True):
+            frame[r0 : r0 + size, c0 : c0 + size] = window
+    out.update(_checks(frames, first, pitch_mm))
+    return out
+
+
+def _best(fn, *args, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn(*args)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _checks(frames, first, pitch_mm) -> dict[str, float]:
+    """The Tracker's per-frame checks: whole frame against windows."""
+    t = _tracker(first, frames[0], pitch_mm)
+    t.step(frames[1])
+    pos = t.history[-1]
+    strength = first.strength.ravel()
+    radius = 0.5 * first.dot_mm * first.res_px_per_mm
+    # The texture kept from frame 1, compared with frame 2 under the motion of a frame.
+    motion = fit_affine(t.history[0], pos)
+    tex = (t._texture_values, frames[2], t._texture_points, motion)
+    return {
+        "  dot asymmetry, whole frame": _best(dot_asymmetry, frames[1], pos, radius, strength),
+        "  dot asymmetry, windows (used)": _best(
+            local_asymmetry, frames[1], pos, radius, strength
+        ),
+        "  texture similarity, whole frame": _best(texture_similarity, *tex),
+        "  texture similarity, gathered (used)": _best(local_texture_similarity, *tex),
+    }

@@ -1,0 +1,184 @@
+"""What tracking saw, in the result files: the ``flags`` column and the summary's events.
+
+:func:`marker_flags` gives the markers.csv / fields.npz ``flags``, :func:`tracking_summary`
+the summary.json keys ``break_frame``, ``last_valid_frame``, ``gaps`` and
+``reregistered_frames``, both from the tracker's :class:`~.tracker.TrackReport` when the
+analysis carries one. :func:`read_tracking` rebuilds that report from the files, so that
+results read back from disk (:func:`napari_paperstrain.project.load_results`) write the
+very same files again.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .pipeline import Analysis
+from .quality import first_break
+from .tracker import MarkerFlag, TrackReport
+
+__all__ = ["break_frame", "marker_flags", "read_tracking", "tracking_summary"]
+
+
+def break_frame(a: Analysis) -> int | None:
+    """The frame at which the sample broke, or None if it did not.
+
+    From the tracker's report when the analysis carries one, else found afresh from the
+    tracked positions (:func:`~.quality.first_break`).
+    """
+    report = getattr(a, "tracking", None)
+    if report is not None:
+        return report.break_frame
+    return first_break(a.positions, a.valid, a.first.pitch_px)
+
+
+# The bits that make a marker invalid: every invalid marker carries at least one of them.
+_INVALIDATING = (
+    MarkerFlag.NOT_FOUND
+    | MarkerFlag.WEAK
+    | MarkerFlag.ASYMMETRIC
+    | MarkerFlag.INCONSISTENT
+    | MarkerFlag.BROKEN
+)
+
+
+def _report(a: Analysis) -> TrackReport | None:
+    report = getattr(a, "tracking", None)
+    if report is None or report.flags.shape != a.valid.shape:
+        return None
+    return report
+
+
+def _flags_from_tracks(a: Analysis) -> np.ndarray:
+    """The flags that the tracked positions alone show, for an analysis without a report.
+
+    Such an analysis was recomputed after tracking (camera motion removed by a fixed
+    plate, :func:`~.rig.compensate_analysis`): a marker valid again after invalid frames
+    is ``RECOVERED``, the frames from the break on are ``BROKEN``.
+    """
+    valid = a.valid
+    flags = np.zeros(valid.shape, np.uint8)
+    back = np.zeros(valid.shape, bool)
+    back[1:] = valid[1:] & ~valid[:-1] & valid[0]
+    flags[back] |= np.uint8(MarkerFlag.RECOVERED)
+    broke = break_frame(a)
+    if broke is not None:
+        flags[broke:] |= np.uint8(MarkerFlag.BROKEN)
+    return flags
+
+
+def marker_flags(a: Analysis) -> np.ndarray:
+    """The ``flags`` column: :class:`~.tracker.MarkerFlag` bits per marker per frame.
+
+    The tracker's flags (:attr:`.Analysis.tracking`), or those the tracked positions show
+    when the analysis has no report. An invalid marker for which tracking gave no reason
+    (a node without a dot, or deleted, in the first frame; a marker removed after
+    tracking) is ``NOT_FOUND``, so that ``flags`` is 0 exactly for clean valid markers.
+
+    Returns
+    -------
+    ndarray of shape (F, R, C), uint8
+    """
+    report = _report(a)
+    flags = report.flags.astype(np.uint8) if report is not None else _flags_from_tracks(a)
+    unexplained = ~a.valid & (flags & np.uint8(_INVALIDATING) == 0)
+    flags[unexplained] |= np.uint8(MarkerFlag.NOT_FOUND)
+    return flags
+
+
+def _gaps_from_tracks(valid: np.ndarray, broke: int | None) -> list:
+    """(row, col, first lost, recovered or None) of every run of invalid frames before
+    the break, for the markers valid in the first frame."""
+    end = valid.shape[0] if broke is None else broke
+    gaps = []
+    for r, c in zip(*np.nonzero(valid[0]), strict=True):
+        lost = np.flatnonzero(~valid[:end, r, c])
+        if not len(lost):
+            continue
+        # Split the lost frames into runs of consecutive frames.
+        runs = np.split(lost, np.flatnonzero(np.diff(lost) > 1) + 1)
+        for run in runs:
+            after = int(run[-1]) + 1
+            gaps.append((int(r), int(c), int(run[0]), after if after < end else None))
+    return gaps
+
+
+def tracking_summary(a: Analysis) -> dict:
+    """``break_frame`` (None: no break), ``last_valid_frame``, ``gaps`` and
+    ``reregistered_frames``.
+
+    From the tracker's report (:func:`read_tracking` gives it back for results read from
+    disk, so they write the same summary), or from the tracked positions without one.
+    """
+    broke = break_frame(a)
+    report = _report(a)
+    if report is not None:
+        gaps, moved = report.gaps, report.reregistered
+    else:
+        gaps, moved = _gaps_from_tracks(a.valid, broke), []
+    return {
+        "break_frame": broke,
+        "last_valid_frame": a.n_frames - 1 if broke is None else broke - 1,
+        "gaps": [
+            {
+                "grid_row": int(r),
+                "grid_col": int(c),
+                "first_lost_frame": int(lost),
+                "recovered_frame": None if back is None else int(back),
+            }
+            for r, c, lost, back in gaps
+        ],
+        "reregistered_frames": [
+            {"frame": int(f), "shift_px": [float(shift[0]), float(shift[1])]} for f, shift in moved
+        ],
+    }
+
+
+def read_tracking(folder: str | Path, shape: tuple[int, ...]) -> TrackReport | None:
+    """The tracking report held in a results folder written by :func:`write_results`.
+
+    Parameters
+    ----------
+    folder : str or Path
+    shape : tuple of int
+        (frames, grid rows, grid cols) of the analysis read back.
+
+    Returns
+    -------
+    TrackReport or None
+        None for results written before ``flags`` were stored.
+
+    Raises
+    ------
+    ValueError
+        The files hold flags or tracking events that do not fit ``shape``.
+    """
+    folder = Path(folder)
+    with np.load(folder / "fields.npz") as fields:
+        if "flags" not in fields.files:
+            return None
+        flags = np.asarray(fields["flags"], np.uint8)
+    if flags.shape != tuple(shape):
+        raise ValueError(f"fields.npz holds flags of shape {flags.shape}, not {tuple(shape)}")
+    try:
+        info = json.loads((folder / "summary.json").read_text())
+        gaps = [
+            (
+                int(g["grid_row"]),
+                int(g["grid_col"]),
+                int(g["first_lost_frame"]),
+                None if g["recovered_frame"] is None else int(g["recovered_frame"]),
+            )
+            for g in info["gaps"]
+        ]
+        moved = [
+            (int(m["frame"]), (float(m["shift_px"][0]), float(m["shift_px"][1])))
+            for m in info["reregistered_frames"]
+        ]
+        broke = info["break_frame"]
+        broke = None if broke is None else int(broke)
+    except (KeyError, TypeError, IndexError) as exc:
+        raise ValueError(f"summary.json has no readable tracking events ({exc!r})") from None
+    return TrackReport(flags, moved, gaps, broke)

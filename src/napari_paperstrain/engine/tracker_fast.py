@@ -1,0 +1,264 @@
+"""The :class:`~.tracker.Tracker`'s fast path, and its per-frame checks at full-size cost.
+
+A real test loses markers: a dot hidden in the first frame is never tracked, and a dot
+covered for good (a fibre, a fold) stays lost. Requiring every node to be confirmed
+(:func:`~.fast_track.track_predicted`) would then send every later frame to the full
+search, ~8 times slower at 26 MP. :func:`fast_match` instead
+
+* refines from their predictions only the nodes seen in the previous frame
+  (:func:`~.fast_track.refine_confirmed`); if any of them is not confirmed, something
+  happened to the grid (a jump, a new occlusion) and the caller runs the full search
+  (:func:`~.track.match_frame`) with its re-registration;
+* searches for each lost-but-tracked node, predicted from its neighbours, with the full
+  search's own steps (eq. 3 filter, local maxima, nearest unique maximum within half a
+  pitch, sub-pixel refinement, the motion-consistency gate) restricted to a window
+  around its prediction. A node still hidden there is simply not found: few matches in
+  those windows say nothing about the grid, so they never trigger a re-registration.
+
+The Tracker's checks, :func:`~.quality.dot_asymmetry` and
+:func:`~.registration.texture_similarity`, convert the whole frame they are given to
+float64 (208 MB and ~0.1 s each at 26 MP, every frame). :func:`local_asymmetry` and
+:func:`local_texture_similarity` read only the pixels they interpolate and return the
+same values (to 1e-6 and to rounding).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .dots import dot_kernel, refine_subpixel
+from .fast_track import refine_confirmed
+from .grid import _nearest_unique, _quadratic_design
+from .registration import apply_affine, texture_similarity
+from .track import FrameMatch, _consistent, _maxima_near
+
+__all__ = ["fast_match", "fill_smooth", "local_asymmetry", "local_texture_similarity"]
+
+# The windows around lost nodes are searched only while their area stays below this
+# fraction of the full search's: beyond it, the full search is as cheap and also checks
+# the grid as a whole (many nodes lost at once).
+MAX_WINDOW_FRACTION = 0.25
+_IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def fill_smooth(values: np.ndarray, have: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Fill ``values`` (K, 2) where not ``have`` by a quadratic fit over grid indices."""
+    out = values.copy()
+    if have.all() or not have.any():
+        return out
+    rr, cc = np.divmod(np.arange(len(values)), shape[1])
+    design = _quadratic_design(rr / max(shape[0] - 1, 1), cc / max(shape[1] - 1, 1))
+    if have.sum() >= 2 * design.shape[1]:
+        coef, *_ = np.linalg.lstsq(design[have], values[have], rcond=None)
+        out[~have] = design[~have] @ coef
+    else:
+        out[~have] = values[have].mean(axis=0)
+    return out
+
+
+def local_asymmetry(
+    image: np.ndarray, centres: np.ndarray, radius_px: float, depth: np.ndarray
+) -> np.ndarray:
+    """:func:`~.quality.dot_asymmetry` computed from a window around each dot.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+    centres : ndarray of shape (K, 2)
+        Refined (row, col); NaN rows give NaN.
+    radius_px : float
+    depth : ndarray of shape (K,)
+
+    Returns
+    -------
+    ndarray of shape (K,)
+        As :func:`~.quality.dot_asymmetry` on the whole image, to 1e-6 relative (the
+        windows are interpolated in float32, the sums taken in float64).
+
+    Notes
+    -----
+    The samples ``c + d`` and ``c - d`` for integer offsets ``d`` all share the centre's
+    fractional part, so their bilinear interpolation is one 2 x 2 weighting of the
+    window, read at integer offsets; ``c - d`` is then the window turned by 180 degrees.
+    Summing the squared differences over the whole disc counts each pair (d, -d) twice,
+    and the centre not at all, so the mean over half the disc is the sum over
+    ``2 * n_half``.
+    """
+    c = np.asarray(centres, float).reshape(-1, 2)
+    depth = np.asarray(depth, float).reshape(-1)
+    out = np.full(len(c), np.nan)
+    ok = np.isfinite(c).all(axis=1) & (depth > 0)
+    if not ok.any():
+        return out
+    # The disc of dot_asymmetry: its samples reach 2 px past the dot.
+    reach = radius_px + 2.0
+    k = int(np.ceil(reach))
+    dy, dx = np.mgrid[-k : k + 1, -k : k + 1]
+    disc = (dy * dy + dx * dx <= reach * reach).ravel().astype(float)
+    n_half = (disc.sum() - 1) / 2
+    cc = c[ok]
+    base = np.floor(cc).astype(int)
+    frac = (cc - base).astype(np.float32)
+    size = 2 * k + 2
+    corner = base - k
+    img = np.asarray(image)
+    win = np.empty((len(cc), size, size), np.float32)
+    # Slices for the dots inside the frame (cheaper than fancy indexing) ...
+    inner = ((corner >= 0) & (corner + size <= np.array(img.shape[:2]))).all(axis=1)
+    for i in np.flatnonzero(inner):
+        r, q = corner[i]
+        win[i] = img[r : r + size, q : q + size]
+    if not inner.all():
+        # ... and indices clipped to the frame (dot_asymmetry's "nearest" border mode)
+        # for the others.
+        steps = np.arange(size)
+        rows = np.clip(corner[~inner, :1] + steps, 0, img.shape[0] - 1)
+        cols = np.clip(corner[~inner, 1:] + steps, 0, img.shape[1] - 1)
+        win[~inner] = img[rows[:, :, None], cols[:, None, :]]
+    fy, fx = frac[:, 0, None, None], frac[:, 1, None, None]
+    top = win[:, :-1, :-1] + fx * (win[:, :-1, 1:] - win[:, :-1, :-1])
+    bottom = win[:, 1:, :-1] + fx * (win[:, 1:, 1:] - win[:, 1:, :-1])
+    bottom -= top
+    bottom *= fy
+    top += bottom  # top[:, k + i, k + j]: the image at the centre + (i, j)
+    diff = top - top[:, ::-1, ::-1]
+    diff *= diff
+    out[ok] = np.sqrt(diff.reshape(len(cc), -1) @ disc / (2 * n_half)) / depth[ok]
+    return out
+
+
+def local_texture_similarity(
+    values: np.ndarray, image: np.ndarray, points: np.ndarray, affine: np.ndarray
+) -> float:
+    """:func:`~.registration.texture_similarity` reading only the pixels it interpolates.
+
+    Each moved point's 2 x 2 neighbourhood is stacked into a (2P, 2) image; points that
+    land outside the frame (or exactly off its last row or column) get NaN, as the
+    ``constant`` border mode of the whole-frame version gives them.
+    """
+    pts = np.asarray(points, float).reshape(-1, 2)
+    if len(pts) == 0:
+        return float("nan")
+    moved = apply_affine(affine, pts)
+    shape = np.array(image.shape[:2])
+    inside = ((moved >= 0) & (moved <= shape - 1)).all(axis=1)
+    base = np.floor(np.where(inside[:, None], moved, 0.0)).astype(int)
+    base = np.clip(base, 0, np.maximum(shape - 2, 0))
+    pair = np.arange(2)
+    rows = np.minimum(base[:, :1] + pair, shape[0] - 1)
+    cols = np.minimum(base[:, 1:] + pair, shape[1] - 1)
+    patches = np.asarray(image)[rows[:, :, None], cols[:, None, :]].astype(float)
+    patches[~inside] = np.nan
+    local = np.where(inside[:, None], moved - base, 0.0)
+    local[:, 0] += 2 * np.arange(len(pts))
+    return texture_similarity(values, patches.reshape(-1, 2), local, _IDENTITY)
+
+
+def _search_windows(image, pred, lost, known, res_px_per_mm, dot_mm, pitch_mm, threshold):
+    """The full search's matching for each ``lost`` node, in a window around it.
+
+    Returns the lost nodes that took a maximum, their refined positions, refinement
+    flags and strengths, and the maxima of all the windows.
+    """
+    pitch_px = res_px_per_mm * pitch_mm
+    kernel = dot_kernel(res_px_per_mm, dot_mm)
+    pad = kernel.shape[0] + int(pitch_px)  # match_frame's margin around the nodes
+    half = 0.5 * pitch_px
+    known_idx = np.flatnonzero(known)
+    tree = cKDTree(pred[known])
+    nodes, starts, all_maxima = [], [], []
+    for j in np.flatnonzero(lost):
+        maxima, _ = _maxima_near(image, pred[j : j + 1], pad, kernel, threshold, pitch_px)
+        all_maxima.append(maxima)
+        # The nodes that could claim these maxima compete for them as in the full search,
+        # so a lost node never takes a neighbour's dot.
+        near = known_idx[tree.query_ball_point(pred[j], pad)]
+        owner = _nearest_unique(pred[near], maxima.astype(float), half)[near == j]
+        if len(owner) and owner[0] >= 0:
+            nodes.append(j)
+            starts.append(maxima[owner[0]])
+    maxima = np.concatenate(all_maxima) if all_maxima else np.zeros((0, 2), int)
+    if not nodes:
+        return np.zeros(0, int), np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0), maxima
+    radius = 0.5 * dot_mm * res_px_per_mm
+    pos, ok, strength = refine_subpixel(image, np.array(starts), radius, pitch_px)
+    return np.array(nodes), pos, ok, strength, maxima
+
+
+def fast_match(
+    image: np.ndarray,
+    pred: np.ndarray,
+    seen: np.ndarray,
+    reference_strength: np.ndarray,
+    threshold: float,
+    res_px_per_mm: float,
+    dot_mm: float,
+    pitch_mm: float,
+    grid_shape: tuple[int, int],
+) -> tuple[FrameMatch, str] | None:
+    """The grid matched from its predictions, or None when the full search must decide.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+    pred : ndarray of shape (K, 2)
+        Predicted (row, col) of each node (NaN: not tracked).
+    seen : ndarray of shape (K,), bool
+        Nodes valid in the previous frame (refined from their predictions); the other
+        nodes with a finite prediction are searched in windows.
+    reference_strength : ndarray of shape (K,)
+    threshold : float
+    res_px_per_mm, dot_mm, pitch_mm : float
+    grid_shape : (R, C)
+
+    Returns
+    -------
+    (FrameMatch, path) or None
+        ``path`` is ``"fast"`` (every tracked node seen and confirmed) or ``"windows"``
+        (the seen ones confirmed, the lost ones searched in windows). None when a seen
+        node is not confirmed, or the windows would cost as much as the full search.
+    """
+    known = np.isfinite(pred).all(axis=1)
+    seen = seen & known
+    lost = known & ~seen
+    if not seen.any() or not np.isfinite(threshold):
+        return None
+    pitch_px = res_px_per_mm * pitch_mm
+    if lost.any():
+        pad = dot_kernel(res_px_per_mm, dot_mm).shape[0] + int(pitch_px)
+        span = np.ptp(pred[known], axis=0) + 2 * pad
+        if lost.sum() * (2 * pad + 1) ** 2 > MAX_WINDOW_FRACTION * np.prod(span):
+            return None
+    k = len(pred)
+    ref = np.asarray(reference_strength, float).reshape(-1)
+    pos, ok, st = refine_confirmed(
+        image, pred[seen], ref[seen], threshold, res_px_per_mm, dot_mm, pitch_mm
+    )
+    if not ok.all():
+        return None
+    out = np.full((k, 2), np.nan)
+    strength = np.zeros(k)
+    out[seen], strength[seen] = pos, st
+    window_maxima = np.zeros((0, 2), int)
+    if lost.any():
+        nodes, wpos, wok, wst, window_maxima = _search_windows(
+            image, pred, lost, known, res_px_per_mm, dot_mm, pitch_mm, threshold
+        )
+        if len(nodes):
+            # The full search's gate, against the motion of the whole frame.
+            moves = np.concatenate([pos - pred[seen], wpos - pred[nodes]])
+            keep = _consistent(moves, np.concatenate([ok, wok]), pitch_px)[len(pos) :]
+            out[nodes[keep]] = wpos[keep]
+            strength[nodes] = wst
+    radius = 0.5 * dot_mm * res_px_per_mm
+    asym = local_asymmetry(image, out, radius, strength)
+    found = np.isfinite(out).all(axis=1)
+    # The texture of the next frame leaves out every dot: found, in a window, or where
+    # the grid puts a node not found (a dot hidden from the first frame may show).
+    dots = np.concatenate(
+        [out[found], window_maxima, fill_smooth(np.nan_to_num(out), found, grid_shape)[~found]]
+    )
+    return FrameMatch(out, strength, asym, None, dots, threshold), (
+        "windows" if lost.any() else "fast"
+    )

@@ -1,0 +1,136 @@
+"""Camera RAW frames: the real files of ../shared/data/raw, broken ones, and LibRaw checks."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import rawpy
+
+from napari_paperstrain.engine import frames
+from napari_paperstrain.engine.frames import GREY_WEIGHTS, FrameError, read_frame
+
+W = np.array(GREY_WEIGHTS)
+REAL_RAW = {  # file in ../shared/data/raw -> (rows, cols) of the linear route
+    "RAW_CANON_D30_SRGB.CRW": (1448, 2176),
+    "RAW_KODAK_DC50.KDC": (512, 768),
+    "imageio_Blackmagic.dng": (2176, 4128),
+}
+BROKEN_RAW = ["CanonRaw.cr2", "CanonRaw.cr3", "CanonRaw.crw", "DNG.dng", "Nikon.nef"]
+
+
+def _assert_frame(frame: np.ndarray, shape: tuple[int, int]) -> None:
+    assert frame.dtype == np.float32
+    assert frame.shape == shape
+    assert np.isfinite(frame).all()
+    assert 0.0 <= frame.min() < frame.max() <= 1.0
+
+
+def _assert_one_line(exc: pytest.ExceptionInfo[FrameError], name: str) -> None:
+    message = str(exc.value)
+    assert "\n" not in message and "\r" not in message
+    assert name in message
+
+
+# ----------------------------------------------------------------------------- real RAW
+
+
+@pytest.mark.parametrize(("name", "shape"), REAL_RAW.items())
+def test_real_raw_decodes_deterministically(shared_data, name, shape):
+    path = shared_data / "raw" / name
+    first = read_frame(path)
+    _assert_frame(first, shape)
+    assert first.std() > 0.01  # a real photograph, not a flat frame
+    assert np.array_equal(first, read_frame(path))
+
+
+@pytest.mark.parametrize("name", REAL_RAW)
+def test_real_raw_bayer2x2_route_matches_reference_and_linear_route(shared_data, name):
+    path = shared_data / "raw" / name
+    with rawpy.imread(str(path)) as raw:  # independent reshape-and-sum reference
+        data = raw.raw_image_visible.astype(np.float64)
+        colours = raw.raw_colors_visible.copy()
+        black = np.asarray(raw.black_level_per_channel, np.float64)[colours]
+        white, desc = float(raw.white_level), raw.color_desc.decode()
+    weight_of = {"R": W[0], "G": W[1] / 2, "B": W[2]}
+    weights = np.vectorize(lambda c: weight_of[desc[c]])(colours)
+    m, n = data.shape[0] // 2 * 2, data.shape[1] // 2 * 2
+    weighted = (np.clip((data - black) / (white - black), 0, 1) * weights)[:m, :n]
+    reference = weighted.reshape(m // 2, 2, n // 2, 2).sum(axis=(1, 3))
+
+    binned = read_frame(path, raw_route="bayer2x2")
+    _assert_frame(binned, (REAL_RAW[name][0] // 2, REAL_RAW[name][1] // 2))
+    np.testing.assert_allclose(binned, reference, rtol=0, atol=1e-5)
+    # Both routes are linear with the same black/white levels and bilinear interpolation keeps
+    # each channel's mean to ~1e-4, so the means agree; LibRaw's default per-image maximum
+    # adjustment would shift the linear route by 0.1-0.4 % on these files.
+    linear = read_frame(path)
+    assert linear.mean(dtype=np.float64) == pytest.approx(binned.mean(dtype=np.float64), rel=5e-4)
+
+
+def test_raw_extension_is_case_insensitive(shared_data, tmp_path):
+    real = shared_data / "raw" / "RAW_KODAK_DC50.KDC"
+    (tmp_path / "lower.kdc").symlink_to(real)
+    (tmp_path / "Mixed.Kdc").symlink_to(real)
+    expected = read_frame(real)
+    for name in ("lower.kdc", "Mixed.Kdc"):
+        assert np.array_equal(read_frame(tmp_path / name), expected)
+
+
+@pytest.mark.parametrize("raw_route", frames.RAW_ROUTES)
+@pytest.mark.parametrize("name", BROKEN_RAW)
+def test_broken_raw_gives_one_line_frame_error(shared_data, name, raw_route):
+    path = shared_data / "raw" / "broken" / name
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    with pytest.raises(FrameError) as exc:
+        read_frame(path, raw_route=raw_route)
+    _assert_one_line(exc, name)
+
+
+def test_every_file_in_raw_broken_gives_frame_error(shared_data):
+    broken = sorted((shared_data / "raw" / "broken").iterdir())
+    assert broken
+    for path in broken:
+        with pytest.raises(FrameError) as exc:
+            read_frame(path)
+        _assert_one_line(exc, path.name)
+
+
+# ------------------------------------------------------------------- LibRaw data checks
+
+
+def _fake_raw(data: np.ndarray, black: int = 64, white: int = 4095) -> SimpleNamespace:
+    return SimpleNamespace(
+        sizes=SimpleNamespace(raw_height=data.shape[0], raw_width=data.shape[1]),
+        raw_type=rawpy.RawType.Flat,
+        raw_image_visible=data,
+        black_level_per_channel=[black] * 4,
+        white_level=white,
+    )
+
+
+def test_raw_data_checks_catch_empty_pixels_and_bad_levels(tmp_path):
+    # A stripped RAW (e.g. raw/broken/DNG.dng) leaves LibRaw decoding uninitialised memory:
+    # mostly zeros in a fresh process, stray or earlier data later on. The file-size check
+    # catches those files; these checks are the second line, tested on fake LibRaw objects.
+    path = tmp_path / "fake.dng"
+    path.write_bytes(b"\0" * 4096)  # 0.25 byte per photosite: passes the size check
+    data = np.zeros((128, 128), np.uint16)
+    data[:10, :10] = 900  # under 1 % of the photosites are non-zero
+    with pytest.raises(FrameError, match="99 % of its photosites are 0"):
+        frames._check_raw_data(_fake_raw(data), path)
+    data[:, :20] = 900
+    frames._check_raw_data(_fake_raw(data), path)  # a dark but real-looking frame passes
+    with pytest.raises(FrameError, match="black level 8864 >= white level 4095"):
+        frames._check_raw_data(_fake_raw(data, black=8864), path)
+    with pytest.raises(FrameError, match="is only 4 kB for a 1024 x 1024 sensor"):
+        frames._check_raw_data(_fake_raw(np.ones((1024, 1024), np.uint16)), path)
+
+
+def test_bayer2x2_route_refuses_non_bayer_sensors(tmp_path):
+    fake = _fake_raw(np.ones((8, 8), np.uint16))
+    fake.raw_type, fake.color_desc, fake.raw_pattern = rawpy.RawType.Stack, b"RGBG", None
+    with pytest.raises(FrameError, match="needs a 2x2 RGB Bayer sensor"):
+        frames._bin_bayer(fake, tmp_path / "xtrans.raf")

@@ -1,0 +1,135 @@
+"""The Tracker's fast path with markers missing: lost nodes are searched in windows.
+
+A marker missing from the first frame (never tracked) or lost for good must not send
+every later frame to the full search. These tests count the path each frame took
+(:attr:`~napari_paperstrain.engine.tracker.TrackReport.paths`) and check that the fast
+path gives the full search's positions, recovers a reappearing marker and still lets a
+jump re-register the grid; and that the Tracker's windowed checks equal the whole-frame
+ones. Nothing here is timed.
+"""
+
+import numpy as np
+import pytest
+
+from napari_paperstrain.engine import synth_events, tracker
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import setup_first_frame
+from napari_paperstrain.engine.quality import dot_asymmetry
+from napari_paperstrain.engine.registration import texture_similarity
+from napari_paperstrain.engine.tracker import MarkerFlag, Tracker
+from napari_paperstrain.engine.tracker_fast import local_asymmetry, local_texture_similarity
+
+TOL_PX = 0.05
+N_FRAMES = 12
+MISSING = synth_events.Occlusion((2, 3), (0,), "speck")  # hidden in frame 0 only
+LOST = synth_events.Occlusion((6, 10), tuple(range(4, N_FRAMES)), "speck")  # for good
+BACK = synth_events.Occlusion((8, 5), (4, 5, 6), "speck")  # reappears in frame 7
+JUMP_FRAME, JUMP_PX = 9, 2 * synth_events.EVENT_SPEC.pitch_px
+
+
+def _track(frames, corners, seq):
+    params = Parameters(res_px_per_mm=seq.res_px_per_mm, dot_mm=seq.dot_mm, pitch_mm=seq.pitch_mm)
+    first = setup_first_frame(frames[0], corners, params)
+    a = first.assignment
+    t = Tracker(
+        a.positions,
+        a.valid,
+        first.strength,
+        first.threshold,
+        first.res_px_per_mm,
+        first.dot_mm,
+        seq.pitch_mm,
+        frames[0],
+    )
+    steps = [t.step(frame) for frame in frames[1:]]
+    positions = np.stack([a.positions] + [s[0] for s in steps])
+    valid = np.stack([a.valid] + [s[1] for s in steps])
+    return positions, valid, t.close()
+
+
+@pytest.fixture(scope="module")
+def missing():
+    seq = synth_events.occlusion_sequence((MISSING, LOST, BACK), n_frames=N_FRAMES)
+    return seq, _track(seq.frames, seq.corners, seq)
+
+
+def _error(positions, valid, truth):
+    err = np.hypot(*np.moveaxis((positions - positions[0]) - (truth - truth[0]), -1, 0))
+    return np.where(valid & valid[0], err, np.nan)
+
+
+def test_missing_and_lost_markers_keep_the_fast_path(missing):
+    _, (_, valid, report) = missing
+    assert not valid[0][MISSING.node] and not valid[:, *MISSING.node].any()
+    # Frame 4 hides two seen markers: the full search decides. Afterwards only the
+    # windows around the lost markers are searched, while one stays lost for good.
+    expected = ["first", "fast", "fast", "fast", "search"] + ["windows"] * (N_FRAMES - 5)
+    assert report.paths == expected
+    assert report.reregistered == [] and report.break_frame is None
+
+
+def test_windowed_search_recovers_a_reappearing_marker(missing):
+    seq, (pos, valid, report) = missing
+    r, c = BACK.node
+    assert not valid[4:7, r, c].any() and valid[7:, r, c].all()
+    assert (r, c, 4, 7) in report.gaps
+    assert report.flags[7, r, c] & MarkerFlag.RECOVERED
+    assert not valid[4:, *LOST.node].any()
+    assert (*LOST.node, 4, None) in report.gaps
+    others = valid[0].copy()
+    others[LOST.node] = others[BACK.node] = False
+    assert valid[:, others].all()
+    assert np.nanmax(_error(pos, valid, seq.true_positions)) < TOL_PX
+
+
+def test_fast_path_gives_the_full_search_positions(missing, monkeypatch):
+    seq, (pos, valid, _) = missing
+    monkeypatch.setattr(tracker, "fast_match", lambda *args, **kwargs: None)
+    full_pos, full_valid, full_report = _track(seq.frames, seq.corners, seq)
+    assert set(full_report.paths[1:]) == {"search"}
+    np.testing.assert_array_equal(valid, full_valid)
+    np.testing.assert_allclose(pos[valid], full_pos[valid], atol=1e-4)
+
+
+def test_a_jump_still_reregisters_while_a_marker_is_lost(missing):
+    seq, _ = missing
+    # The camera bumped two pitches down at JUMP_FRAME (rolled: the paper wraps round,
+    # the grid stays inside the frame).
+    frames = [
+        np.roll(f, int(JUMP_PX), axis=0) if i >= JUMP_FRAME else f
+        for i, f in enumerate(seq.frames)
+    ]
+    truth = seq.true_positions.copy()
+    truth[JUMP_FRAME:, ..., 0] += JUMP_PX
+    pos, valid, report = _track(frames, seq.corners, seq)
+    assert [f for f, _ in report.reregistered] == [JUMP_FRAME]
+    assert report.paths[JUMP_FRAME] == "search"
+    assert report.paths[JUMP_FRAME + 1 :] == ["windows"] * (N_FRAMES - JUMP_FRAME - 1)
+    assert np.nanmax(_error(pos, valid, truth)) < TOL_PX
+
+
+def test_windowed_checks_equal_the_whole_frame_ones():
+    rng = np.random.default_rng(3)
+    image = rng.random((120, 160)).astype(np.float32)
+    # Centres inside, at and beyond the border (the "nearest" mode), one NaN, one flat.
+    centres = np.column_stack([rng.uniform(-4, 124, 300), rng.uniform(-4, 164, 300)])
+    centres[5] = np.nan
+    depth = rng.uniform(0.1, 1.0, 300)
+    depth[7] = 0.0
+    np.testing.assert_allclose(
+        local_asymmetry(image, centres, 4.3, depth),
+        dot_asymmetry(image, centres, 4.3, depth),
+        rtol=1e-6,
+    )
+    points = np.column_stack([rng.integers(0, 120, 2000), rng.integers(0, 160, 2000)])
+    values = rng.random(2000)
+    for affine in (
+        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        [[1.01, 0.002, 3.3], [-0.001, 0.99, -7.7]],  # some points leave the frame
+        [[1.0, 0.0, 119.0], [0.0, 1.0, 0.0]],  # most leave it; some land on the last row
+    ):
+        affine = np.array(affine)
+        whole = texture_similarity(values, image, points, affine)
+        np.testing.assert_allclose(
+            local_texture_similarity(values, image, points, affine), whole, rtol=1e-9
+        )

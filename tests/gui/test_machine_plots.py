@@ -1,0 +1,185 @@
+"""The machine plots dock: the sync and force-strain curves of the plates applied in napari.
+
+A generated rig test (held, then 1 % strain at 0.0125 mm/s) between two plates, seen by a
+drifting camera, and a plain-CSV machine log whose clock runs 1.37 s ahead of the images,
+as in tests/test_cli_machine.py. The plates and the log are applied through the analysis
+dock; the plotted data are compared with the engine's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from napari_paperstrain._widgets._state import AnalysisState
+from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+from napari_paperstrain._widgets.machine_plots import MachinePlotsWidget
+from napari_paperstrain._widgets.plates import FIXED_LAYER, MOVING_LAYER
+from napari_paperstrain.engine import synth_plates as sp
+from napari_paperstrain.engine.machine import read_machine_log
+from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine.pipeline import analyze
+from napari_paperstrain.engine.rig import run_rig
+from napari_paperstrain.engine.sync import force_at, machine_at
+
+pytestmark = pytest.mark.gui
+
+DT, INTERVAL, START = 1.37, 1.0, 3.0  # s: shift, frame interval, machine time of the start
+SPEED, STIFFNESS = 0.0125, 900.0  # mm/s of crosshead, N per mm
+WIDTH, THICKNESS = 15.0, 0.1  # mm
+
+
+@pytest.fixture(scope="module")
+def rig_test(tmp_path_factory):
+    """The rig sequence, its raw analysis and the machine log's path."""
+    t = np.arange(8) * INTERVAL
+    jaw = SPEED * np.maximum(t + DT - START, 0.0)
+    seq = sp.rig_sequence(jaw / 7.0)  # rig_sequence's clamps are 7 mm apart
+    mt = np.arange(0.0, 12.0, 0.02)
+    cross = SPEED * np.maximum(mt - START, 0.0)
+    rows = [f"{a:.2f},{STIFFNESS * c:.5f},{c:.6f}" for a, c in zip(mt, cross, strict=True)]
+    log = tmp_path_factory.mktemp("machine") / "machine.csv"
+    log.write_text("Time [s],Force [N],Crosshead [mm]\n" + "\n".join(rows) + "\n")
+    params = Parameters(res_px_per_mm=seq.spec.res_px_per_mm, dot_mm=seq.spec.dot_mm)
+    return seq, params, analyze(seq.frames, seq.corners, params), log
+
+
+def _rect(region) -> np.ndarray:
+    r0, c0, r1, c1 = region
+    return np.array([[r0, c0], [r0, c1], [r1, c1], [r1, c0]])
+
+
+def _apply(viewer, qtbot, rig_test) -> PaperStrainWidget:
+    """The analysis dock with the raw analysis as tracked, then plates and log applied."""
+    seq, params, raw, log = rig_test
+    layer = viewer.add_image(np.stack(seq.frames), name="rig", contrast_limits=[0, 1])
+    widget = PaperStrainWidget(viewer)
+    viewer.window.add_dock_widget(widget, name="Paper strain analysis")
+    state, plates = widget.state, widget.plates
+    state.set_image(layer)
+    state.set_corners(seq.corners)
+    state.set_params(params)
+    state.begin_run()
+    state.set_analysis(raw)  # as "Track" leaves it
+    plates.add_regions()
+    viewer.layers[FIXED_LAYER].data = [_rect(seq.fixed_region)]
+    viewer.layers[MOVING_LAYER].data = [_rect(seq.moving_region)]
+    plates.rows.setValue(3)
+    plates.cols.setValue(7)
+    plates.log_path.setText(str(log))
+    plates.interval.setValue(INTERVAL)
+    plates.width_mm.setValue(WIDTH)
+    plates.thickness_mm.setValue(THICKNESS)
+    with qtbot.waitSignal(state.analysis_changed, timeout=60000):
+        assert plates.apply() is not None
+    qtbot.waitUntil(lambda: plates.worker is None, timeout=10000)
+    return widget
+
+
+def test_sync_and_force_plots_show_the_engines_data_and_follow_the_frame(
+    make_napari_viewer, qtbot, rig_test, tmp_path
+):
+    seq, _, raw, log_path = rig_test
+    viewer = make_napari_viewer()
+    widget = _apply(viewer, qtbot, rig_test)
+    plots, rig = widget.machine_plots, widget.plates.rig
+    assert rig is not None and plots.rig is rig and rig.sync is not None
+    assert viewer.window.dock_widgets["Machine plots"] is plots
+    log = read_machine_log(log_path)
+    dt, t = rig.sync.dt, rig.time_s
+    assert abs(dt - DT) < 0.1 * INTERVAL
+    np.testing.assert_array_equal(t, np.arange(8) * INTERVAL)
+
+    # Sync: the jaw per frame at image time + dt, in crosshead units (fitted scale and
+    # offset undone), over the log's crosshead against machine time.
+    jaw = plots.curves["jaw"]
+    np.testing.assert_allclose(jaw.get_xdata(), t + dt, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        jaw.get_ydata(), (rig.jaw_mm - rig.sync.offset_mm) / rig.sync.scale, rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(jaw.get_ydata(), seq.jaw_mm, atol=3e-4)  # the truth
+    cross = plots.curves["crosshead"]
+    x = np.asarray(cross.get_xdata())
+    assert x.min() < t[0] + dt and x.max() > t[-1] + dt  # the frames' span, and a margin
+    near = np.isin(log.time_s, x)
+    np.testing.assert_array_equal(cross.get_ydata(), log.crosshead_mm[near])
+    # The curve read at the frames' shifted times is the engine's crosshead per frame.
+    shifted = np.interp(t + dt, x, cross.get_ydata())
+    np.testing.assert_allclose(shifted, machine_at(t, dt, log.time_s, log.crosshead_mm))
+    np.testing.assert_allclose(shifted, rig.crosshead_mm)
+    np.testing.assert_allclose(plots.curves["residual"].get_ydata(), 1000 * rig.sync.residual_mm)
+    title = plots.curves["jaw"].axes.get_title()
+    assert f"dt = {dt:+.3f} s +- {rig.sync.dt_uncertainty:.3f} s" in title
+    assert f"residual {rig.sync.residual_rms_mm * 1000:.3g} um" in title
+
+    # Force at each frame's synchronised time against the optical mean strains.
+    strain = rig.analysis.strain
+    assert rig.analysis is widget.state.analysis  # the compensated analysis
+    force = force_at(t, dt, log)
+    for key, mean in (("sy", strain.mean_y), ("sx", strain.mean_x)):
+        np.testing.assert_allclose(plots.curves[key].get_xdata(), 100 * mean)
+        np.testing.assert_array_equal(plots.curves[key].get_ydata(), force)
+    np.testing.assert_allclose(force, STIFFNESS * seq.jaw_mm, atol=1.2)  # dt's error
+    assert plots.curves["break"].get_ydata()[0] == force[rig.tensile.break_index]
+
+    # Stepping frames moves both markers, blitted onto the saved background.
+    qtbot.waitUntil(lambda: plots._background is not None, timeout=10000)
+    background = plots._background
+    for f in (2, 6, 7):
+        viewer.dims.set_current_step(0, f)
+        assert plots.shown_frame == f
+        xs, ys = plots.sync_marker.get_data()
+        np.testing.assert_allclose([xs[0], ys[0]], [t[f] + dt, jaw.get_ydata()[f]])
+        xs, ys = plots.force_marker.get_data()
+        np.testing.assert_allclose(xs, 100 * np.array([strain.mean_y[f], strain.mean_x[f]]))
+        np.testing.assert_array_equal(ys, [force[f], force[f]])
+        assert plots.frame_label.get_text() == f"frame {f}"
+    assert plots._background is background  # no full redraw per frame
+
+    # Tensile stress instead of force; the marker still on the current frame.
+    plots.quantity.setCurrentText("Tensile stress (MPa)")
+    np.testing.assert_allclose(plots.curves["sy"].get_ydata(), force / (WIDTH * THICKNESS))
+    assert plots.force_marker.get_data()[1][0] == rig.stress_mpa[7]
+
+    # Export, markers included; the markers stay animated for blitting afterwards.
+    png, svg = plots.save(tmp_path / "machine.png"), plots.save(tmp_path / "machine.svg")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in svg.read_bytes()[:1000]
+    assert plots.force_marker.get_animated() and plots.sync_marker.get_animated()
+    with pytest.raises(ValueError, match=r"\.png, \.svg or \.pdf"):
+        plots.save(tmp_path / "machine.txt")
+
+    # A new tracking run has no plates applied: the curves go.
+    widget.state.set_analysis(raw)
+    assert plots.rig is None and plots.curves == {} and plots.force_marker is None
+
+
+def test_without_a_found_shift_or_a_log_the_plots_say_what_is_missing(
+    make_napari_viewer, qtbot, rig_test
+):
+    seq, _, raw, log_path = rig_test
+    viewer = make_napari_viewer()
+    layer = viewer.add_image(np.stack(seq.frames), name="rig", contrast_limits=[0, 1])
+    state = AnalysisState(viewer)
+    state.set_image(layer)
+    plots = MachinePlotsWidget(viewer, state)
+    qtbot.addWidget(plots)
+    assert plots.curves == {} and not plots.quantity.isEnabled()
+    # The shift given (as a project's --time-shift), no thickness: force, no sync, no stress.
+    t = np.arange(8) * INTERVAL
+    log = read_machine_log(log_path)
+    common = dict(moving_region=seq.moving_region, pattern=(3, 7), times=t)
+    given = run_rig(seq.frames, raw, log=log, time_shift_s=DT, width_mm=WIDTH, **common)
+    plots.show_rig(given)
+    assert set(plots.curves) == {"sy", "sx", "break"} and plots.sync_marker is None
+    assert not plots.quantity.isEnabled()
+    np.testing.assert_array_equal(plots.curves["sy"].get_ydata(), force_at(t, DT, log))
+    viewer.dims.set_current_step(0, 4)
+    assert plots.force_marker.get_data()[1][0] == given.force_n[4]
+    texts = [x.get_text() for x in plots.figure.subfigs[0].axes[0].texts]
+    assert texts == ["the time shift was given, not found from the moving plate"]
+    # Plates without a log: nothing to plot, and the frame slider is a no-op.
+    plots.show_rig(run_rig(seq.frames, raw, **common))
+    assert plots.curves == {} and plots.force_marker is None
+    viewer.dims.set_current_step(0, 5)
+    assert plots.shown_frame is None
