@@ -208,8 +208,10 @@ def _crw_copies(shared_data: Path, folder: Path, n: int) -> Path:
 
 
 def test_real_crw_folder_opens_lazily_and_the_roi_step_says_no_grid(
-    make_napari_viewer, shared_data, qtbot, tmp_path
+    shared_data, make_napari_viewer, qtbot, tmp_path
 ):
+    # shared_data first: its skip must come before napari's viewer fixture is set up,
+    # whose teardown needs the call phase to have run.
     from napari_paperstrain._frame_cache import cache_of
 
     folder = tmp_path / "crw"
