@@ -123,8 +123,8 @@ def test_sync_and_force_plots_show_the_engines_data_and_follow_the_frame(
     assert plots.curves["break"].get_ydata()[0] == force[rig.tensile.break_index]
 
     # Stepping frames moves both markers, blitted onto the saved background.
-    qtbot.waitUntil(lambda: plots._background is not None, timeout=10000)
-    background = plots._background
+    qtbot.waitUntil(lambda: plots.blitter.background is not None, timeout=10000)
+    background = plots.blitter.background
     for f in (2, 6, 7):
         viewer.dims.set_current_step(0, f)
         assert plots.shown_frame == f
@@ -134,7 +134,7 @@ def test_sync_and_force_plots_show_the_engines_data_and_follow_the_frame(
         np.testing.assert_allclose(xs, 100 * np.array([strain.mean_y[f], strain.mean_x[f]]))
         np.testing.assert_array_equal(ys, [force[f], force[f]])
         assert plots.frame_label.get_text() == f"frame {f}"
-    assert plots._background is background  # no full redraw per frame
+    assert plots.blitter.background is background  # no full redraw per frame
 
     # Tensile stress instead of force; the marker still on the current frame.
     plots.quantity.setCurrentText("Tensile stress (MPa)")

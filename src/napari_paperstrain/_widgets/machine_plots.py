@@ -32,6 +32,7 @@ from .._plots_machine import (
     has_sync,
     jaw_as_crosshead,
 )
+from ._blit import FrameBlitter
 from ._state import AnalysisState
 
 if TYPE_CHECKING:
@@ -94,10 +95,10 @@ class MachinePlotsWidget(QWidget):
         self.curves: dict = {}
         self.shown_frame: int | None = None
         self.sync_marker = self.force_marker = self.frame_label = None
-        self._background = None  # the figure without the frame's artists, for blitting
         self._dock = None
         self.figure = Figure(figsize=(7.5, 3.0), layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
+        self.blitter = FrameBlitter(self.canvas, self._frame_artists)
         self.canvas.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
         self.canvas.setMinimumHeight(220)
         self.toolbar = NavigationToolbar2QT(self.canvas, self)
@@ -114,35 +115,16 @@ class MachinePlotsWidget(QWidget):
         layout.addLayout(controls)
         layout.addWidget(self.canvas)
         self.show_rig(None)
-        self.canvas.mpl_connect("draw_event", self._on_draw)
         self.quantity.currentTextChanged.connect(lambda _: self.show_rig(self.rig))
         self.export_button.clicked.connect(self._ask_export)
         state.analysis_changed.connect(lambda _: self.show_rig(state.rig))
         viewer.dims.events.current_step.connect(self._on_step)
 
-    # -- blitting, as in plots.py ---------------------------------------------------------
+    # -- the artists that follow the frame (FrameBlitter redraws them) --------------------
 
     def _frame_artists(self) -> list:
         artists = (self.sync_marker, self.force_marker, self.frame_label)
         return [a for a in artists if a is not None]
-
-    def _on_draw(self, event) -> None:
-        # savefig draws on another canvas: its background is not this one's.
-        if event is not None and event.canvas is not self.canvas:
-            return
-        self._background = self.canvas.copy_from_bbox(self.figure.bbox)
-        for artist in self._frame_artists():
-            self.figure.draw_artist(artist)
-
-    def _blit(self) -> None:
-        if self._background is None:
-            self.canvas.draw_idle()  # the full draw blits the frame's artists too
-            return
-        self.canvas.restore_region(self._background)
-        for artist in self._frame_artists():
-            self.figure.draw_artist(artist)
-        # update(), not blit(): blit() repaints at once, and with it the napari window.
-        self.canvas.update()
 
     # -- drawing --------------------------------------------------------------------------
 
@@ -150,7 +132,8 @@ class MachinePlotsWidget(QWidget):
         """Redraw both plots for a plates result (None: say what they need)."""
         self.rig, self.curves = rig, {}
         self.sync_marker = self.force_marker = self.frame_label = None
-        self.shown_frame, self._background = None, None  # new axes: next update full draw
+        self.shown_frame = None
+        self.blitter.forget()  # new axes: the next update is a full draw
         stress_ok = rig is not None and has_stress(rig)
         self.quantity.setEnabled(stress_ok)
         self.figure.clear()
@@ -198,7 +181,7 @@ class MachinePlotsWidget(QWidget):
             s, y = rig.analysis.strain, self.curves["sy"].get_ydata()
             self.force_marker.set_data(100 * np.array([s.mean_y[f], s.mean_x[f]]), [y[f], y[f]])
             self.frame_label.set_text(f"frame {f}")
-        self._blit()
+        self.blitter.blit()
 
     # -- docking and export ---------------------------------------------------------------
 

@@ -12,6 +12,7 @@ from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg, NavigationToolb
 from matplotlib.figure import Figure
 from qtpy.QtWidgets import QSizePolicy, QVBoxLayout, QWidget
 
+from ._blit import FrameBlitter
 from ._state import AnalysisState
 
 if TYPE_CHECKING:
@@ -51,6 +52,7 @@ class PlotsWidget(QWidget):
         self.state = state
         self.figure = Figure(figsize=(7.5, 3.0), layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
+        self.blitter = FrameBlitter(self.canvas, self._frame_artists)
         self.canvas.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
         self.canvas.setMinimumHeight(220)
         self.toolbar = NavigationToolbar2QT(self.canvas, self)
@@ -62,34 +64,13 @@ class PlotsWidget(QWidget):
         self.frame_marker = None
         self.frame_label = None
         self._prof_x = self._prof_y = None
-        self._background = None  # the figure without the frame's artists, for blitting
         self._draw_empty()
-        self.canvas.mpl_connect("draw_event", self._on_draw)
         state.analysis_changed.connect(self.show_analysis)
         viewer.dims.events.current_step.connect(self._on_step)
 
     def _frame_artists(self) -> list:
         artists = (self.frame_marker, self._prof_y, self._prof_x, self.frame_label)
         return [a for a in artists if a is not None]
-
-    def _on_draw(self, event) -> None:
-        # savefig draws on another canvas: its background is not this one's.
-        if event is not None and event.canvas is not self.canvas:
-            return
-        self._background = self.canvas.copy_from_bbox(self.figure.bbox)
-        for artist in self._frame_artists():
-            self.figure.draw_artist(artist)
-
-    def _blit(self) -> None:
-        if self._background is None:
-            self.canvas.draw_idle()  # the full draw blits the frame's artists too
-            return
-        self.canvas.restore_region(self._background)
-        for artist in self._frame_artists():
-            self.figure.draw_artist(artist)
-        # Not canvas.blit(): it repaints at once, and with it the whole napari window.
-        # update() paints the new buffer with the window's next paint.
-        self.canvas.update()
 
     def _draw_empty(self) -> None:
         self.frame_marker = self.frame_label = self._prof_x = self._prof_y = None
@@ -116,7 +97,7 @@ class PlotsWidget(QWidget):
         self._draw_poisson(analysis)
         self._draw_profile_axes(analysis)
         self.shown_frame = None
-        self._background = None  # new axes: the next update is a full draw
+        self.blitter.forget()  # new axes: the next update is a full draw
         self._on_step()
 
     def _draw_poisson(self, a: Analysis) -> None:
@@ -198,7 +179,7 @@ class PlotsWidget(QWidget):
         self._prof_y.set_data(a.profile_distance_mm, a.profile_y[f])
         self._prof_x.set_data(a.profile_distance_mm, a.profile_x[f])
         self.frame_label.set_text(f"frame {f}")
-        self._blit()
+        self.blitter.blit()
 
     def save(self, path: str | Path) -> Path:
         """Write the figure; the format follows the suffix (.png, .svg, .pdf)."""
