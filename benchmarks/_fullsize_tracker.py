@@ -5,13 +5,14 @@ frames, each step timed:
 
 * every marker tracked and visible: the ``"fast"`` path;
 * one marker reported missing in the first frame (never tracked) and one hidden from
-  frame 1 on (lost for good): after the frame of the loss, the ``"windows"`` path;
+  frame 1 on (lost for good): the ``"windows"`` path, from the frame of the loss on (a
+  few seen markers lost at once are searched in windows, more go to the full search);
 * the same with the fast path turned off: the full search every frame, which is what
   such a sequence cost before the windowed search.
 
-Then the Tracker's own checks on one frame: :func:`~.quality.dot_asymmetry` and
-:func:`~.registration.texture_similarity` given the whole frame, against the windowed
-versions the Tracker calls (:mod:`~.tracker_fast`).
+Then the Tracker's own checks on one frame: :func:`~.quality.dot_asymmetry` (read in
+windows around the dots), and :func:`~.registration.texture_similarity` given the whole
+frame against the gathered version the Tracker calls (:mod:`~.tracker_fast`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from napari_paperstrain.engine import tracker as tracker_module
 from napari_paperstrain.engine.quality import dot_asymmetry
 from napari_paperstrain.engine.registration import fit_affine, texture_similarity
 from napari_paperstrain.engine.tracker import Tracker
-from napari_paperstrain.engine.tracker_fast import local_asymmetry, local_texture_similarity
+from napari_paperstrain.engine.tracker_fast import local_texture_similarity
 
 
 def _tracker(first, frame0, pitch_mm, missing=None):
@@ -44,15 +45,19 @@ def _tracker(first, frame0, pitch_mm, missing=None):
     )
 
 
-def _run(frames, first, pitch_mm, missing=None) -> dict[str, float]:
-    """Best seconds of one Tracker.step per path taken."""
+def _run(frames, first, pitch_mm, missing=None) -> dict[str, float | str]:
+    """Best seconds of one Tracker.step per path taken, and frame 1's seconds and path."""
     t = _tracker(first, frames[0], pitch_mm, missing)
     times: dict[str, list[float]] = {}
     for frame in frames[1:]:
         start = time.perf_counter()
         t.step(frame)
         times.setdefault(t.report.paths[-1], []).append(time.perf_counter() - start)
-    return {path: float(np.min(v)) for path, v in times.items()}
+    out = {path: float(np.min(v)) for path, v in times.items()}
+    # Frame 1 is where a marker hidden from frame 1 on is lost.
+    out["frame 1"] = times[t.report.paths[1]][0]
+    out["frame 1 path"] = t.report.paths[1]
+    return out
 
 
 def _hide(frames, centre, radius):
@@ -82,7 +87,7 @@ def tracker_rows(frames, first, pitch_mm) -> dict[str, float]:
     try:
         windows = _run(frames, first, pitch_mm, missing)
         out["Tracker.step, 1 missing + 1 lost (windows)"] = windows.get("windows", np.nan)
-        out["  the frame of the loss (search)"] = windows.get("search", np.nan)
+        out[f"  the frame of the loss ({windows['frame 1 path']})"] = windows["frame 1"]
         real = tracker_module.fast_match
         tracker_module.fast_match = lambda *args, **kwargs: None
         try:
@@ -107,7 +112,7 @@ def _best(fn, *args, repeat=3):
 
 
 def _checks(frames, first, pitch_mm) -> dict[str, float]:
-    """The Tracker's per-frame checks: whole frame against windows."""
+    """The Tracker's per-frame checks, seconds."""
     t = _tracker(first, frames[0], pitch_mm)
     t.step(frames[1])
     pos = t.history[-1]
@@ -117,10 +122,7 @@ def _checks(frames, first, pitch_mm) -> dict[str, float]:
     motion = fit_affine(t.history[0], pos)
     tex = (t._texture_values, frames[2], t._texture_points, motion)
     return {
-        "  dot asymmetry, whole frame": _best(dot_asymmetry, frames[1], pos, radius, strength),
-        "  dot asymmetry, windows (used)": _best(
-            local_asymmetry, frames[1], pos, radius, strength
-        ),
+        "  dot asymmetry (windows)": _best(dot_asymmetry, frames[1], pos, radius, strength),
         "  texture similarity, whole frame": _best(texture_similarity, *tex),
         "  texture similarity, gathered (used)": _best(local_texture_similarity, *tex),
     }

@@ -76,7 +76,8 @@ def decode_row(path: Path, repeat: int = 3) -> dict:
             _decode._bin_bayer(raw, path)
             t2 = time.perf_counter()
             rgb = raw.postprocess(**_decode._LINEAR_RAW)
-            t3 = time.perf_counter()
+        # Closing LibRaw (freeing its buffers) is part of reading the frame.
+        t3 = time.perf_counter()
         _decode._rgb16_to_grey(rgb)
         t4 = time.perf_counter()
         stages = {"unpack": t1 - t0, "linear": t1 - t0 + t3 - t2, "grey": t4 - t3}

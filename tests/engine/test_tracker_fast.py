@@ -10,6 +10,7 @@ ones. Nothing here is timed.
 
 import numpy as np
 import pytest
+from scipy.ndimage import map_coordinates
 
 from napari_paperstrain.engine import synth_events, tracker
 from napari_paperstrain.engine.params import Parameters
@@ -17,7 +18,10 @@ from napari_paperstrain.engine.pipeline import setup_first_frame
 from napari_paperstrain.engine.quality import dot_asymmetry
 from napari_paperstrain.engine.registration import texture_similarity
 from napari_paperstrain.engine.tracker import MarkerFlag, Tracker
-from napari_paperstrain.engine.tracker_fast import local_asymmetry, local_texture_similarity
+from napari_paperstrain.engine.tracker_fast import (
+    few_newly_lost,
+    local_texture_similarity,
+)
 
 TOL_PX = 0.05
 N_FRAMES = 12
@@ -61,9 +65,9 @@ def _error(positions, valid, truth):
 def test_missing_and_lost_markers_keep_the_fast_path(missing):
     _, (_, valid, report) = missing
     assert not valid[0][MISSING.node] and not valid[:, *MISSING.node].any()
-    # Frame 4 hides two seen markers: the full search decides. Afterwards only the
-    # windows around the lost markers are searched, while one stays lost for good.
-    expected = ["first", "fast", "fast", "fast", "search"] + ["windows"] * (N_FRAMES - 5)
+    # Frame 4 hides two seen markers, a local loss (few_newly_lost): they are searched in
+    # windows from that frame on, while one stays lost for good; no full search at all.
+    expected = ["first", "fast", "fast", "fast"] + ["windows"] * (N_FRAMES - 4)
     assert report.paths == expected
     assert report.reregistered == [] and report.break_frame is None
 
@@ -108,6 +112,25 @@ def test_a_jump_still_reregisters_while_a_marker_is_lost(missing):
     assert np.nanmax(_error(pos, valid, truth)) < TOL_PX
 
 
+def _asymmetry_by_map_coordinates(image, centres, radius_px, depth):
+    """The asymmetry's definition, evaluated with scipy on the whole image."""
+    c = np.asarray(centres, float)
+    out = np.full(len(c), np.nan)
+    ok = np.isfinite(c).all(axis=1) & (depth > 0)
+    reach = radius_px + 2.0
+    k = int(np.ceil(reach))
+    dy, dx = np.mgrid[-k : k + 1, -k : k + 1]
+    half = ((dy > 0) | ((dy == 0) & (dx > 0))) & (dy * dy + dx * dx <= reach * reach)
+    d = np.stack([dy[half], dx[half]], axis=1).astype(float)
+    img = np.asarray(image, float)
+    plus = (c[ok][:, None, :] + d[None]).reshape(-1, 2).T
+    minus = (c[ok][:, None, :] - d[None]).reshape(-1, 2).T
+    a = map_coordinates(img, plus, order=1, mode="nearest").reshape(ok.sum(), -1)
+    b = map_coordinates(img, minus, order=1, mode="nearest").reshape(ok.sum(), -1)
+    out[ok] = np.sqrt(np.mean((a - b) ** 2, axis=1)) / depth[ok]
+    return out
+
+
 def test_windowed_checks_equal_the_whole_frame_ones():
     rng = np.random.default_rng(3)
     image = rng.random((120, 160)).astype(np.float32)
@@ -117,8 +140,8 @@ def test_windowed_checks_equal_the_whole_frame_ones():
     depth = rng.uniform(0.1, 1.0, 300)
     depth[7] = 0.0
     np.testing.assert_allclose(
-        local_asymmetry(image, centres, 4.3, depth),
         dot_asymmetry(image, centres, 4.3, depth),
+        _asymmetry_by_map_coordinates(image, centres, 4.3, depth),
         rtol=1e-6,
     )
     points = np.column_stack([rng.integers(0, 120, 2000), rng.integers(0, 160, 2000)])
@@ -133,3 +156,30 @@ def test_windowed_checks_equal_the_whole_frame_ones():
         np.testing.assert_allclose(
             local_texture_similarity(values, image, points, affine), whole, rtol=1e-9
         )
+
+
+@pytest.mark.parametrize(
+    ("n_failed", "n_seen", "shape", "local"),
+    [
+        (1, 4, (2, 2), True),  # one node alone never fails in a jump
+        (2, 192, (12, 16), True),
+        (5, 192, (12, 16), True),
+        (6, 192, (12, 16), False),  # half the shorter side: could be an edge row
+        (12, 192, (12, 16), False),  # a whole edge column, as after a jump
+        (10, 100, (30, 30), False),  # over 5 % of the seen nodes
+        (0, 192, (12, 16), False),
+    ],
+)
+def test_few_newly_lost_separates_covered_dots_from_a_jump(n_failed, n_seen, shape, local):
+    assert few_newly_lost(n_failed, n_seen, shape) is local
+
+
+def test_a_covered_edge_row_sends_the_frame_to_the_full_search():
+    """A whole edge column hidden at once looks like a jump: the full search decides."""
+    spec = synth_events.EVENT_SPEC
+    column = tuple(synth_events.Occlusion((r, 0), (6,), "speck") for r in range(spec.n_rows))
+    seq = synth_events.occlusion_sequence(column, n_frames=8)
+    pos, valid, report = _track(seq.frames, seq.corners, seq)
+    assert report.paths[1:7] == ["fast"] * 5 + ["search"]
+    assert not valid[6, :, 0].any() and valid[7].all()
+    assert np.nanmax(_error(pos, valid, seq.true_positions)) < TOL_PX

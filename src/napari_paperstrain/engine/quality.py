@@ -21,7 +21,6 @@ Three checks used by :mod:`.track`, each a function:
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import map_coordinates
 
 __all__ = ["dot_asymmetry", "find_break", "first_break", "link_excess", "outlier_nodes"]
 
@@ -48,25 +47,57 @@ def dot_asymmetry(
     -------
     ndarray of shape (K,)
         0 for a perfectly symmetric dot; about 0.1 for a thin fibre across it.
+
+    Notes
+    -----
+    The samples ``c + d`` and ``c - d`` for integer offsets ``d`` all share the centre's
+    fractional part, so their bilinear interpolation is one 2 x 2 weighting of the
+    window, read at integer offsets; ``c - d`` is then the window turned by 180 degrees.
+    Summing the squared differences over the whole disc counts each pair (d, -d) twice,
+    and the centre not at all, so the mean over half the disc is the sum over
+    ``2 * n_half``. Only these windows are read (interpolated in float32, summed in
+    float64): a 26 MP frame is never converted as a whole. Beyond the frame's border
+    the nearest pixel is used.
     """
     c = np.asarray(centres, float).reshape(-1, 2)
+    depth = np.asarray(depth, float).reshape(-1)
     out = np.full(len(c), np.nan)
-    ok = np.isfinite(c).all(axis=1) & (np.asarray(depth) > 0)
+    ok = np.isfinite(c).all(axis=1) & (depth > 0)
     if not ok.any():
         return out
+    # The samples reach 2 px past the dot: its blurred edge.
     reach = radius_px + 2.0
     k = int(np.ceil(reach))
     dy, dx = np.mgrid[-k : k + 1, -k : k + 1]
-    # Half the disc: each pair (d, -d) once.
-    half = ((dy > 0) | ((dy == 0) & (dx > 0))) & (dy * dy + dx * dx <= reach * reach)
-    d = np.stack([dy[half], dx[half]], axis=1).astype(float)
+    disc = (dy * dy + dx * dx <= reach * reach).ravel().astype(float)
+    n_half = (disc.sum() - 1) / 2
     cc = c[ok]
-    img = np.asarray(image, float)
-    plus = (cc[:, None, :] + d[None]).reshape(-1, 2).T
-    minus = (cc[:, None, :] - d[None]).reshape(-1, 2).T
-    a = map_coordinates(img, plus, order=1, mode="nearest").reshape(len(cc), -1)
-    b = map_coordinates(img, minus, order=1, mode="nearest").reshape(len(cc), -1)
-    out[ok] = np.sqrt(np.mean((a - b) ** 2, axis=1)) / np.asarray(depth)[ok]
+    base = np.floor(cc).astype(int)
+    frac = (cc - base).astype(np.float32)
+    size = 2 * k + 2
+    corner = base - k
+    img = np.asarray(image)
+    win = np.empty((len(cc), size, size), np.float32)
+    # Slices for the dots inside the frame (cheaper than fancy indexing) ...
+    inner = ((corner >= 0) & (corner + size <= np.array(img.shape[:2]))).all(axis=1)
+    for i in np.flatnonzero(inner):
+        r, q = corner[i]
+        win[i] = img[r : r + size, q : q + size]
+    if not inner.all():
+        # ... and indices clipped to the frame (the nearest pixel) for the others.
+        steps = np.arange(size)
+        rows = np.clip(corner[~inner, :1] + steps, 0, img.shape[0] - 1)
+        cols = np.clip(corner[~inner, 1:] + steps, 0, img.shape[1] - 1)
+        win[~inner] = img[rows[:, :, None], cols[:, None, :]]
+    fy, fx = frac[:, 0, None, None], frac[:, 1, None, None]
+    top = win[:, :-1, :-1] + fx * (win[:, :-1, 1:] - win[:, :-1, :-1])
+    bottom = win[:, 1:, :-1] + fx * (win[:, 1:, 1:] - win[:, 1:, :-1])
+    bottom -= top
+    bottom *= fy
+    top += bottom  # top[:, k + i, k + j]: the image at the centre + (i, j)
+    diff = top - top[:, ::-1, ::-1]
+    diff *= diff
+    out[ok] = np.sqrt(diff.reshape(len(cc), -1) @ disc / (2 * n_half)) / depth[ok]
     return out
 
 

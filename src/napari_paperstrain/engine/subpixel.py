@@ -36,6 +36,9 @@ _PIXEL_WEIGHTS = np.array([0.25 * wa * wb for wa in _gl_w for wb in _gl_w])
 _ANGLES = 16  # over the pi/2 period of the node set: exact far below table precision
 _KNOTS = 8192  # table steps over the support
 _BLOCK = 1 << 15  # pixels per block of dots: the block's temporaries stay in the cache
+# A step shorter than this (px) keeps its Hessian for the next: over 0.1 px the Hessian
+# of a dot a few pixels across changes by a few per cent, which only slows convergence.
+_KEEP_HESSIAN_STEP = 0.1
 
 
 def _tabulate(values: np.ndarray, step: float, end: float) -> np.ndarray:
@@ -49,14 +52,17 @@ def _tabulate(values: np.ndarray, step: float, end: float) -> np.ndarray:
     return table
 
 
-def _lookup(table: np.ndarray, step: float, q: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Linear interpolation of every tabulated row at ``q``."""
-    rows = table.shape[0] // 2
+def _lookup(
+    table: np.ndarray, step: float, q: np.ndarray, rows: tuple[int, ...] | None = None
+) -> tuple[np.ndarray, ...]:
+    """Linear interpolation of the tabulated ``rows`` (default: all) at ``q``."""
+    half = table.shape[0] // 2
     pos = np.minimum(q * (1.0 / step), table.shape[1] - 1)
     i = pos.astype(np.intp)
     f = pos - i
     # np.take on contiguous 1-D rows is several times faster than fancy indexing.
-    return tuple(np.take(table[j], i) + f * np.take(table[j + rows], i) for j in range(rows))
+    picked = range(half) if rows is None else rows
+    return tuple(np.take(table[j], i) + f * np.take(table[j + half], i) for j in picked)
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,14 +110,15 @@ class DotTemplate:
         d2w = -60 * t * (1 - t) * (1 - 2 * t) / (b - a) ** 2
         return w, dw, d2w
 
-    def values(self, q, pixel: bool = False):
+    def values(self, q, pixel: bool = False, rows: tuple[int, ...] | None = None):
         """``h``, ``dh/dq`` and ``d2h/dq2`` at ``q = r**2`` (zero beyond the support).
 
         With ``pixel`` the five rows ``A, dA/dq, d2A/dq2, B, dB/dq`` of the
-        pixel-integrated template ``H = A(q) + B(q) dy**2 dx**2`` instead.
+        pixel-integrated template ``H = A(q) + B(q) dy**2 dx**2`` instead, or only those
+        numbered in ``rows``.
         """
         if pixel and self.pixel_table is not None:
-            return _lookup(self.pixel_table, self.pixel_step, q)
+            return _lookup(self.pixel_table, self.pixel_step, q, rows)
         if self.table is None:
             return self._exact_values(q)
         return _lookup(self.table, self.table_step, q)
@@ -194,10 +201,17 @@ def _patches(image: np.ndarray, base: np.ndarray, offsets: np.ndarray) -> np.nda
     return patch
 
 
-def _newton_step(image, c, tpl, offsets):
-    """One Newton step of the template correlation for the dots at ``c`` (all inside)."""
+def _newton_step(image, c, tpl, offsets, hessian=None):
+    """One Newton step of the template correlation for the dots at ``c`` (all inside).
+
+    ``hessian`` (K, 3: yy, yx, xx), when given, is used instead of computing it: the
+    step then needs only the gradient, three of the five table rows, and returns no
+    value (NaN). Returns the step, its length, the value and the Hessian used (NaN rows
+    where it was not negative definite).
+    """
     step = np.empty_like(c)
-    value = np.empty(len(c))
+    value = np.full(len(c), np.nan)
+    used = np.empty((len(c), 3)) if hessian is None else hessian
     off = offsets.astype(np.float64)
     chunk = max(1, _BLOCK // len(offsets))
     for a in range(0, len(c), chunk):
@@ -208,18 +222,23 @@ def _newton_step(image, c, tpl, offsets):
         dy = off[None, :, 0] - frac[:, 0, None]
         dx = off[None, :, 1] - frac[:, 1, None]
         dy2, dx2 = dy * dy, dx * dx
-        a0, a1, a2, b0, b1 = tpl.values(dy2 + dx2, pixel=True)
+        q = dy2 + dx2
+        if hessian is None:
+            a0, a1, a2, b0, b1 = tpl.values(q, pixel=True)
+        else:
+            a1, b0, b1 = tpl.values(q, pixel=True, rows=(1, 3, 4))
         # C = -sum I H;  grad = sum I dH/dd;  Hess ~ -4 sum I A'' d d^T - 2 sum I A' 1.
         common = a1 + b1 * (dy2 * dx2)
         gy = 2 * np.vecdot(patch * dy, common + b0 * dx2)
         gx = 2 * np.vecdot(patch * dx, common + b0 * dy2)
-        pa1, pa2 = patch * a1, patch * a2
-        s1 = pa1.sum(axis=1)
-        pa2y = pa2 * dy
-        hyy = -4 * np.vecdot(pa2y, dy) - 2 * s1
-        hyx = -4 * np.vecdot(pa2y, dx)
-        hxx = -4 * np.vecdot(pa2 * dx, dx) - 2 * s1
-        value[a : a + chunk] = -np.vecdot(patch, a0)
+        if hessian is None:
+            s1 = np.vecdot(patch, a1)
+            pa2y = patch * a2 * dy
+            used[a : a + chunk, 0] = -4 * np.vecdot(pa2y, dy) - 2 * s1
+            used[a : a + chunk, 1] = -4 * np.vecdot(pa2y, dx)
+            used[a : a + chunk, 2] = -4 * np.vecdot(patch * a2 * dx, dx) - 2 * s1
+            value[a : a + chunk] = -np.vecdot(patch, a0)
+        hyy, hyx, hxx = used[a : a + chunk].T
         det = hyy * hxx - hyx * hyx
         # A maximum needs a negative-definite Hessian; elsewhere step up the gradient.
         concave = (det > 0) & (hyy < 0)
@@ -233,7 +252,7 @@ def _newton_step(image, c, tpl, offsets):
     norm = np.hypot(step[:, 0], step[:, 1])
     # Never jump more than a pixel: far from the peak the quadratic model is wrong.
     step *= np.minimum(1.0, 1.0 / np.maximum(norm, 1e-300))[:, None]
-    return step, norm, value
+    return step, norm, value, used
 
 
 def refine_subpixel(
@@ -293,6 +312,10 @@ def refine_subpixel(
     strength = np.zeros(len(c))
     converged = np.zeros(len(c), dtype=bool)
     active = ok.copy()
+    # The Hessian only sets the speed of convergence, not where it stops (the gradient
+    # does): after a short concave step it is kept, and the next step, usually the one
+    # that confirms convergence, costs the gradient alone.
+    hessian = np.full((len(c), 3), np.nan)
     for _ in range(iterations):
         base = np.round(np.where(ok[:, None], c, 0)).astype(int)
         inside = (base[:, 0] - k >= 0) & (base[:, 0] + k < m)
@@ -302,12 +325,19 @@ def refine_subpixel(
         idx = np.flatnonzero(active)
         if len(idx) == 0:
             break
-        step, norm, st = _newton_step(img, c[idx], tpl, offsets)
-        c[idx] += step
-        strength[idx] = st
-        done = norm < tolerance
-        converged[idx] = done
-        active[idx[done]] = False
+        kept = np.isfinite(hessian[idx, 0])
+        for sel, given in ((idx[~kept], None), (idx[kept], hessian[idx[kept]])):
+            if len(sel) == 0:
+                continue
+            step, norm, st, used = _newton_step(img, c[sel], tpl, offsets, given)
+            c[sel] += step
+            if given is None:
+                strength[sel] = st
+                reuse = norm < _KEEP_HESSIAN_STEP
+                hessian[sel[reuse]] = used[reuse]
+            done = norm < tolerance
+            converged[sel] = done
+            active[sel[done]] = False
     energy = np.sum(tpl.values(np.sum(offsets**2, axis=1).astype(float))[0] ** 2)
     ok &= converged & (np.hypot(*(c - start).T) <= max(dot_radius_px, 1.0))
     c[~ok] = np.nan

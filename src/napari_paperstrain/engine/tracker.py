@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .dots import dot_kernel
-from .quality import find_break, outlier_nodes
+from .quality import dot_asymmetry, find_break, outlier_nodes
 from .registration import compose_affine, fit_affine, texture_points
 from .track import FrameMatch, _maxima_near, match_frame, trusted
-from .tracker_fast import fast_match, local_asymmetry, local_texture_similarity
+from .tracker_fast import fast_match, local_texture_similarity
 from .tracker_fast import fill_smooth as _fill_smooth
 
 __all__ = ["MarkerFlag", "TrackReport", "Tracker"]
@@ -178,7 +178,7 @@ class Tracker:
             self._remember_image(
                 image, FrameMatch(pos, self.reference_strength, none, None, maxima, threshold)
             )
-            self.reference_asymmetry = local_asymmetry(image, pos, radius, self.reference_strength)
+            self.reference_asymmetry = dot_asymmetry(image, pos, radius, self.reference_strength)
 
     # ------------------------------------------------------------------ prediction
     def predict(self) -> np.ndarray:

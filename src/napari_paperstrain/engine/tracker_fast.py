@@ -6,20 +6,20 @@ covered for good (a fibre, a fold) stays lost. Requiring every node to be confir
 search, ~8 times slower at 26 MP. :func:`fast_match` instead
 
 * refines from their predictions only the nodes seen in the previous frame
-  (:func:`~.fast_track.refine_confirmed`); if any of them is not confirmed, something
-  happened to the grid (a jump, a new occlusion) and the caller runs the full search
-  (:func:`~.track.match_frame`) with its re-registration;
+  (:func:`~.fast_track.refine_confirmed`); if more than a few of them are not
+  confirmed (:func:`few_newly_lost`), something happened to the grid (a jump, a wide
+  occlusion) and the caller runs the full search (:func:`~.track.match_frame`) with its
+  re-registration, while a few newly lost nodes join the lost ones below;
 * searches for each lost-but-tracked node, predicted from its neighbours, with the full
   search's own steps (eq. 3 filter, local maxima, nearest unique maximum within half a
   pitch, sub-pixel refinement, the motion-consistency gate) restricted to a window
   around its prediction. A node still hidden there is simply not found: few matches in
   those windows say nothing about the grid, so they never trigger a re-registration.
 
-The Tracker's checks, :func:`~.quality.dot_asymmetry` and
-:func:`~.registration.texture_similarity`, convert the whole frame they are given to
-float64 (208 MB and ~0.1 s each at 26 MP, every frame). :func:`local_asymmetry` and
-:func:`local_texture_similarity` read only the pixels they interpolate and return the
-same values (to 1e-6 and to rounding).
+The Tracker's texture check, :func:`~.registration.texture_similarity`, interpolates the
+frame it is given with ``map_coordinates``, which converts the whole frame to float64
+(208 MB and ~0.1 s at 26 MP, every frame). :func:`local_texture_similarity` reads only
+the pixels it interpolates and returns the same value (to rounding).
 """
 
 from __future__ import annotations
@@ -30,16 +30,38 @@ from scipy.spatial import cKDTree
 from .dots import dot_kernel, refine_subpixel
 from .fast_track import refine_confirmed
 from .grid import _nearest_unique, _quadratic_design
+from .quality import dot_asymmetry
 from .registration import apply_affine, texture_similarity
 from .track import FrameMatch, _consistent, _maxima_near
 
-__all__ = ["fast_match", "fill_smooth", "local_asymmetry", "local_texture_similarity"]
+__all__ = [
+    "fast_match",
+    "few_newly_lost",
+    "fill_smooth",
+    "local_texture_similarity",
+]
 
 # The windows around lost nodes are searched only while their area stays below this
 # fraction of the full search's: beyond it, the full search is as cheap and also checks
 # the grid as a whole (many nodes lost at once).
 MAX_WINDOW_FRACTION = 0.25
+# At most this fraction of the seen nodes may fail their prediction in one frame and be
+# searched in windows (:func:`few_newly_lost`); more sends the frame to the full search.
+MAX_NEWLY_LOST_FRACTION = 0.05
 _IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def few_newly_lost(n_failed: int, n_seen: int, grid_shape: tuple[int, int]) -> bool:
+    """Whether ``n_failed`` of ``n_seen`` nodes failing their prediction is a local loss.
+
+    A jump of the grid fails many nodes at once, at the least a whole edge row or
+    column (the predictions beyond the grid find no dot); a few failures, less than
+    half the shorter side of the grid and at most :data:`MAX_NEWLY_LOST_FRACTION` of
+    the seen nodes, can only be dots covered or damaged where they are.
+    """
+    limit = min(MAX_NEWLY_LOST_FRACTION * n_seen, 0.5 * min(grid_shape))
+    # One node alone never fails in a jump of a grid at least two nodes on a side.
+    return 0 < n_failed < limit or (n_failed == 1 and min(grid_shape) >= 2)
 
 
 def fill_smooth(values: np.ndarray, have: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -54,77 +76,6 @@ def fill_smooth(values: np.ndarray, have: np.ndarray, shape: tuple[int, int]) ->
         out[~have] = design[~have] @ coef
     else:
         out[~have] = values[have].mean(axis=0)
-    return out
-
-
-def local_asymmetry(
-    image: np.ndarray, centres: np.ndarray, radius_px: float, depth: np.ndarray
-) -> np.ndarray:
-    """:func:`~.quality.dot_asymmetry` computed from a window around each dot.
-
-    Parameters
-    ----------
-    image : ndarray of shape (M, N)
-    centres : ndarray of shape (K, 2)
-        Refined (row, col); NaN rows give NaN.
-    radius_px : float
-    depth : ndarray of shape (K,)
-
-    Returns
-    -------
-    ndarray of shape (K,)
-        As :func:`~.quality.dot_asymmetry` on the whole image, to 1e-6 relative (the
-        windows are interpolated in float32, the sums taken in float64).
-
-    Notes
-    -----
-    The samples ``c + d`` and ``c - d`` for integer offsets ``d`` all share the centre's
-    fractional part, so their bilinear interpolation is one 2 x 2 weighting of the
-    window, read at integer offsets; ``c - d`` is then the window turned by 180 degrees.
-    Summing the squared differences over the whole disc counts each pair (d, -d) twice,
-    and the centre not at all, so the mean over half the disc is the sum over
-    ``2 * n_half``.
-    """
-    c = np.asarray(centres, float).reshape(-1, 2)
-    depth = np.asarray(depth, float).reshape(-1)
-    out = np.full(len(c), np.nan)
-    ok = np.isfinite(c).all(axis=1) & (depth > 0)
-    if not ok.any():
-        return out
-    # The disc of dot_asymmetry: its samples reach 2 px past the dot.
-    reach = radius_px + 2.0
-    k = int(np.ceil(reach))
-    dy, dx = np.mgrid[-k : k + 1, -k : k + 1]
-    disc = (dy * dy + dx * dx <= reach * reach).ravel().astype(float)
-    n_half = (disc.sum() - 1) / 2
-    cc = c[ok]
-    base = np.floor(cc).astype(int)
-    frac = (cc - base).astype(np.float32)
-    size = 2 * k + 2
-    corner = base - k
-    img = np.asarray(image)
-    win = np.empty((len(cc), size, size), np.float32)
-    # Slices for the dots inside the frame (cheaper than fancy indexing) ...
-    inner = ((corner >= 0) & (corner + size <= np.array(img.shape[:2]))).all(axis=1)
-    for i in np.flatnonzero(inner):
-        r, q = corner[i]
-        win[i] = img[r : r + size, q : q + size]
-    if not inner.all():
-        # ... and indices clipped to the frame (dot_asymmetry's "nearest" border mode)
-        # for the others.
-        steps = np.arange(size)
-        rows = np.clip(corner[~inner, :1] + steps, 0, img.shape[0] - 1)
-        cols = np.clip(corner[~inner, 1:] + steps, 0, img.shape[1] - 1)
-        win[~inner] = img[rows[:, :, None], cols[:, None, :]]
-    fy, fx = frac[:, 0, None, None], frac[:, 1, None, None]
-    top = win[:, :-1, :-1] + fx * (win[:, :-1, 1:] - win[:, :-1, :-1])
-    bottom = win[:, 1:, :-1] + fx * (win[:, 1:, 1:] - win[:, 1:, :-1])
-    bottom -= top
-    bottom *= fy
-    top += bottom  # top[:, k + i, k + j]: the image at the centre + (i, j)
-    diff = top - top[:, ::-1, ::-1]
-    diff *= diff
-    out[ok] = np.sqrt(diff.reshape(len(cc), -1) @ disc / (2 * n_half)) / depth[ok]
     return out
 
 
@@ -216,26 +167,35 @@ def fast_match(
     -------
     (FrameMatch, path) or None
         ``path`` is ``"fast"`` (every tracked node seen and confirmed) or ``"windows"``
-        (the seen ones confirmed, the lost ones searched in windows). None when a seen
-        node is not confirmed, or the windows would cost as much as the full search.
+        (the seen ones confirmed, the lost ones searched in windows). None when more
+        seen nodes are not confirmed than :func:`few_newly_lost` allows, or the windows
+        would cost as much as the full search.
     """
     known = np.isfinite(pred).all(axis=1)
     seen = seen & known
-    lost = known & ~seen
     if not seen.any() or not np.isfinite(threshold):
         return None
     pitch_px = res_px_per_mm * pitch_mm
-    if lost.any():
-        pad = dot_kernel(res_px_per_mm, dot_mm).shape[0] + int(pitch_px)
-        span = np.ptp(pred[known], axis=0) + 2 * pad
-        if lost.sum() * (2 * pad + 1) ** 2 > MAX_WINDOW_FRACTION * np.prod(span):
-            return None
+    pad = dot_kernel(res_px_per_mm, dot_mm).shape[0] + int(pitch_px)
+    span = np.ptp(pred[known], axis=0) + 2 * pad
+    if (known & ~seen).sum() * (2 * pad + 1) ** 2 > MAX_WINDOW_FRACTION * np.prod(span):
+        return None
     k = len(pred)
     ref = np.asarray(reference_strength, float).reshape(-1)
     pos, ok, st = refine_confirmed(
         image, pred[seen], ref[seen], threshold, res_px_per_mm, dot_mm, pitch_mm
     )
     if not ok.all():
+        if not few_newly_lost(int((~ok).sum()), int(seen.sum()), grid_shape):
+            return None
+        # A few dots covered in this frame (dust, a fibre, a finger) while all the others
+        # moved as predicted: the grid did not jump, so these are searched in windows
+        # like the nodes lost before.
+        seen = seen.copy()
+        seen[np.flatnonzero(seen)[~ok]] = False
+        pos, st, ok = pos[ok], st[ok], ok[ok]
+    lost = known & ~seen
+    if lost.sum() * (2 * pad + 1) ** 2 > MAX_WINDOW_FRACTION * np.prod(span):
         return None
     out = np.full((k, 2), np.nan)
     strength = np.zeros(k)
@@ -252,7 +212,7 @@ def fast_match(
             out[nodes[keep]] = wpos[keep]
             strength[nodes] = wst
     radius = 0.5 * dot_mm * res_px_per_mm
-    asym = local_asymmetry(image, out, radius, strength)
+    asym = dot_asymmetry(image, out, radius, strength)
     found = np.isfinite(out).all(axis=1)
     # The texture of the next frame leaves out every dot: found, in a window, or where
     # the grid puts a node not found (a dot hidden from the first frame may show).
