@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 import tifffile
 
+from napari_paperstrain._machine_results import LOCAL_COLUMNS
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import synth_plates as sp
+from napari_paperstrain.engine.local_strain import COMPONENTS, centre_node, local_strain
 from napari_paperstrain.engine.results import STRAIN_COLUMNS
 
 DT, INTERVAL, START = 1.37, 1.0, 3.0  # s: shift, frame interval, machine time of the start
@@ -103,6 +105,58 @@ def test_analyze_with_plates_and_log_adds_columns_and_files(rig_run, tmp_path, c
     assert plates["fixed_corners_px"].shape == (8, 3, 7, 2) and plates["moving_valid"].all()
     for name in ("sync.png", "force_strain.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Without --local-node: the centre node and the most strained one against force.
+    local = _local_rows(out)
+    assert [r["curve"] for r in local] == ["centre"] * 8 + ["max"] * 8
+    with np.load(out / "fields.npz") as fields:
+        centre = centre_node(fields)
+    assert centre == (3, 3)  # 7 x 8 nodes: the first of the two nearest the centre
+    assert {(int(r["node_row"]), int(r["node_col"])) for r in local[:8]} == {centre}
+
+
+def _local_rows(out):
+    with open(out / "local_strain_force.csv") as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames) == LOCAL_COLUMNS
+        return list(reader)
+
+
+def test_local_nodes_against_force_in_the_csv_and_the_plot(rig_run, tmp_path):
+    seq, frames, log, _ = rig_run
+    out = tmp_path / "out"
+    nodes = ["--local-node", "3,4", "--local-node", "4,5,2,2", "--local-node", "max"]
+    assert main(_args(seq, frames, log, out, "--width-mm", str(WIDTH), *nodes)) == 0
+    rows = _local_rows(out)
+    assert len(rows) == 3 * 8
+    curves = [rows[i : i + 8] for i in range(0, len(rows), 8)]
+    assert [c[0]["curve"] for c in curves] == ["node", "region", "max"]
+    heads = [tuple(int(c[0][k]) for k in ("node_row", "node_col", "last_row", "last_col"))
+             for c in curves]  # fmt: skip
+    assert heads[:2] == [(3, 4, 3, 4), (2, 2, 4, 5)]  # a region's corners sorted
+    assert heads[2][:2] == heads[2][2:]
+    _, strain_rows = _strain_rows(out)
+
+    def column(table, key):
+        return np.array([float(r[key]) if r[key] else np.nan for r in table])
+
+    with np.load(out / "fields.npz") as fields:
+        for curve, head in zip(curves, heads, strict=True):
+            assert [int(r["frame"]) for r in curve] == list(range(8))
+            # The force per frame is strain.csv's: the machine's at the synchronised time.
+            np.testing.assert_array_equal(column(curve, "force_n"), column(strain_rows, "force_n"))
+            np.testing.assert_array_equal(column(curve, "time_s"), np.arange(8) * INTERVAL)
+            assert all(r["stress_mpa"] == "" for r in curve)  # no thickness given
+            # The local strains are those of fields.npz at the node (repr: exactly).
+            want, valid = local_strain(fields, head[:2], head[2:])
+            for key in COMPONENTS:
+                np.testing.assert_array_equal(column(curve, key), want[key], err_msg=key)
+            np.testing.assert_array_equal(column(curve, "valid_nodes"), valid)
+    # The truth: 1 % uniform strain. One node within 25 microstrain (18 measured, the
+    # worst of all nodes), the mean over 12 nodes within 2 (0.3 measured).
+    for curve, tol in zip(curves, (25e-6, 2e-6, 25e-6), strict=True):
+        assert np.abs(column(curve, "eyy") - seq.true_strain_y).max() < tol
+        assert np.abs(column(curve, "exx") - seq.true_strain_x).max() < tol
+    assert (out / "force_strain.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_without_matplotlib_the_plots_are_skipped_with_a_message(
@@ -126,6 +180,9 @@ def test_without_matplotlib_the_plots_are_skipped_with_a_message(
         (["--plate-pattern", "3"], "--plate-pattern '3': give 2 comma-separated"),
         (["--frame-interval", "-1"], "frame interval -1.0 s is not positive"),
         (["--log-columns", "Time"], "--log-columns 'Time': give TIME,FORCE,CROSSHEAD"),
+        (["--local-node", "3"], "--local-node '3': give 2 or 4 comma-separated"),
+        (["--local-node", "1.5,2"], "--local-node '1.5,2': give whole numbers >= 0"),
+        (["--local-node", "7,0"], "node (7, 0) is outside the 7 x 8 grid"),
     ],
 )
 def test_bad_plate_and_log_flags_are_one_line_errors(rig_run, tmp_path, capsys, extra, message):
@@ -142,6 +199,9 @@ def test_log_without_moving_plate_or_shift_is_refused(rig_run, tmp_path, capsys)
     args = ["analyze", str(frames), "--roi", roi, "--out", str(tmp_path / "o"), "--quiet"]
     assert main([*args, "--machine-log", str(log), "--frame-interval", "1"]) == 2
     assert "needs the moving plate" in capsys.readouterr().err
+    assert main([*args, "--local-node", "3,4"]) == 2
+    assert "--local-node needs --machine-log" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # refused, nothing written
     # A known shift instead of the moving plate: forces, but no sync to find; the log's
     # columns named by index.
     extra = ["--frame-interval", "1", "--time-shift", "1.37", "--log-columns", "0,1,2"]

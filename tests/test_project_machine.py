@@ -42,7 +42,8 @@ from napari_paperstrain.project import (
 DT, INTERVAL, START, SPEED = 1.37, 1.0, 3.0, 0.0125  # s, s, s, mm/s
 STIFFNESS = 900.0  # N per mm of crosshead
 STANDARD = ("markers.csv", "strain.csv", "summary.json", "fields.npz", "done.json")
-MACHINE = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png")
+MACHINE = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png",
+           "local_strain_force.csv")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +98,8 @@ def _analyze(seq, folder: Path, out: Path, flags: list[str]) -> None:
 
 def _assert_same(run: Path, analyzed: Path) -> None:
     """Every file analyze writes, equal; summary.json less analyze's geometry report."""
-    for name in ("markers.csv", "strain.csv", "sync.png", "force_strain.png"):
+    for name in ("markers.csv", "strain.csv", "sync.png", "force_strain.png",
+                 "local_strain_force.csv"):  # fmt: skip
         assert (run / name).read_bytes() == (analyzed / name).read_bytes(), name
     for name in ("sync.json", "tensile.json"):
         assert json.loads((run / name).read_text()) == json.loads((analyzed / name).read_text())
@@ -172,7 +174,8 @@ def test_a_given_time_shift_and_a_moved_project(lab, tmp_path):
     # analyze with the log where it is now: the same results.
     flags[1] = str(moved / "machine.csv")
     _analyze(seq, moved, tmp_path / "analyze", flags)
-    for name in ("strain.csv", "markers.csv", "tensile.json", "force_strain.png"):
+    for name in ("strain.csv", "markers.csv", "tensile.json", "force_strain.png",
+                 "local_strain_force.csv"):  # fmt: skip
         assert (moved / "p.results" / name).read_bytes() == (
             tmp_path / "analyze" / name
         ).read_bytes()

@@ -11,7 +11,9 @@ removed, at the sample's centre), ``jaw_mm`` (moving plate: its travel away from
 ``time_s`` (image time from the first frame), ``machine_time_s``, ``force_n``,
 ``crosshead_mm`` and ``stress_mpa`` (machine log). With a fixed plate the marker positions of
 ``markers.csv`` are in the first frame's camera. New files: ``plates.npz`` (corners per
-frame), ``sync.json``, ``tensile.json``, ``sync.png`` and ``force_strain.png``.
+frame), ``sync.json``, ``tensile.json``, ``sync.png``, ``force_strain.png`` and, with a log,
+``local_strain_force.csv`` (the local strains of the ``--local-node`` nodes per frame, with
+the force: :data:`~._machine_results.LOCAL_COLUMNS`).
 
 The flags become a :class:`RigOptions` (:func:`rig_options`), which :func:`apply_rig` runs:
 ``paperstrain run`` and napari's plates step build the same options from a project or from
@@ -30,6 +32,7 @@ from typing import Literal
 import numpy as np
 
 from ._machine_results import write_machine_results
+from .engine.local_strain import NodeChoice
 from .engine.machine import read_machine_log
 from .engine.pipeline import Analysis
 from .engine.rig import RigResult, run_rig, sequence_times
@@ -40,6 +43,7 @@ __all__ = [
     "add_machine_arguments",
     "apply_machine",
     "apply_rig",
+    "local_nodes",
     "rig_options",
     "write_machine_results",
 ]
@@ -95,6 +99,15 @@ class RigOptions:
     width_mm: float | None = None
     thickness_mm: float | None = None
     clamp_length_mm: float | None = None
+
+    def sync_settings(self) -> dict[str, float | None]:
+        """The keywords of :func:`~.engine.rig.with_machine_log` these options set."""
+        return {
+            "time_shift_s": self.time_shift_s,
+            "width_mm": self.width_mm,
+            "thickness_mm": self.thickness_mm,
+            "clamp_length_mm": self.clamp_length_mm,
+        }
 
     def applies(self) -> bool:
         """Whether these options change the results at all (as for ``analyze``: a plate,
@@ -171,6 +184,15 @@ def add_machine_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--clamp-length-mm", type=float, help="initial test length (default: the log's header)"
     )
+    g.add_argument(
+        "--local-node",
+        action="append",
+        metavar="ROW,COL",
+        help="grid node (0-based, as grid_row,grid_col of markers.csv) whose local strains "
+        "are plotted against force and written to local_strain_force.csv; R0,C0,R1,C1 for "
+        "the mean over a region, 'centre' or 'max' (largest final eyy); repeatable "
+        "(default: centre and max; needs --machine-log)",
+    )
 
 
 def _numbers(flag: str, text: str, counts: tuple[int, ...], example: str) -> list[float]:
@@ -213,6 +235,35 @@ def _log_columns(text: str | None) -> dict[str, str | int]:
         )
     keys = ("time", "force", "crosshead")
     return {k: int(c) if c.isdigit() else c for k, c in zip(keys, cells, strict=True)}
+
+
+def _node(text: str) -> NodeChoice:
+    word = text.strip().lower()
+    if word in ("centre", "center", "max"):
+        return NodeChoice("max" if word == "max" else "centre")
+    v = _numbers("--local-node", text, (2, 4), "3,4")
+    if any(x < 0 or x != int(x) for x in v):
+        raise MachineOptionError(f"--local-node {text!r}: give whole numbers >= 0 (0-based)")
+    return NodeChoice.node(*v) if len(v) == 2 else NodeChoice.region(*v)
+
+
+def local_nodes(args: argparse.Namespace) -> tuple[NodeChoice, ...] | None:
+    """``--local-node`` as node choices; None when not given (the default nodes).
+
+    Raises
+    ------
+    MachineOptionError
+        A malformed node, or nodes without a machine log (there is no force to plot them
+        against).
+    """
+    given = getattr(args, "local_node", None)
+    if not given:
+        return None
+    if getattr(args, "machine_log", None) is None:
+        raise MachineOptionError(
+            "--local-node needs --machine-log: local strains are written against its force"
+        )
+    return tuple(_node(text) for text in given)
 
 
 def rig_options(args: argparse.Namespace) -> RigOptions | None:
@@ -284,10 +335,7 @@ def apply_rig(
         times=times,
         time_source=source,
         log=log,
-        time_shift_s=options.time_shift_s,
-        width_mm=options.width_mm,
-        thickness_mm=options.thickness_mm,
-        clamp_length_mm=options.clamp_length_mm,
+        **options.sync_settings(),
     )
     return rig.analysis, rig
 

@@ -1,5 +1,6 @@
 """The plate and machine result files: columns added to ``strain.csv``, ``plates.npz``,
-``sync.json``, ``tensile.json`` and the plots (listed in :mod:`._cli_machine`).
+``sync.json``, ``tensile.json``, ``local_strain_force.csv`` and the plots (listed in
+:mod:`._cli_machine`).
 
 Written by ``paperstrain analyze``, ``paperstrain run`` and napari's "Save project" alike.
 """
@@ -10,18 +11,48 @@ import csv
 import io
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from .engine.local_strain import (
+    COMPONENTS,
+    DEFAULT_NODES,
+    LocalCurve,
+    LocalStrainError,
+    NodeChoice,
+    local_curves,
+)
 from .engine.results import atomic_write
 from .engine.rig import RigResult, camera_drift
 
-__all__ = ["MACHINE_FILES", "write_machine_results"]
+__all__ = ["LOCAL_COLUMNS", "MACHINE_FILES", "write_machine_results"]
 
 #: Every file :func:`write_machine_results` may add beside the standard results.
-MACHINE_FILES = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png")
+MACHINE_FILES = (
+    "plates.npz",
+    "sync.json",
+    "tensile.json",
+    "sync.png",
+    "force_strain.png",
+    "local_strain_force.csv",
+)
+#: ``local_strain_force.csv``: one row per local curve per frame, curve by curve.
+LOCAL_COLUMNS = (
+    "frame",
+    "time_s",
+    "force_n",
+    "stress_mpa",
+    "curve",
+    "node_row",
+    "node_col",
+    "last_row",
+    "last_col",
+    "valid_nodes",
+    *COMPONENTS,
+)
 
 
 def _fmt(value: float) -> str:
@@ -55,6 +86,20 @@ def _append_columns(path: Path, cols: dict[str, np.ndarray]) -> None:
     for i, row in enumerate(rows[1:]):
         writer.writerow(row + [_fmt(v[i]) for v in cols.values()])
     atomic_write(path, buf.getvalue().encode())
+
+
+def _local_csv(rig: RigResult, curves: Sequence[LocalCurve]) -> bytes:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(LOCAL_COLUMNS)
+    nan = np.full(len(rig.force_n), np.nan)
+    stress = rig.stress_mpa if rig.stress_mpa is not None else nan
+    for c in curves:
+        for f in range(len(rig.force_n)):
+            head = (f, _fmt(rig.time_s[f]), _fmt(rig.force_n[f]), _fmt(stress[f]), c.kind)
+            nodes = (*c.first, *c.last, int(c.valid_nodes[f]))
+            writer.writerow(head + nodes + tuple(_fmt(c.strains[k][f]) for k in COMPONENTS))
+    return buf.getvalue().encode()
 
 
 def _json(value):
@@ -97,7 +142,11 @@ def _tensile_json(rig: RigResult) -> dict:
 
 
 def write_machine_results(
-    rig: RigResult | None, out_dir, quiet: bool = False, command: str = "analyze"
+    rig: RigResult | None,
+    out_dir,
+    quiet: bool = False,
+    command: str = "analyze",
+    local_nodes: Sequence[NodeChoice] | None = None,
 ) -> list[Path]:
     """Add the plate and machine columns and files to the results in ``out_dir``.
 
@@ -111,15 +160,33 @@ def write_machine_results(
         No summary lines on stdout (problems still go to stderr).
     command : str
         The ``paperstrain`` command named in stderr messages.
+    local_nodes : sequence of NodeChoice, optional
+        The nodes of ``local_strain_force.csv`` and of the local curves of
+        ``force_strain.png`` (default: the centre node and the most strained one).
 
     Returns
     -------
     list of Path
         The files written or changed (``strain.csv`` first).
+
+    Raises
+    ------
+    LocalStrainError
+        A node of ``local_nodes`` outside the grid (before any file is written).
     """
     if rig is None:
         return []
     out = Path(out_dir)
+    curves = []
+    if rig.force_n is not None:
+        nodes = DEFAULT_NODES if local_nodes is None else local_nodes
+        try:
+            curves = local_curves(rig.analysis, nodes, rig.force_n)
+        except LocalStrainError as exc:
+            if local_nodes is not None:
+                raise
+            # The default nodes on a grid too small for the strain base: the rest holds.
+            print(f"paperstrain {command}: no local_strain_force.csv: {exc}", file=sys.stderr)
     _append_columns(out / "strain.csv", _extra_columns(rig))
     written = [out / "strain.csv"]
     plates = {}
@@ -144,6 +211,9 @@ def write_machine_results(
     atomic_write(out / "sync.json", json.dumps(_sync_json(rig), indent=2).encode())
     atomic_write(out / "tensile.json", json.dumps(_tensile_json(rig), indent=2).encode())
     written += [out / "sync.json", out / "tensile.json"]
+    if curves:
+        atomic_write(out / "local_strain_force.csv", _local_csv(rig, curves))
+        written.append(out / "local_strain_force.csv")
     if rig.sync is not None:
         s = rig.sync
         say(
@@ -163,7 +233,7 @@ def write_machine_results(
     from . import _plots_machine
 
     try:
-        plots = _plots_machine.write_plots(rig, out)
+        plots = _plots_machine.write_plots(rig, out, curves)
     except ImportError:
         print(
             f"paperstrain {command}: matplotlib is not installed: sync.png and force_strain.png "

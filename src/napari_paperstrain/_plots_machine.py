@@ -12,11 +12,13 @@ so a Qt backend already chosen by napari is left alone.
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .engine.local_strain import LocalCurve
 from .engine.results import atomic_write
 from .engine.rig import RigResult
 
@@ -26,6 +28,7 @@ if TYPE_CHECKING:
     from matplotlib.lines import Line2D
 
 __all__ = [
+    "LOCAL_DRAWN",
     "draw_force",
     "draw_sync",
     "has_force",
@@ -34,6 +37,10 @@ __all__ = [
     "jaw_as_crosshead",
     "write_plots",
 ]
+
+
+#: The local strains drawn for each local curve: tensile direction first, as Sy before Sx.
+LOCAL_DRAWN = ("eyy", "exx")
 
 
 def has_sync(rig: RigResult) -> bool:
@@ -99,9 +106,13 @@ def draw_sync(top: Axes, bottom: Axes, rig: RigResult, legend_loc: str = "best")
 
 
 def draw_force(
-    ax: Axes, rig: RigResult, stress: bool = False, legend_loc: str = "best"
+    ax: Axes,
+    rig: RigResult,
+    stress: bool = False,
+    legend_loc: str = "best",
+    local: Sequence[LocalCurve] = (),
 ) -> dict[str, Line2D]:
-    """Force (or tensile stress) at each frame against its mean optical strains.
+    """Force (or tensile stress) at each frame against its mean and local optical strains.
 
     Parameters
     ----------
@@ -112,22 +123,31 @@ def draw_force(
         Tensile stress (MPa) instead of force; needs :func:`has_stress`.
     legend_loc : str
         As in :func:`draw_sync`.
+    local : sequence of LocalCurve
+        Nodes whose local ``eyy`` (solid) and ``exx`` (dashed) are drawn too, one colour
+        each (:func:`~.engine.local_strain.local_curves` of ``rig.analysis``).
 
     Returns
     -------
     dict of str to Line2D
-        ``sy`` and ``sx`` (x in %, one point per frame), and ``break`` when the tensile
-        properties were computed.
+        ``sy`` and ``sx`` (x in %, one point per frame), ``break`` when the tensile
+        properties were computed, and ``local{i}_eyy``, ``local{i}_exx`` for ``local[i]``.
     """
     a = rig.analysis
     y = rig.stress_mpa if stress else rig.force_n
     lines = {}
     (lines["sy"],) = ax.plot(100 * a.strain.mean_y, y, "o-", ms=3, label="Sy (tensile direction)")
     (lines["sx"],) = ax.plot(100 * a.strain.mean_x, y, "s-", ms=3, label="Sx (across)")
+    for i, curve in enumerate(local):
+        for key, style in zip(LOCAL_DRAWN, ("^-", "v--"), strict=True):
+            (lines[f"local{i}_{key}"],) = ax.plot(
+                100 * curve.strains[key], y, style, ms=3, lw=1.0, color=f"C{i + 2}",
+                label=f"{key} {curve.label}",
+            )  # fmt: skip
     if rig.tensile is not None:
         b = rig.tensile.break_index
         (lines["break"],) = ax.plot(100 * a.strain.mean_y[b], y[b], "kx", ms=8, label="break")
-    ax.set_xlabel("mean optical strain (%)")
+    ax.set_xlabel("optical strain, mean and local (%)" if local else "mean optical strain (%)")
     ax.set_ylabel("tensile stress (MPa)" if stress else "force (N)")
     ax.legend(loc=legend_loc, fontsize=8)
     return lines
@@ -149,14 +169,23 @@ def _sync_figure(rig: RigResult) -> Figure:
     return fig
 
 
-def _force_figure(rig: RigResult) -> Figure:
+def _force_figure(rig: RigResult, local: Sequence[LocalCurve]) -> Figure:
     fig = _figure(1)
-    draw_force(fig.subplots(), rig)
+    draw_force(fig.subplots(), rig, local=local)
     return fig
 
 
-def write_plots(rig: RigResult, out_dir: str | Path) -> list[Path]:
+def write_plots(
+    rig: RigResult, out_dir: str | Path, local: Sequence[LocalCurve] = ()
+) -> list[Path]:
     """Write ``sync.png`` (when the shift was found) and ``force_strain.png`` (with a log).
+
+    Parameters
+    ----------
+    rig : RigResult
+    out_dir : str or Path
+    local : sequence of LocalCurve
+        Local strain curves drawn in ``force_strain.png`` with the mean strains.
 
     Returns
     -------
@@ -173,7 +202,7 @@ def write_plots(rig: RigResult, out_dir: str | Path) -> list[Path]:
     if has_sync(rig):
         figures.append(("sync.png", _sync_figure(rig)))
     if has_force(rig):
-        figures.append(("force_strain.png", _force_figure(rig)))
+        figures.append(("force_strain.png", _force_figure(rig, local)))
     for name, fig in figures:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)

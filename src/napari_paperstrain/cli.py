@@ -15,10 +15,16 @@ import numpy as np
 from tqdm import tqdm
 
 from ._cli_geometry import add_geometry_arguments, calibrated_lens, choose_corners, report_geometry
-from ._cli_machine import add_machine_arguments, apply_machine, write_machine_results
+from ._cli_machine import (
+    add_machine_arguments,
+    apply_machine,
+    local_nodes,
+    write_machine_results,
+)
 from ._cli_project import add_project_commands
 from .engine._decode import STDERR_LOCK
 from .engine.frames import FrameError, open_sequence
+from .engine.local_strain import local_curves
 from .engine.numbering import numbering_gaps
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, iter_analyze
@@ -125,11 +131,14 @@ def cmd_analyze(args) -> int:
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet)
     analysis, rig = apply_machine(args, frames, analysis)  # camera motion out, before writing
+    if nodes is not None:  # a node outside the grid fails before any file is written
+        local_curves(analysis, nodes)
     write_results(analysis, args.out, [p.name for p in frames.paths])
-    write_machine_results(rig, args.out)
+    write_machine_results(rig, args.out, local_nodes=nodes)
     _print_summary(analysis, Path(args.out))
     report_geometry(analysis, args.out, {**roi_record, "lens_from": args.lens_from})
     return 0

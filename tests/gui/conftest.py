@@ -16,6 +16,20 @@ import tifffile
 from napari_paperstrain.engine.synth import demo_sequence
 
 
+@pytest.fixture(autouse=True)
+def _no_worker_left_running():
+    """After each GUI test, wait for the thread_workers it started (previews, tracking).
+
+    A worker still running when pytest exits aborts the interpreter at its shutdown,
+    after every test has passed; waiting here also keeps one test's worker from
+    running on into the next.
+    """
+    yield
+    from qtpy.QtCore import QThreadPool
+
+    assert QThreadPool.globalInstance().waitForDone(60_000), "a worker ran on for 60 s"
+
+
 @pytest.fixture(scope="session")
 def demo():
     """The engine's demo tensile test (rendered once: it takes a couple of seconds)."""

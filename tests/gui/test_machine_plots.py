@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import AnalysisState
+from napari_paperstrain._widgets._state import TRACKED_LAYER, AnalysisState
 from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
 from napari_paperstrain._widgets.machine_plots import MachinePlotsWidget
 from napari_paperstrain._widgets.plates import FIXED_LAYER, MOVING_LAYER
 from napari_paperstrain.engine import synth_plates as sp
+from napari_paperstrain.engine.local_strain import NodeChoice, local_curves, max_strain_node
 from napari_paperstrain.engine.machine import read_machine_log
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import analyze
@@ -171,7 +172,8 @@ def test_without_a_found_shift_or_a_log_the_plots_say_what_is_missing(
     common = dict(moving_region=seq.moving_region, pattern=(3, 7), times=t)
     given = run_rig(seq.frames, raw, log=log, time_shift_s=DT, width_mm=WIDTH, **common)
     plots.show_rig(given)
-    assert set(plots.curves) == {"sy", "sx", "break"} and plots.sync_marker is None
+    drawn = {"sy", "sx", "break", "local0_eyy", "local0_exx"}  # the centre node's too
+    assert set(plots.curves) == drawn and plots.sync_marker is None
     assert not plots.quantity.isEnabled()
     np.testing.assert_array_equal(plots.curves["sy"].get_ydata(), force_at(t, DT, log))
     viewer.dims.set_current_step(0, 4)
@@ -183,3 +185,97 @@ def test_without_a_found_shift_or_a_log_the_plots_say_what_is_missing(
     assert plots.curves == {} and plots.force_marker is None
     viewer.dims.set_current_step(0, 5)
     assert plots.shown_frame is None
+
+
+def _local_xy(plots, key: str) -> tuple[np.ndarray, np.ndarray]:
+    line = plots.curves[key]
+    return np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+
+
+def _assert_node_drawn(plots, rig, node: tuple[int, int], y: np.ndarray) -> None:
+    """The plotted local curves are the engine's eyy and exx of ``node``, against ``y``."""
+    (want,) = local_curves(rig.analysis, [NodeChoice.node(*node)], rig.force_n)
+    assert plots.local_curve.first == node
+    assert (plots.local.row.value(), plots.local.col.value()) == node
+    for key in ("eyy", "exx"):
+        x, got_y = _local_xy(plots, f"local0_{key}")
+        np.testing.assert_array_equal(x, 100 * want.strains[key])
+        np.testing.assert_array_equal(got_y, y)
+    legend = [t.get_text() for t in plots.curves["sy"].axes.get_legend().get_texts()]
+    assert f"eyy node ({node[0]}, {node[1]})" in legend
+
+
+def test_local_strain_of_a_chosen_node_against_force_follows_the_frame(
+    make_napari_viewer, qtbot, rig_test
+):
+    seq = rig_test[0]
+    viewer = make_napari_viewer()
+    widget = _apply(viewer, qtbot, rig_test)
+    plots, rig = widget.machine_plots, widget.plates.rig
+    force, eyy = rig.force_n, rig.analysis.strain.tensor["eyy"]
+    local = plots.local
+    assert local.enabled.isChecked() and local.choice() == NodeChoice.node(3, 3)
+    # 7 x 8 nodes, base 2 m = 4 pitches: rows 2..4 and columns 2..5 have a local strain.
+    assert (local.row.minimum(), local.row.maximum()) == (2, 4)
+    assert (local.col.minimum(), local.col.maximum()) == (2, 5)
+    _assert_node_drawn(plots, rig, (3, 3), force)  # the centre by default, with the means
+    assert {"sy", "sx", "break", "local0_eyy", "local0_exx"} <= set(plots.curves)
+    # The generated strain is uniform: any node's eyy is the truth (25 microstrain, as
+    # tests/test_cli_machine.py), the force its frame's.
+    np.testing.assert_allclose(plots.local_curve.strains["eyy"], seq.true_strain_y, atol=25e-6)
+
+    # The spin boxes choose the node (one redraw per change).
+    local.row.setValue(2)
+    local.col.setValue(5)
+    _assert_node_drawn(plots, rig, (2, 5), force)
+
+    # Selecting a tracked marker selects its node: (4, 2), then an edge node (0, 7),
+    # which has no local strain, gives the nearest node that has one, (2, 5).
+    widget.track.add_layers(rig.analysis)  # the layer a tracking run leaves
+    layer = viewer.layers[TRACKED_LAYER]
+    features = layer.features
+
+    def marker(row: int, col: int) -> int:
+        at = (features["grid_row"] == row) & (features["grid_col"] == col)
+        return int(np.flatnonzero(at & (features["frame"] == 0))[0])
+
+    layer.selected_data = {marker(4, 2)}
+    _assert_node_drawn(plots, rig, (4, 2), force)
+    layer.selected_data = {marker(0, 7)}
+    _assert_node_drawn(plots, rig, (2, 5), force)
+    layer.selected_data = {marker(1, 1), marker(4, 4)}  # two markers (a box): kept
+    _assert_node_drawn(plots, rig, (2, 5), force)
+    local.max_button.click()
+    _assert_node_drawn(plots, rig, max_strain_node({"eyy": eyy}), force)
+    local.centre_button.click()
+    _assert_node_drawn(plots, rig, (3, 3), force)
+
+    # Stepping frames moves the node's (eyy, F) and (exx, F) points, blitted.
+    qtbot.waitUntil(lambda: plots.blitter.background is not None, timeout=10000)
+    background = plots.blitter.background
+    curve = plots.local_curve.strains
+    for f in (1, 5, 7):
+        viewer.dims.set_current_step(0, f)
+        xs, ys = plots.local_marker.get_data()
+        np.testing.assert_array_equal(xs, 100 * np.array([curve["eyy"][f], curve["exx"][f]]))
+        np.testing.assert_array_equal(ys, [force[f], force[f]])
+    assert plots.blitter.background is background
+
+    # Stress instead of force: the local curves too; unchecked, they go.
+    plots.quantity.setCurrentText("Tensile stress (MPa)")
+    _assert_node_drawn(plots, rig, (3, 3), rig.stress_mpa)
+    assert plots.local_marker.get_data()[1][0] == rig.stress_mpa[7]
+    local.enabled.setChecked(False)
+    assert local.choice() is None and plots.local_marker is None
+    assert not any(k.startswith("local") for k in plots.curves)
+    assert not local.row.isEnabled()
+
+    # A new tracking run, then plates applied again on the same grid: the node is kept.
+    local.set_node(4, 2)
+    assert local.enabled.isChecked()
+    widget.state.set_analysis(rig_test[2])
+    assert plots.rig is None and local.choice() is None and not local.enabled.isEnabled()
+    plots.show_rig(rig)
+    _assert_node_drawn(plots, rig, (4, 2), rig.stress_mpa)
+    # The frame steps started previews of the frame shown: none may outlive the viewer.
+    qtbot.waitUntil(lambda: not widget.tune.busy, timeout=20000)

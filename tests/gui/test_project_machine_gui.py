@@ -34,7 +34,8 @@ from napari_paperstrain.project import (
 pytestmark = pytest.mark.gui
 
 DT, START, SPEED = 1.37, 3.0, 0.0125  # s, s, mm/s
-MACHINE = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png")
+MACHINE = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png",
+           "local_strain_force.csv")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +122,8 @@ def _save(widget: PaperStrainWidget, path: Path, qtbot) -> None:
 
 def _assert_same_results(a: Path, b: Path) -> None:
     assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
-    for name in ("markers.csv", "strain.csv", "sync.png", "force_strain.png"):
+    for name in ("markers.csv", "strain.csv", "sync.png", "force_strain.png",
+                 "local_strain_force.csv"):  # fmt: skip
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     for name in ("summary.json", "sync.json", "tensile.json"):
         assert json.loads((a / name).read_text()) == json.loads((b / name).read_text()), name
@@ -179,6 +181,26 @@ def test_plates_are_saved_rerun_headless_and_restored(
     np.testing.assert_array_equal(state.analysis.positions, gui.state.analysis.positions)
     np.testing.assert_array_equal(state.analysis.strain.eps_y, gui.state.analysis.strain.eps_y)
     assert p2.apply() is None  # no tracked markers to apply the plates to: track first
+
+    # The machine plots show the opened results' sync and forces without "Apply to
+    # results": the log synced again to the saved image times and jaw travel gives the
+    # very curves the applying viewer drew.
+    shown, plots, before = state.shown_rig, again.machine_plots, gui.machine_plots
+    assert shown is state.restored_rig is plots.rig and shown.sync is not None
+    assert again.viewer.window.dock_widgets["Machine plots"] is plots
+    assert shown.sync.dt == gui.state.rig.sync.dt and shown.time_source == "interval"
+    np.testing.assert_array_equal(shown.force_n, gui.state.rig.force_n)
+    assert shown.tensile == gui.state.rig.tensile
+    assert set(plots.curves) == set(before.curves)
+    for key, line in before.curves.items():
+        for get in ("get_xdata", "get_ydata"):
+            want, got = getattr(line, get)(), getattr(plots.curves[key], get)()
+            np.testing.assert_array_equal(got, want, err_msg=f"{key} {get}")
+    assert plots.quantity.isEnabled()  # width and thickness: stress too
+    again.viewer.dims.set_current_step(0, 6)
+    assert plots.shown_frame == 6
+    assert plots.force_marker.get_data()[1][0] == gui.state.rig.force_n[6]
+    qtbot.waitUntil(lambda: not again.tune.busy, timeout=20000)  # the step's preview
 
     # Saved again where it was opened: its results still hold and are kept.
     stamp, saved_rig = (results_dir(path) / "done.json").stat().st_mtime_ns, load_project(path).rig

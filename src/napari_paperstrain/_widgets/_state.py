@@ -143,6 +143,14 @@ class AnalysisState:
         #: (both None: none applied; only ``rig`` None: restored from a project's results).
         self.rig: RigResult | None = None
         self.rig_options: RigOptions | None = None
+        #: A plates result read back from an opened project's results, for the plots only:
+        #: the plates were not applied here, so it is never saved again (None otherwise).
+        self.restored_rig: RigResult | None = None
+
+    @property
+    def shown_rig(self) -> RigResult | None:
+        """The plates result the plots show: :attr:`rig`, else :attr:`restored_rig`."""
+        return self.rig if self.rig is not None else self.restored_rig
 
     def inputs(self) -> RunInputs:
         """The image, corners, parameters and corrections as they are now."""
@@ -215,16 +223,19 @@ class AnalysisState:
         rig: RigResult | None,
         options: RigOptions,
         tracked: Analysis | None,
+        restored: RigResult | None = None,
     ) -> None:
         """An analysis with the plates of ``options`` applied to ``tracked``.
 
-        ``rig`` None (and ``tracked`` None): restored from a project's current results.
+        ``rig`` None (and ``tracked`` None): restored from a project's current results,
+        with ``restored`` the plates result read back from them for the plots.
         """
-        self._set_analysis(analysis, tracked, rig, options)
+        self._set_analysis(analysis, tracked, rig, options, restored)
 
-    def _set_analysis(self, analysis, tracked, rig, options) -> None:
+    def _set_analysis(self, analysis, tracked, rig, options, restored=None) -> None:
         self.analysis, self.tracked = analysis, tracked
         self.rig, self.rig_options = rig, options
+        self.restored_rig = restored if rig is None else None
         self.analysis_inputs = self._run_inputs if analysis is not None else None
         self.analysis_changed.emit(analysis)
 

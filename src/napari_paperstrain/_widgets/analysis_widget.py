@@ -89,9 +89,9 @@ class PaperStrainWidget(QScrollArea):
 
         self.plots_button.clicked.connect(self.show_plots)
         self.state.analysis_changed.connect(lambda a: a is not None and self.show_plots())
-        # Plates applied: the sync and force plots, in a tab beside the strain plots.
+        # Plates applied (or opened): the sync and force plots, beside the strain plots.
         self.state.analysis_changed.connect(
-            lambda a: self.state.rig is not None and self.machine_plots.dock()
+            lambda a: self.state.shown_rig is not None and self.machine_plots.dock()
         )
 
     def _before_track(self) -> None:

@@ -2,7 +2,9 @@
 
 They are drawn by :mod:`.._plots_machine`, the code of the CLI's ``sync.png`` and
 ``force_strain.png``, so napari and the CLI show the same curves. The current frame is
-marked on both and follows the frame slider.
+marked on both and follows the frame slider. The force plot also shows the local strains
+``eyy`` and ``exx`` of one grid node, chosen with the spin boxes or by selecting a tracked
+marker (:mod:`._local_node`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from qtpy.QtWidgets import (
 )
 
 from .._plots_machine import (
+    LOCAL_DRAWN,
     draw_force,
     draw_sync,
     has_force,
@@ -32,7 +35,9 @@ from .._plots_machine import (
     has_sync,
     jaw_as_crosshead,
 )
+from ..engine.local_strain import LocalCurve, local_curves
 from ._blit import FrameBlitter
+from ._local_node import LocalNodeControls
 from ._state import AnalysisState
 
 if TYPE_CHECKING:
@@ -66,7 +71,8 @@ def _placeholder(ax: Axes, title: str, text: str) -> None:
 class MachinePlotsWidget(QWidget):
     """A matplotlib canvas with the sync (left) and force or stress against strain (right).
 
-    It shows :attr:`AnalysisState.rig`, redrawn whenever the analysis changes. As in
+    It shows :attr:`AnalysisState.shown_rig` (the plates applied, or those of an opened
+    project's results), redrawn whenever the analysis changes. As in
     :class:`.plots.PlotsWidget`, the current frame's markers are "animated" and blitted
     onto the saved background, so following the frame slider costs a few ms, not a full
     draw.
@@ -82,10 +88,15 @@ class MachinePlotsWidget(QWidget):
         What the plots show.
     curves : dict of str to Line2D
         The drawn curves: ``crosshead``, ``jaw``, ``residual`` (sync) and ``sy``, ``sx``,
-        ``break`` (force), those present.
+        ``break``, ``local0_eyy``, ``local0_exx`` (force), those present.
+    local : LocalNodeControls
+        The node whose local strains are drawn.
+    local_curve : LocalCurve or None
+        Its strains per frame, as drawn.
     shown_frame : int or None
-    sync_marker, force_marker : Line2D or None
-        The rings around the shown frame's jaw point, and its (Sy, F) and (Sx, F) points.
+    sync_marker, force_marker, local_marker : Line2D or None
+        The rings around the shown frame's jaw point, its (Sy, F) and (Sx, F) points, and
+        its (eyy, F) and (exx, F) points of the node.
     """
 
     def __init__(self, viewer: napari.viewer.Viewer, state: AnalysisState) -> None:
@@ -93,8 +104,9 @@ class MachinePlotsWidget(QWidget):
         self.viewer, self.state = viewer, state
         self.rig: RigResult | None = None
         self.curves: dict = {}
+        self.local_curve: LocalCurve | None = None
         self.shown_frame: int | None = None
-        self.sync_marker = self.force_marker = self.frame_label = None
+        self.sync_marker = self.force_marker = self.local_marker = self.frame_label = None
         self._dock = None
         self.figure = Figure(figsize=(7.5, 3.0), layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
@@ -106,9 +118,10 @@ class MachinePlotsWidget(QWidget):
         self.quantity.addItems([_FORCE, _STRESS])
         self.quantity.setToolTip("Tensile stress needs the specimen's width and thickness")
         self.export_button = QPushButton("Export figure...")
+        self.local = LocalNodeControls(viewer)
         controls = QHBoxLayout()
         controls.addWidget(self.quantity)
-        controls.addStretch(1)
+        controls.addWidget(self.local, 1)
         controls.addWidget(self.export_button)
         layout = QVBoxLayout(self)
         layout.addWidget(self.toolbar)
@@ -116,22 +129,25 @@ class MachinePlotsWidget(QWidget):
         layout.addWidget(self.canvas)
         self.show_rig(None)
         self.quantity.currentTextChanged.connect(lambda _: self.show_rig(self.rig))
+        self.local.changed.connect(lambda: self.show_rig(self.rig))
         self.export_button.clicked.connect(self._ask_export)
-        state.analysis_changed.connect(lambda _: self.show_rig(state.rig))
+        state.analysis_changed.connect(lambda _: self.show_rig(state.shown_rig))
         viewer.dims.events.current_step.connect(self._on_step)
 
     # -- the artists that follow the frame (FrameBlitter redraws them) --------------------
 
     def _frame_artists(self) -> list:
-        artists = (self.sync_marker, self.force_marker, self.frame_label)
+        artists = (self.sync_marker, self.force_marker, self.local_marker, self.frame_label)
         return [a for a in artists if a is not None]
 
     # -- drawing --------------------------------------------------------------------------
 
     def show_rig(self, rig: RigResult | None) -> None:
         """Redraw both plots for a plates result (None: say what they need)."""
-        self.rig, self.curves = rig, {}
-        self.sync_marker = self.force_marker = self.frame_label = None
+        if rig is not self.rig:
+            self.local.set_analysis(None if rig is None else rig.analysis)
+        self.rig, self.curves, self.local_curve = rig, {}, None
+        self.sync_marker = self.force_marker = self.local_marker = self.frame_label = None
         self.shown_frame = None
         self.blitter.forget()  # new axes: the next update is a full draw
         stress_ok = rig is not None and has_stress(rig)
@@ -154,10 +170,18 @@ class MachinePlotsWidget(QWidget):
         if rig is not None and has_force(rig):
             ax = right.subplots()
             stress = stress_ok and self.quantity.currentText() == _STRESS
+            choice = self.local.choice()
+            local = [] if choice is None else local_curves(rig.analysis, [choice], rig.force_n)
+            self.local_curve = local[0] if local else None
             # Sy and Sx rise from the origin to either side: a V, empty below its arms.
-            self.curves.update(draw_force(ax, rig, stress=stress, legend_loc="lower right"))
+            self.curves.update(
+                draw_force(ax, rig, stress=stress, legend_loc="lower right", local=local)
+            )
             (self.force_marker,) = ax.plot([], [], "o", ms=9, mfc="none", mec="k",
                                            mew=1.5, animated=True)  # fmt: skip
+            if local:
+                (self.local_marker,) = ax.plot([], [], "D", ms=8, mfc="none", mec="k",
+                                               mew=1.2, animated=True)  # fmt: skip
             self.frame_label = ax.text(0.5, 0.96, "", transform=ax.transAxes, ha="center",
                                        va="top", fontsize=8, animated=True)  # fmt: skip
             ax.set_title("Force against optical strain", fontsize=9)
@@ -181,6 +205,9 @@ class MachinePlotsWidget(QWidget):
             s, y = rig.analysis.strain, self.curves["sy"].get_ydata()
             self.force_marker.set_data(100 * np.array([s.mean_y[f], s.mean_x[f]]), [y[f], y[f]])
             self.frame_label.set_text(f"frame {f}")
+            if self.local_marker is not None:
+                x = [100 * self.local_curve.strains[key][f] for key in LOCAL_DRAWN]
+                self.local_marker.set_data(x, [y[f]] * len(x))
         self.blitter.blit()
 
     # -- docking and export ---------------------------------------------------------------

@@ -7,8 +7,9 @@ when the analysis on screen was computed from exactly those (with the plates app
 it, if any), its results to the ``<stem>.results`` folder beside it (as ``paperstrain run``
 would, so a batch skips the project). "Open project" opens the frames, puts the corners,
 parameters, corrections and plates back into the steps' widgets and, when the results
-folder is current, shows its analysis again; nothing is recomputed but the first frame's
-grid.
+folder is current, shows its analysis again, with a machine log its sync and forces in
+the machine plots (:mod:`.._rig_restore`); nothing is recomputed but the first frame's grid
+and that sync. The worker functions are in :mod:`._project_io`.
 
 Hashing the frames and reading the results take seconds on long RAW sequences, so both run
 in a ``thread_worker``; the layers change only in its ``returned`` handler, on the GUI thread.
@@ -16,7 +17,6 @@ in a ``thread_worker``; the layers change only in its ``returned`` handler, on t
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -32,27 +32,14 @@ from qtpy.QtWidgets import QFileDialog, QHBoxLayout, QLabel, QPushButton, QVBoxL
 from .._reader import FRAME_PATHS_KEY
 from .._results_dir import one_line
 from ..engine.params import Parameters
-from ..project import (
-    FrameChangedWarning,
-    Project,
-    load_project,
-    load_results,
-    new_project,
-    results_current,
-    results_dir,
-    rig_options,
-    rig_record,
-    save_project,
-    save_results,
-    verify_frames,
-)
+from ..project import Project, rig_options
+from ._project_io import read_project, write_project
 from ._state import ROLE_KEY, AnalysisState
 
 if TYPE_CHECKING:
     import napari
 
     from .._cli_machine import RigOptions
-    from ..engine.grid import Corrections
     from ..engine.pipeline import Analysis
     from ..engine.rig import RigResult
 
@@ -61,88 +48,6 @@ __all__ = ["ProjectWidget", "read_project", "write_project"]
 #: Layer roles that show an analysis: removed when an opened project has no results.
 _RESULT_ROLES = ("strain", "markers", "tracks")
 _FILTER = "paperstrain project (*.json)"
-
-
-def write_project(
-    path: Path,
-    frames: list[Path],
-    corners: np.ndarray,
-    params: Parameters,
-    corrections: Corrections,
-    analysis: Analysis | None,
-    previous: Project | None,
-    plates: RigOptions | None = None,
-    rig: RigResult | None = None,
-) -> tuple[Project, Path | None]:
-    """Save a project (and the results of ``analysis``, if given); runs in a worker thread.
-
-    Parameters
-    ----------
-    path : Path
-        The project file.
-    frames : list of Path
-        The frame files of the image layer.
-    corners : ndarray (4, 2)
-    params : Parameters
-    corrections : Corrections
-    analysis : Analysis or None
-        Computed from exactly these inputs; None saves no results.
-    previous : Project or None
-        The project last opened or saved in this viewer: its frame records are kept when
-        it lists the same, unchanged, frames (no re-hashing of a long RAW sequence).
-    plates : RigOptions or None
-        The plate and machine settings (the machine log is fingerprinted here).
-    rig : RigResult or None
-        ``plates`` applied to ``analysis``: needed with both.
-
-    Returns
-    -------
-    project : Project
-        As saved.
-    results : Path or None
-        The results folder written, or one that is current already.
-    """
-    record = rig_record(plates, path.parent)
-    if (
-        previous is not None
-        and previous.frame_paths() == frames
-        and not verify_frames(previous)  # a frame changed: fingerprint it again
-    ):
-        project = previous.updated(
-            roi_corners=corners, params=params, corrections=corrections, rig=record
-        )
-    else:
-        project = new_project(frames, corners, params, corrections, path, rig=record)
-    saved = save_project(project, path)
-    if analysis is None:  # e.g. saved again where it was opened: its results still hold
-        return saved, results_dir(path) if results_current(path) else None
-    try:
-        return saved, save_results(saved, analysis, rig=rig)
-    except (ValueError, OSError) as exc:
-        # The project itself is saved: say so, or the user would think nothing was.
-        raise ValueError(f"project {path.name} saved, but not its results: {exc}") from None
-
-
-def read_project(path: Path) -> tuple[Project, Analysis | None, list[str]]:
-    """Load a project and, if its results folder is current, its analysis; in a worker.
-
-    Returns
-    -------
-    project : Project
-    analysis : Analysis or None
-    messages : list of str
-        One line per changed frame, or why the results were not restored.
-    """
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", FrameChangedWarning)
-        project = load_project(path)
-    messages = [str(w.message) for w in caught if issubclass(w.category, FrameChangedWarning)]
-    try:
-        analysis = load_results(project)
-    except (ValueError, OSError) as exc:  # a results folder that cannot be read back
-        analysis = None
-        messages.append(f"results not restored: {one_line(str(exc))}; track again")
-    return project, analysis, messages
 
 
 class ProjectWidget(QWidget):
@@ -296,10 +201,12 @@ class ProjectWidget(QWidget):
         path = Path(path).absolute()
         return self._start(read_project, (path,), self._on_read, f"Opening {path}...")
 
-    def _on_read(self, value: tuple[Project, Analysis | None, list[str]]) -> None:
-        project, analysis, messages = value
+    def _on_read(
+        self, value: tuple[Project, Analysis | None, RigResult | None, list[str]]
+    ) -> None:
+        project, analysis, rig, messages = value
         try:
-            self.restore(project, analysis)
+            self.restore(project, analysis, rig)
         except (ValueError, OSError) as exc:
             self._fail(f"cannot open project {project.path.name}: {exc}")
             return
@@ -309,11 +216,14 @@ class ProjectWidget(QWidget):
         self.status.setText(f"Project {project.path} {shown}")
         self.opened.emit(project)
 
-    def restore(self, project: Project, analysis: Analysis | None = None) -> Image:
+    def restore(
+        self, project: Project, analysis: Analysis | None = None, rig: RigResult | None = None
+    ) -> Image:
         """Show a project in the viewer: frames, corrections, parameters, ROI, results.
 
         Corrections and parameters go in before the corners, so that the first preview
-        they trigger is already the saved grid.
+        they trigger is already the saved grid. ``rig``: the sync and forces read back
+        with ``analysis`` (:func:`~.._rig_restore.restore_rig`), shown by the plots.
 
         Returns
         -------
@@ -343,7 +253,7 @@ class ProjectWidget(QWidget):
             self.state.begin_run(replace(self.state.inputs(), params=project.parameters()))
             self._show_tracked(analysis)
             if plates is not None and plates.applies():  # its results have the plates applied
-                self.state.set_rig(analysis, None, plates, None)
+                self.state.set_rig(analysis, None, plates, None, restored=rig)
             else:
                 self.state.set_analysis(analysis)
         self.project = project

@@ -17,7 +17,8 @@ Read the modules in this order to follow one frame from pixels to Poisson's rati
 the paper's Table 1. The test rig of section 2.5: :mod:`.chessboard` and :mod:`.plates`
 (reference plates, camera motion), :mod:`.machine` and :mod:`.sync` (the machine's log,
 image times, the time shift), :mod:`.tensile` (ISO 1924-2), chained by :mod:`.rig`;
-:mod:`.synth_plates` renders plates.
+:mod:`.synth_plates` renders plates; :mod:`.local_strain` follows chosen grid nodes' local
+strains against the machine's force.
 :mod:`.geometry` and :mod:`.camera` measure the camera's view of the
 grid (tilt, lens, automatic ROI) and, with ``Parameters(geometry="projective")``, replace
 step 6's single scale by the grid's homography. Nothing here imports Qt, napari or magicgui.

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +39,7 @@ __all__ = [
     "jaw_travel_mm",
     "run_rig",
     "sequence_times",
+    "with_machine_log",
 ]
 
 
@@ -255,10 +256,50 @@ def run_rig(
         centre = np.nanmean(analysis.first.corners, axis=0)
         res = None if square_mm is not None else analysis.scale_px_per_mm
         jaw = jaw_travel_mm(moving, centre, res, square_mm=square_mm, camera=camera)
-    result = dict(analysis=analysis, fixed=fixed, moving=moving, camera=camera, jaw_mm=jaw)
-    result.update(time_s=times, time_source=time_source)
+    rig = RigResult(analysis, fixed, moving, camera=camera, jaw_mm=jaw, time_s=times,
+                    time_source=time_source)  # fmt: skip
     if log is None:
-        return RigResult(**result)
+        return rig
+    return with_machine_log(
+        rig,
+        log,
+        time_shift_s=time_shift_s,
+        width_mm=width_mm,
+        thickness_mm=thickness_mm,
+        clamp_length_mm=clamp_length_mm,
+    )
+
+
+def with_machine_log(
+    rig: RigResult,
+    log: MachineLog,
+    *,
+    time_shift_s: float | None = None,
+    width_mm: float | None = None,
+    thickness_mm: float | None = None,
+    clamp_length_mm: float | None = None,
+) -> RigResult:
+    """The machine log synchronised with a rig's images: shift, force per frame, ISO 1924-2.
+
+    The last step of :func:`run_rig`, on its own so that results read back from disk
+    (image times and jaw travel from ``strain.csv``) give the very same sync and forces.
+
+    Parameters
+    ----------
+    rig : RigResult
+        With ``time_s`` (one per frame) and, unless ``time_shift_s`` is given, ``jaw_mm``.
+    log : MachineLog
+    time_shift_s : float, optional
+        Image time + shift = machine time, when known; else found from ``rig.jaw_mm``.
+    width_mm, thickness_mm, clamp_length_mm : float, optional
+        The specimen; default the log's header values.
+
+    Returns
+    -------
+    RigResult
+        ``rig`` with the log, sync, forces, stress and tensile properties.
+    """
+    analysis, times, jaw = rig.analysis, rig.time_s, rig.jaw_mm
     if times is None or len(times) != analysis.n_frames:
         raise RigError("a machine log needs one image time per frame; give the frame interval")
     sync = None
@@ -289,7 +330,17 @@ def run_rig(
             )
         except TensileError as exc:
             why = str(exc)
-    result.update(log=log, sync=sync, dt_s=dt, force_n=force, crosshead_mm=cross)
-    result.update(stress_mpa=stress, width_mm=width, thickness_mm=thickness)
-    result.update(clamp_length_mm=clamp, tensile=tensile, tensile_error=why)
-    return RigResult(**result)
+    return replace(
+        rig,
+        log=log,
+        sync=sync,
+        dt_s=dt,
+        force_n=force,
+        crosshead_mm=cross,
+        stress_mpa=stress,
+        width_mm=width,
+        thickness_mm=thickness,
+        clamp_length_mm=clamp,
+        tensile=tensile,
+        tensile_error=why,
+    )
