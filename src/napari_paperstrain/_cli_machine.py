@@ -35,6 +35,7 @@ from ._machine_results import write_machine_results
 from .engine.local_strain import NodeChoice
 from .engine.machine import read_machine_log
 from .engine.pipeline import Analysis
+from .engine.plates import PlateTracker
 from .engine.rig import RigResult, run_rig, sequence_times
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "apply_machine",
     "apply_rig",
     "local_nodes",
+    "plate_tracker",
     "rig_options",
     "write_machine_results",
 ]
@@ -297,18 +299,22 @@ def apply_rig(
     analysis: Analysis,
     options: RigOptions,
     paths: Sequence[str | os.PathLike[str]] | None = None,
+    plates: PlateTracker | None = None,
 ) -> tuple[Analysis, RigResult]:
     """Plates, compensation and machine log as ``options`` ask (:func:`~.engine.rig.run_rig`).
 
     Parameters
     ----------
     frames : sequence of ndarray (M, N)
-        The frames ``analysis`` was tracked in (read once more for the plates).
+        The frames ``analysis`` was tracked in (read once more for the plates, unless
+        ``plates`` followed them during the tracking).
     analysis : Analysis
         The markers as tracked, with no camera motion removed yet.
     options : RigOptions
     paths : sequence of path-like, optional
         The frame files, for their EXIF capture times (not needed with a frame interval).
+    plates : PlateTracker, optional
+        :func:`plate_tracker`'s, fed every frame by the analysis.
 
     Returns
     -------
@@ -336,17 +342,33 @@ def apply_rig(
         time_source=source,
         log=log,
         **options.sync_settings(),
+        tracks=None if plates is None else plates.tracks(),
     )
     return rig.analysis, rig
 
 
-def apply_machine(args, frames, analysis: Analysis) -> tuple[Analysis, RigResult | None]:
+def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | None:
+    """The plates of ``options`` to follow while the sequence is analysed, or None.
+
+    Pass its ``step`` as ``iter_analyze``'s ``on_frame`` and the tracker to
+    :func:`apply_rig`: the plates then cost no second read of the frames.
+    """
+    if options is None or not options.applies():
+        return None
+    regions = [r for r in (options.fixed_region, options.moving_region) if r is not None]
+    return PlateTracker(regions, options.pattern, n_frames) if regions else None
+
+
+def apply_machine(
+    args, frames, analysis: Analysis, plates: PlateTracker | None = None
+) -> tuple[Analysis, RigResult | None]:
     """Plates, compensation and machine log for ``analyze``, as its flags ask.
 
     Returns the analysis to write (camera motion removed with ``--fixed-plate``) and the
     rig's result, or the analysis unchanged and None when no plate or log flag is given.
+    ``plates``: :func:`plate_tracker`'s, when it followed the plates during the analysis.
     """
     options = rig_options(args)
     if options is None:
         return analysis, None
-    return apply_rig(frames, analysis, options, getattr(frames, "paths", None))
+    return apply_rig(frames, analysis, options, getattr(frames, "paths", None), plates)

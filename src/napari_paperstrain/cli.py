@@ -19,6 +19,8 @@ from ._cli_machine import (
     add_machine_arguments,
     apply_machine,
     local_nodes,
+    plate_tracker,
+    rig_options,
     write_machine_results,
 )
 from ._cli_project import add_project_commands
@@ -54,8 +56,10 @@ def parse_roi(text: str) -> np.ndarray:
     return np.array(values).reshape(4, 2)
 
 
-def _run_with_progress(frames, corners, params, label: str, quiet: bool = False) -> Analysis:
-    gen = iter_analyze(frames, corners, params)
+def _run_with_progress(
+    frames, corners, params, label: str, quiet: bool = False, on_frame=None
+) -> Analysis:
+    gen = iter_analyze(frames, corners, params, on_frame=on_frame)
     with tqdm(
         total=len(frames), desc=label, unit="frame", file=sys.stderr, disable=quiet, leave=False
     ) as bar:
@@ -133,8 +137,11 @@ def cmd_analyze(args) -> int:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
-    analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet)
-    analysis, rig = apply_machine(args, frames, analysis)  # camera motion out, before writing
+    plates = plate_tracker(rig_options(args), len(frames))  # followed as the frames are read
+    on_frame = None if plates is None else plates.step
+    analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet, on_frame)
+    # Camera motion out, before writing.
+    analysis, rig = apply_machine(args, frames, analysis, plates)
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
     write_results(analysis, args.out, [p.name for p in frames.paths])

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._cli_machine import apply_rig
+from ._cli_machine import apply_rig, plate_tracker
 from ._machine_results import write_machine_results
 from ._project_files import verify_frames
 from ._project_rig import rig_options, rig_record
@@ -257,7 +257,10 @@ def run_project(
     project = load_project(path)
     frames = open_sequence(project.frame_paths())  # lazy: one frame in memory at a time
     corners = np.array(project.roi_corners)
-    gen = iter_analyze(frames, corners, project.parameters(), project.corrections())
+    options = rig_options(project)
+    plates = plate_tracker(options, len(frames))  # followed as the frames are read
+    on_frame = None if plates is None else plates.step
+    gen = iter_analyze(frames, corners, project.parameters(), project.corrections(), on_frame)
     while True:
         try:
             done, total = next(gen)
@@ -266,10 +269,9 @@ def run_project(
             break
         if progress is not None:
             progress(done, total)
-    options = rig_options(project)
     rig = None
     if options is not None and options.applies():  # as analyze: after tracking, before writing
-        analysis, rig = apply_rig(frames, analysis, options, frames.paths)
+        analysis, rig = apply_rig(frames, analysis, options, frames.paths, plates)
     save_results(project, analysis, target, rig)
     return analysis
 

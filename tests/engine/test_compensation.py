@@ -105,3 +105,43 @@ def test_a_log_without_moving_plate_or_shift_is_refused(seq, raw):
         run_rig(seq.frames, raw, log=log, times=np.arange(5.0))
     with pytest.raises(RigError, match="one image time per frame"):
         run_rig(seq.frames, raw, log=log, time_shift_s=0.0)
+
+
+class _CountingFrames(list):
+    """Frames that count how often each is read (as decodes of a lazy sequence)."""
+
+    def __init__(self, frames):
+        super().__init__(frames)
+        self.reads = np.zeros(len(frames), int)
+
+    def __getitem__(self, i):
+        self.reads[i] += 1
+        return super().__getitem__(i)
+
+
+def test_plates_followed_during_the_analysis_read_each_frame_once(seq, raw):
+    from napari_paperstrain.engine.pipeline import iter_analyze
+    from napari_paperstrain.engine.plates import PlateTracker
+
+    frames = _CountingFrames(seq.frames)
+    params = Parameters(res_px_per_mm=seq.spec.res_px_per_mm, dot_mm=seq.spec.dot_mm)
+    plates = PlateTracker([seq.fixed_region, seq.moving_region], (3, 7), len(frames))
+    gen = iter_analyze(frames, seq.corners, params, on_frame=plates.step)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            analysis = stop.value
+            break
+    regions = dict(fixed_region=seq.fixed_region, moving_region=seq.moving_region)
+    one_pass = run_rig(frames, analysis, pattern=(3, 7), tracks=plates.tracks(), **regions)
+    np.testing.assert_array_equal(frames.reads, 1)
+    two_pass = run_rig(seq.frames, raw, pattern=(3, 7), **regions)
+    # The same frames, corners and motions: the results agree to the last bit.
+    np.testing.assert_array_equal(one_pass.fixed.corners, two_pass.fixed.corners)
+    np.testing.assert_array_equal(one_pass.jaw_mm, two_pass.jaw_mm)
+    np.testing.assert_array_equal(one_pass.analysis.strain.mean_y, two_pass.analysis.strain.mean_y)
+    with pytest.raises(RigError, match="1 plate tracks given for 2 plate regions"):
+        run_rig(frames, analysis, pattern=(3, 7), tracks=plates.tracks()[:1], **regions)
+    with pytest.raises(ValueError, match="plates fed frame 2, expected 0"):
+        PlateTracker([seq.fixed_region], (3, 7), 5).step(2, seq.frames[2])

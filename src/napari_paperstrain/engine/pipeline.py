@@ -213,6 +213,7 @@ def iter_analyze(
     corners: np.ndarray,
     params: Parameters = Parameters(),
     corrections: Corrections | None = None,
+    on_frame: Callable[[int, np.ndarray], None] | None = None,
 ) -> Generator[tuple[int, int], None, Analysis]:
     """Analyse a sequence, yielding ``(frames_done, n_frames)`` after each frame.
 
@@ -225,6 +226,10 @@ def iter_analyze(
     params : Parameters
     corrections : Corrections, optional
         Manual corrections of the first-frame grid.
+    on_frame : callable, optional
+        ``on_frame(i, frame)`` for every frame, in order, while it is in memory: whatever
+        else the frames show (the reference plates, :class:`~.plates.PlateTracker`) is
+        measured without a second read of the sequence.
 
     Returns
     -------
@@ -236,6 +241,8 @@ def iter_analyze(
         raise ValueError("the sequence holds no frames")
     image0 = np.asarray(frames[0])
     first = setup_first_frame(image0, corners, params, corrections)
+    if on_frame is not None:
+        on_frame(0, image0)
     shape0 = image0.shape
     shape = first.assignment.valid.shape
     positions = np.full((n, *shape, 2), np.nan)
@@ -269,6 +276,8 @@ def iter_analyze(
             )
         # Tracker.step tries the fast path first (tracker_fast), then the full search.
         positions[i], valid[i], strength[i] = tracker.step(frame)
+        if on_frame is not None:
+            on_frame(i, frame)
         del frame
         yield i + 1, n
     analysis = analyze_tracks(positions, valid, strength, first, params, corrections)

@@ -22,6 +22,7 @@ from .chessboard import PlateError, find_chessboard_corners, refine_corners
 __all__ = [
     "PlateError",
     "PlateTrack",
+    "PlateTracker",
     "compensate",
     "find_chessboard_corners",
     "jaw_displacement_mm",
@@ -99,6 +100,46 @@ class _Follower:
         return PlateTrack(c, np.isfinite(c).all(axis=-1), self.reacquired)
 
 
+class PlateTracker:
+    """Several plates followed through a sequence fed one frame at a time, in order.
+
+    The pipeline hands each frame it has decoded to :meth:`step`
+    (``iter_analyze(..., on_frame=tracker.step)``), so the plates cost no second read of
+    the sequence; :func:`track_plates` feeds it from a sequence of its own.
+
+    Parameters
+    ----------
+    regions : sequence of array-like
+        Each plate's region in frame 0 (:func:`find_chessboard_corners`).
+    pattern : (int, int), optional
+        The boards' inner corners; the largest board in each region when omitted.
+    n_frames : int
+    """
+
+    def __init__(self, regions: Sequence, pattern=None, n_frames: int = 1) -> None:
+        self.regions, self.pattern, self.n_frames = list(regions), pattern, int(n_frames)
+        self._followers: list[_Follower] = []
+        self._next = 0
+
+    def step(self, f: int, image: np.ndarray) -> None:
+        """Find (frame 0) or follow the plates in frame ``f``, given right after ``f - 1``."""
+        if f != self._next or f >= self.n_frames:
+            raise ValueError(f"plates fed frame {f}, expected {self._next} of {self.n_frames}")
+        if f == 0:
+            # Frame 0 is searched whole; the later frames are only read around the corners.
+            self._followers = [
+                _Follower(image, region, self.pattern, self.n_frames) for region in self.regions
+            ]
+        else:
+            for follower in self._followers:
+                follower.step(f, image)
+        self._next = f + 1
+
+    def tracks(self) -> list[PlateTrack]:
+        """One :class:`PlateTrack` per region, in order (frames not fed yet are NaN)."""
+        return [follower.track() for follower in self._followers]
+
+
 def track_plates(frames: Sequence[np.ndarray], regions: Sequence, pattern=None) -> list:
     """Follow several plates' inner corners through ``frames``, reading each frame once.
 
@@ -114,13 +155,10 @@ def track_plates(frames: Sequence[np.ndarray], regions: Sequence, pattern=None) 
     list of PlateTrack
         One per region, in order.
     """
-    image = np.asarray(frames[0], dtype=float)
-    followers = [_Follower(image, region, pattern, len(frames)) for region in regions]
-    for f in range(1, len(frames)):
-        image = np.asarray(frames[f], dtype=float)  # one decode for all plates
-        for follower in followers:
-            follower.step(f, image)
-    return [follower.track() for follower in followers]
+    tracker = PlateTracker(regions, pattern, len(frames))
+    for f in range(len(frames)):
+        tracker.step(f, np.asarray(frames[f]))  # one decode for all plates
+    return tracker.tracks()
 
 
 def track_plate(frames: Sequence[np.ndarray], region, pattern=None) -> PlateTrack:

@@ -211,13 +211,15 @@ def run_rig(
     width_mm: float | None = None,
     thickness_mm: float | None = None,
     clamp_length_mm: float | None = None,
+    tracks: Sequence[PlateTrack] | None = None,
 ) -> RigResult:
     """Plates, compensation, synchronisation and force for an analysed sequence.
 
     Parameters
     ----------
     frames : sequence of ndarray (M, N)
-        The frames the analysis was made from (read once more for the plates).
+        The frames the analysis was made from (read once more for the plates, unless
+        ``tracks`` are given).
     analysis : Analysis
         The markers as tracked in the images.
     fixed_region, moving_region : array-like, optional
@@ -239,6 +241,10 @@ def run_rig(
         Image time + shift = machine time, when known; else found from the moving plate.
     width_mm, thickness_mm, clamp_length_mm : float, optional
         The specimen; default the log's header values.
+    tracks : sequence of PlateTrack, optional
+        The plates already followed while the sequence was analysed
+        (:class:`~.plates.PlateTracker` fed by :func:`~.pipeline.iter_analyze`), one per
+        region given, fixed first; else the frames are read once more to follow them.
 
     Returns
     -------
@@ -246,7 +252,11 @@ def run_rig(
     """
     fixed = camera = moving = jaw = None
     regions = [r for r in (fixed_region, moving_region) if r is not None]
-    tracks = iter(track_plates(frames, regions, pattern) if regions else ())
+    if tracks is None:
+        tracks = track_plates(frames, regions, pattern) if regions else ()
+    elif len(tracks) != len(regions):
+        raise RigError(f"{len(tracks)} plate tracks given for {len(regions)} plate regions")
+    tracks = iter(tracks)
     if fixed_region is not None:
         fixed = next(tracks)
         camera = fixed.motions(motion)
