@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 from qtpy.QtWidgets import QGroupBox, QPushButton, QScrollArea, QVBoxLayout, QWidget
 
 from ._state import AnalysisState
+from ._workers import wait_at_exit
 from .correct import CorrectWidget
 from .geometry import GeometryWidget
 from .machine_plots import MachinePlotsWidget
@@ -46,6 +47,7 @@ class PaperStrainWidget(QScrollArea):
 
     def __init__(self, viewer: napari.viewer.Viewer) -> None:
         super().__init__()
+        wait_at_exit()  # quitting napari while a worker runs must not abort the process
         self.viewer = viewer
         self.state = AnalysisState(viewer)
         self.roi = RoiWidget(viewer, self.state)
