@@ -4,8 +4,9 @@ Usage: ``python benchmarks/bench_fullsize.py [--frames 6] [--compare 3] [--rss-f
 
 * Decode: rawpy alone on every RAW file of ``../shared/data/raw`` and on a generated
   6240 x 4160 DNG: unpack (reading the photosites: the floor), LibRaw's linear demosaic
-  (the ``"linear"`` route's decode), the RGB-to-grey conversion and the 2x2 binning of
-  the ``"bayer2x2"`` route. Best of three.
+  (the ``"linear"`` route's decode), the RGB-to-grey conversion, the 2x2 binning of
+  the ``"bayer2x2"`` route and the grey straight from the mosaic of the ``"mosaic"``
+  route. Best of three.
 * Analysis: a generated tensile test at 174 px/mm (14 x 30 dots, 6240 x 4160 px,
   :mod:`_fullsize_data`), each step timed on its own (median over the tracked frames),
   for both RAW routes, with the displacement error against the exact centres; then the
@@ -35,7 +36,7 @@ import _fullsize_data
 import _fullsize_rivals
 import _fullsize_tracker
 
-from napari_paperstrain.engine import _decode
+from napari_paperstrain.engine import _bayer, _decode
 from napari_paperstrain.engine.dots import (
     dot_kernel,
     filter_at,
@@ -73,7 +74,10 @@ def decode_row(path: Path, repeat: int = 3) -> dict:
         with rawpy.imread(os.fspath(path)) as raw:
             raw.raw_image_visible  # noqa: B018 -- unpacks the photosites
             t1 = time.perf_counter()
-            _decode._bin_bayer(raw, path)
+            _bayer.bin_bayer(raw, path)
+            t2 = time.perf_counter()
+            _bayer.mosaic_grey(raw, path)
+            t_mosaic = time.perf_counter() - t2
             t2 = time.perf_counter()
             rgb = raw.postprocess(**_decode._LINEAR_RAW)
         # Closing LibRaw (freeing its buffers) is part of reading the frame.
@@ -81,7 +85,8 @@ def decode_row(path: Path, repeat: int = 3) -> dict:
         _decode._rgb16_to_grey(rgb)
         t4 = time.perf_counter()
         stages = {"unpack": t1 - t0, "linear": t1 - t0 + t3 - t2, "grey": t4 - t3}
-        stages["bin"] = t2 - t1
+        stages["bin"] = t2 - t1 - t_mosaic
+        stages["mosaic"] = t_mosaic
         for k, v in stages.items():
             best[k] = min(best.get(k, np.inf), v)
     best["mp"] = rgb.shape[0] * rgb.shape[1] / 1e6
@@ -195,6 +200,36 @@ def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:
     }
 
 
+def mosaic_route(seq, linear: dict, full: dict, linear_read: float, linear_wall: float):
+    """The ``"mosaic"`` route beside the linear one: same frames, same tracking, faster read."""
+    spec = seq.spec
+    res, dot = spec.res_px_per_mm, spec.dot_mm
+    frames = [read_frame(p, "mosaic") for p in seq.paths]
+    reference = [read_frame(p) for p in seq.paths[:2]]
+    pairs = zip(frames[:2], reference, strict=True)
+    diff = max(float(np.abs(a - b)[1:-1, 1:-1].max()) for a, b in pairs)
+    del reference
+    steps = engine_steps(frames, seq.corners, seq.truth, res, dot)
+    del frames
+    after = full["mosaic"] + steps[STEP] + steps["strain (per frame)"]
+    read = read_alone(seq.paths, "mosaic")
+    wall = end_to_end(seq.paths, "mosaic", seq.corners, res, dot)
+    print('\nRoute "mosaic" (full res: the linear route\'s filter applied to the Bayer mosaic)')
+    print(f"{'':34s} {'mosaic':>18s} {'linear':>16s}")
+    rows = [
+        ("rawpy decode (unpack / + demosaic)", full["unpack"], full["linear"], "3f"),
+        ("grey from the mosaic / from RGB", full["mosaic"], full["grey"], "3f"),
+        ("Tracker.step, all markers (fast)", steps[STEP], linear[STEP], "3f"),
+        ("read_frame alone (decode+grey)", read, linear_read, "3f"),
+        ("end to end wall s/frame (prefetch)", wall, linear_wall, "3f"),
+        ("displacement error std, px", steps["error_px"], linear["error_px"], "4f"),
+    ]
+    for label, a, b, f in rows:
+        print(f"{label:34s} {a:18.{f}} {b:16.{f}}")
+    print(f"{'analysis after unpack, and ratio':34s} {after:10.3f} {after / full['unpack']:7.2f}")
+    print(f"{'max |mosaic - linear| grey, inside':34s} {diff:18.1e}")
+
+
 def _rss_mb(key: str = "VmRSS") -> float:
     with open("/proc/self/status") as fh:
         for line in fh:
@@ -238,7 +273,7 @@ def main() -> None:
     print("\nRAW decode by rawpy/LibRaw alone, s/frame (best of 3)")
     print(
         f"{'file':28s} {'size':>10s} {'MP':>5s} {'unpack':>7s} {'linear':>7s} "
-        f"{'grey':>6s} {'bin2x2':>7s}"
+        f"{'grey':>6s} {'bin2x2':>7s} {'mosaic':>7s}"
     )
     rows = {}
     raws = sorted(p for p in RAW_DIR.glob("*") if p.is_file()) if RAW_DIR.is_dir() else []
@@ -247,7 +282,7 @@ def main() -> None:
         rows[label] = r = decode_row(path)
         print(
             f"{label:28s} {r['shape']:>10s} {r['mp']:5.1f} {r['unpack']:7.3f} "
-            f"{r['linear']:7.3f} {r['grey']:6.3f} {r['bin']:7.3f}"
+            f"{r['linear']:7.3f} {r['grey']:6.3f} {r['bin']:7.3f} {r['mosaic']:7.3f}"
         )
     full = rows["generated 26 MP DNG (full)"]
     if "imageio_Blackmagic.dng" in rows:
@@ -256,7 +291,7 @@ def main() -> None:
         print(
             f"{'Blackmagic DNG scaled to 26 MP':28s} {'':>10s} {full['mp']:5.1f} "
             f"{b['unpack'] * scale:7.3f} {b['linear'] * scale:7.3f} {b['grey'] * scale:6.3f} "
-            f"{b['bin'] * scale:7.3f}"
+            f"{b['bin'] * scale:7.3f} {b['mosaic'] * scale:7.3f}"
         )
 
     routes = {"linear": (1.0, 0.0), "bayer2x2": (2.0, 0.5)}  # full px = k * px + offset
@@ -335,6 +370,8 @@ def main() -> None:
         f"{'frames sent to the full search':34s} {results['linear']['fallbacks']:18d} "
         f"{results['bayer2x2']['fallbacks']:16d}"
     )
+
+    mosaic_route(seq, results["linear"], full, reads["linear"], walls["linear"])
 
     frames = results["linear"]["frames"][: args.compare]
     rivals = _fullsize_rivals.run(frames, seq.truth, spec.dot_radius_px, spec.pitch_px)

@@ -127,3 +127,28 @@ def test_console_script_is_installed():
         check=True,
     )
     assert "analyze" in out.stdout and "verify" in out.stdout and "demo" in out.stdout
+
+
+def test_raw_route_mosaic_gives_the_linear_routes_strains(tmp_path):
+    """``--raw-route mosaic`` reads DNGs without LibRaw's RGB output: the same analysis."""
+    from napari_paperstrain.engine.synth_raw import write_dng
+
+    seq = synth.demo_sequence(n_frames=4)
+    folder = tmp_path / "dng"
+    folder.mkdir()
+    for i, frame in enumerate(seq.frames):
+        write_dng(folder / f"IMG_{i + 1}.DNG", frame)
+    strains = {}
+    for route in ("linear", "mosaic"):
+        out = tmp_path / route
+        args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(out)]
+        assert main([*args, "--raw-route", route, "--quiet"]) == 0
+        assert json.loads((out / "summary.json").read_text())["raw_route"] == route
+        with open(out / "strain.csv") as f:
+            rows = list(csv.DictReader(f))
+        strains[route] = np.array(
+            [[float(r["mean_strain_x"]), float(r["mean_strain_y"])] for r in rows]
+        )
+    # The grey frames differ by LibRaw's 16-bit rounding (2.5e-5): well under a microstrain.
+    np.testing.assert_allclose(strains["mosaic"], strains["linear"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(strains["mosaic"][:, 1], seq.true_strain_y, atol=30e-6)

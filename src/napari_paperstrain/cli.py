@@ -115,7 +115,8 @@ def _warn_numbering_gaps(paths) -> None:
 
 def cmd_analyze(args) -> int:
     try:
-        frames = open_sequence(args.frames if len(args.frames) > 1 else args.frames[0])
+        source = args.frames if len(args.frames) > 1 else args.frames[0]
+        frames = open_sequence(source, args.raw_route)
     except FrameError as exc:
         raise UsageError(str(exc)) from None
     _warn_numbering_gaps(frames.paths)
@@ -147,7 +148,8 @@ def cmd_analyze(args) -> int:
     write_results(analysis, args.out, [p.name for p in frames.paths])
     write_machine_results(rig, args.out, local_nodes=nodes)
     _print_summary(analysis, Path(args.out))
-    report_geometry(analysis, args.out, {**roi_record, "lens_from": args.lens_from})
+    record = {**roi_record, "lens_from": args.lens_from, "raw_route": args.raw_route}
+    report_geometry(analysis, args.out, record)
     return 0
 
 
@@ -257,6 +259,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.3,
         help="Poisson fit over frames with |Sy| >= this * max |Sy| (0.3)",
+    )
+    a.add_argument(
+        "--raw-route",
+        choices=("linear", "mosaic"),
+        default="linear",
+        help="camera RAW to grey: LibRaw's bilinear demosaic (linear), or the same filter "
+        "applied to the Bayer mosaic directly, equal to 2.5e-5 and 2-3 times faster to "
+        "read (mosaic; Bayer sensors only)",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import rawpy
 
-from napari_paperstrain.engine import frames
+from napari_paperstrain.engine import _bayer, frames
 from napari_paperstrain.engine.frames import GREY_WEIGHTS, FrameError, read_frame
 
 W = np.array(GREY_WEIGHTS)
@@ -67,6 +67,51 @@ def test_real_raw_bayer2x2_route_matches_reference_and_linear_route(shared_data,
     # adjustment would shift the linear route by 0.1-0.4 % on these files.
     linear = read_frame(path)
     assert linear.mean(dtype=np.float64) == pytest.approx(binned.mean(dtype=np.float64), rel=5e-4)
+
+
+@pytest.mark.parametrize("name", REAL_RAW)
+def test_real_raw_mosaic_route_equals_the_linear_route(shared_data, name):
+    """The mosaic route is LibRaw's bilinear demosaic and the grey weights in one filter."""
+    path = shared_data / "raw" / name
+    mosaic = read_frame(path, raw_route="mosaic")
+    linear = read_frame(path)
+    _assert_frame(mosaic, REAL_RAW[name])
+    inner = np.abs(mosaic - linear)[1:-1, 1:-1]
+    # LibRaw rounds each channel to 16 bits twice (scaling, interpolation): <= 3 / 65535.
+    assert inner.max() <= 5e-5
+    # The outermost rows and columns: LibRaw averages the neighbours it has, we mirror.
+    assert np.abs(mosaic - linear).max() <= 0.05
+
+
+def test_mosaic_route_on_every_bayer_phase_equals_demosaic_then_grey(tmp_path):
+    """An independent reference: bilinear per channel (scipy), then the grey weights."""
+    from scipy.ndimage import convolve
+
+    rng = np.random.default_rng(11)
+    data = rng.integers(0, 4096, (20, 26)).astype(np.uint16)
+    data[3, 4], data[7, 9] = 0, 4095  # clipped below black and at white
+    for pattern in ([[0, 1], [3, 2]], [[1, 0], [2, 3]], [[3, 2], [0, 1]], [[2, 3], [1, 0]]):
+        colours = np.tile(np.array(pattern), (10, 13))
+        fake = _fake_raw(data, black=64)
+        fake.raw_colors_visible, fake.raw_pattern = colours, np.array(pattern)
+        fake.color_desc = b"RGBG"
+        fake.black_level_per_channel = [64, 70, 58, 66]
+        desc = "RGBG"
+        levels = np.asarray(fake.black_level_per_channel, float)[colours]
+        norm = np.clip((data - levels) / (4095 - levels), 0, 1)
+        padded = np.pad(norm, 1, mode="reflect")
+        grey = np.zeros(data.shape)
+        for name, w in zip("RGB", W, strict=True):
+            mask = np.pad(np.isin(colours, [i for i, c in enumerate(desc) if c == name]), 1,
+                          mode="reflect").astype(float)  # fmt: skip
+            kernel = np.array([[1.0, 2, 1], [2, 4, 2], [1, 2, 1]])
+            total = convolve(padded * mask, kernel, mode="constant")[1:-1, 1:-1]
+            count = convolve(mask, kernel, mode="constant")[1:-1, 1:-1]
+            own = np.isin(colours, [i for i, c in enumerate(desc) if c == name])
+            grey += w * np.where(own, norm, total / count)
+        found = _bayer.mosaic_grey(fake, tmp_path / "fake.dng")
+        assert found.dtype == np.float32 and found.shape == data.shape
+        np.testing.assert_allclose(found, grey, rtol=0, atol=2e-6)
 
 
 def test_raw_extension_is_case_insensitive(shared_data, tmp_path):
@@ -133,4 +178,6 @@ def test_bayer2x2_route_refuses_non_bayer_sensors(tmp_path):
     fake = _fake_raw(np.ones((8, 8), np.uint16))
     fake.raw_type, fake.color_desc, fake.raw_pattern = rawpy.RawType.Stack, b"RGBG", None
     with pytest.raises(FrameError, match="needs a 2x2 RGB Bayer sensor"):
-        frames._bin_bayer(fake, tmp_path / "xtrans.raf")
+        _bayer.bin_bayer(fake, tmp_path / "xtrans.raf")
+    with pytest.raises(FrameError, match="raw_route='mosaic' needs a 2x2 RGB Bayer sensor"):
+        _bayer.mosaic_grey(fake, tmp_path / "xtrans.raf")

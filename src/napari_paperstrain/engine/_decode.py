@@ -18,11 +18,12 @@ Camera RAW (rawpy / LibRaw), route ``"linear"`` (the default)
     sensor needs, or with over 99 % zero photosites, raises FrameError: LibRaw would otherwise
     'decode' the missing data from uninitialised memory (seen with a stripped DNG).
 
-Camera RAW, route ``"bayer2x2"`` (faster, half resolution; never the default)
-    Each 2x2 Bayer quad becomes one pixel: black-subtracted, divided by (white - black),
-    clipped, then the grey weights on R, mean(G1, G2) and B. No interpolation at all, but pixel
-    (i, j) covers full-frame rows 2i..2i+1 and cols 2j..2j+1 (centre (2i + 0.5, 2j + 0.5)); an
-    odd last row or column is dropped. Bayer sensors only (not X-Trans or Foveon).
+Camera RAW, routes ``"mosaic"`` and ``"bayer2x2"`` (never the default)
+    Grey straight from the Bayer photosites, with no RGB image (:mod:`._bayer`):
+    ``"mosaic"`` is the ``"linear"`` route's bilinear interpolation and grey weights as one
+    3x3 filter on the mosaic (the same frame to LibRaw's 16-bit rounding, 2.5e-5, except
+    the outermost row and column; several times faster to read), ``"bayer2x2"`` one pixel
+    per quad at half resolution. Bayer sensors only (not X-Trans or Foveon).
 
 Speed: LibRaw releases the GIL while it unpacks and demosaics, so :func:`.frames.prefetch`
 decodes the next frame in a thread while the current one is analysed (threads, never
@@ -56,9 +57,11 @@ import numpy as np
 import rawpy
 import tifffile
 
+from ._bayer import bin_bayer, mosaic_grey
+from ._frame_error import GREY_WEIGHTS, FrameError, _fail
+
 __all__ = ["GREY_WEIGHTS", "STDERR_LOCK", "FrameError", "libraw_quiet"]
 
-GREY_WEIGHTS: tuple[float, float, float] = (0.2126, 0.7152, 0.0722)  # R, G, B (Rec. 709)
 # What decoders raise on damaged files (Pillow uses SyntaxError and EOFError internally);
 # tifffile also lets these out on malformed headers or odd bit depths (found by fuzzing).
 _DECODE_ERRORS = (OSError, ValueError, EOFError, SyntaxError, struct.error, zlib.error)
@@ -73,7 +76,6 @@ _HAVE_IMAGECODECS = importlib.util.find_spec("imagecodecs") is not None
 _MAX_PIXELS = 2**30  # far beyond any camera: a header claiming more is corrupt
 _FLOAT_SLACK = 1e-3  # float frames may overshoot [0, 1] by rounding, not by more
 _BLOCK_PIXELS = 1 << 14  # conversion block: ~0.4 MB of RGB and grey, in the core's cache
-_BIN_BLOCK_PIXELS = 1 << 16  # binning block (output pixels): ~1 MB of photosites and grey
 
 _LINEAR_RAW = {
     "demosaic_algorithm": rawpy.DemosaicAlgorithm.LINEAR,
@@ -125,26 +127,6 @@ def libraw_quiet() -> Iterator[None]:
         finally:
             os.dup2(saved, 2)
             os.close(saved)
-
-
-class FrameError(ValueError):
-    """A frame or sequence cannot be used; the message is one line: file, problem, remedy.
-
-    Parameters
-    ----------
-    message : str
-        Collapsed to one line.
-    path : str or os.PathLike, optional
-        The offending file or folder, kept as ``.path`` (a Path, or None).
-    """
-
-    def __init__(self, message: str, path: str | os.PathLike[str] | None = None) -> None:
-        super().__init__(" ".join(str(message).split()))
-        self.path = None if path is None else Path(path)
-
-
-def _fail(path: Path, text: str) -> FrameError:
-    return FrameError(f"{path.name}: {text}", path)
 
 
 def _why(exc: BaseException, library: str) -> str:
@@ -286,44 +268,14 @@ def _check_raw_data(raw: rawpy.RawPy, path: Path) -> None:
         raise _fail(path, f"black level {black} >= white level {white}; re-copy the file")
 
 
-def _bin_bayer(raw: rawpy.RawPy, path: Path) -> np.ndarray:
-    desc, pattern = raw.color_desc.decode(), raw.raw_pattern
-    flat_2x2 = (
-        raw.raw_type == rawpy.RawType.Flat and pattern is not None and pattern.shape == (2, 2)
-    )
-    quad = raw.raw_colors_visible[:2, :2] if flat_2x2 else np.zeros((0, 0), int)
-    if len(desc) != 4 or sorted(desc[c] for c in quad.ravel()) != ["B", "G", "G", "R"]:
-        raise _fail(path, "raw_route='bayer2x2' needs a 2x2 RGB Bayer sensor; use 'linear'")
-    data = raw.raw_image_visible  # a view into LibRaw's memory: only read here
-    m, n = data.shape[0] // 2 * 2, data.shape[1] // 2 * 2
-    black, white = np.asarray(raw.black_level_per_channel, np.float32), float(raw.white_level)
-    weight = {"R": GREY_WEIGHTS[0], "G": GREY_WEIGHTS[1] / 2, "B": GREY_WEIGHTS[2]}
-    grey = np.zeros((m // 2, n // 2), np.float32)
-    sites = []
-    for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)):
-        c = int(quad[dy, dx])
-        scale = np.float32(weight[desc[c]] / (white - black[c]))
-        sites.append((dy, dx, black[c], white - black[c], scale))
-    # Blocks of rows that stay in the core's cache; per pixel the same float32 arithmetic
-    # as whole-frame passes, so the result does not depend on the block size.
-    rows = max(2, _BIN_BLOCK_PIXELS // max(n // 2, 1) * 2)
-    for r0 in range(0, m, rows):
-        out = grey[r0 // 2 : (r0 + rows) // 2]
-        for dy, dx, lo, span, scale in sites:
-            site = data[r0 + dy : min(r0 + rows, m) : 2, dx:n:2].astype(np.float32)
-            site -= lo
-            np.clip(site, 0, span, out=site)
-            site *= scale
-            out += site
-    return np.clip(grey, 0.0, 1.0, out=grey)
-
-
 def _read_raw(path: Path, raw_route: str) -> np.ndarray:
     try:
         with libraw_quiet(), rawpy.imread(os.fspath(path)) as raw:  # closing frees buffers
             _check_raw_data(raw, path)
             if raw_route == "bayer2x2":
-                return _bin_bayer(raw, path)
+                return bin_bayer(raw, path)
+            if raw_route == "mosaic":
+                return mosaic_grey(raw, path)
             rgb = raw.postprocess(**_LINEAR_RAW)  # a new array, owned by numpy
     except FrameError:
         raise

@@ -15,7 +15,7 @@ Ordinary images (TIFF, PNG, JPEG, BMP)
     FrameError rather than silently lose precision.
 
 Camera RAW (rawpy / LibRaw)
-    Routes ``"linear"`` (the default) and ``"bayer2x2"``: see :mod:`._decode`.
+    Routes ``"linear"`` (the default), ``"mosaic"`` and ``"bayer2x2"``: see :mod:`._decode`.
 
 Sequences
     :class:`FrameSequence` reads lazily and keeps one frame; :func:`prefetch` decodes the
@@ -42,7 +42,6 @@ from ._decode import (  # noqa: F401
     _HAVE_IMAGECODECS,
     GREY_WEIGHTS,
     FrameError,
-    _bin_bayer,
     _check_raw_data,
     _fail,
     _read_image,
@@ -50,8 +49,8 @@ from ._decode import (  # noqa: F401
     _why,
 )
 
-RawRoute = Literal["linear", "bayer2x2"]
-RAW_ROUTES: tuple[str, ...] = ("linear", "bayer2x2")
+RawRoute = Literal["linear", "mosaic", "bayer2x2"]
+RAW_ROUTES: tuple[str, ...] = ("linear", "mosaic", "bayer2x2")
 RAW_EXTENSIONS = frozenset(
     ".3fr .ari .arw .bay .cap .cr2 .cr3 .crw .dcr .dcs .dng .drf .erf .fff .iiq .k25 .kdc .mdc "
     ".mef .mos .mrw .nef .nrw .orf .pef .ptx .pxn .raf .raw .rw2 .rwl .rwz .sr2 .srf .srw "
@@ -100,7 +99,7 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
     ----------
     path : str or os.PathLike
         A file whose extension is in IMAGE_EXTENSIONS or RAW_EXTENSIONS (any case).
-    raw_route : {"linear", "bayer2x2"}
+    raw_route : {"linear", "mosaic", "bayer2x2"}
         How RAW files are decoded; ignored for ordinary images.
 
     Returns
@@ -190,7 +189,7 @@ class FrameSequence(collections.abc.Sequence):
     ----------
     paths : iterable of str or os.PathLike
         Frame files, not opened until read (:func:`open_sequence` checks that they exist).
-    raw_route : {"linear", "bayer2x2"}
+    raw_route : {"linear", "mosaic", "bayer2x2"}
         Passed to :func:`read_frame`.
 
     Notes
@@ -287,7 +286,7 @@ def open_sequence(
     ----------
     source : str, os.PathLike or iterable of them
         See :func:`list_frames`.
-    raw_route : {"linear", "bayer2x2"}
+    raw_route : {"linear", "mosaic", "bayer2x2"}
         See :func:`read_frame`.
 
     Returns
