@@ -183,3 +183,29 @@ def test_a_covered_edge_row_sends_the_frame_to_the_full_search():
     assert report.paths[1:7] == ["fast"] * 5 + ["search"]
     assert not valid[6, :, 0].any() and valid[7].all()
     assert np.nanmax(_error(pos, valid, seq.true_positions)) < TOL_PX
+
+
+@pytest.mark.parametrize("slip_pitches", [0.15, 0.3])
+def test_a_local_slip_in_windows_equals_the_full_search(slip_pitches, monkeypatch):
+    """Four dots sliding sideways (a local slip near a jaw) fail their predictions: the
+    windows give the full search's verdicts and positions (tracked at 0.15 pitch, rejected
+    by the motion gate at 0.3)."""
+    from scipy.ndimage import shift
+
+    spec = synth_events.EVENT_SPEC
+    seq = synth_events.occlusion_sequence((), n_frames=8)
+    frames = [f.copy() for f in seq.frames]
+    for i in range(5, 8):
+        c = seq.true_positions[i][10:12, 7:9].reshape(-1, 2)
+        r0, c0 = np.floor(c.min(0) - spec.pitch_px / 2).astype(int)
+        r1, c1 = np.ceil(c.max(0) + spec.pitch_px / 2).astype(int)
+        block = frames[i][r0:r1, c0:c1].astype(float)
+        moved = shift(block, (0, slip_pitches * spec.pitch_px), order=3, mode="nearest")
+        frames[i][r0:r1, c0:c1] = moved
+    pos, valid, report = _track(frames, seq.corners, seq)
+    assert report.paths[5] == "windows"
+    monkeypatch.setattr(tracker, "fast_match", lambda *args, **kwargs: None)
+    full_pos, full_valid, _ = _track(frames, seq.corners, seq)
+    np.testing.assert_array_equal(valid, full_valid)
+    assert valid[5:, 10:12, 7:9].all() == (slip_pitches < 0.25)
+    np.testing.assert_allclose(pos[valid], full_pos[valid], atol=1e-4)
