@@ -83,15 +83,16 @@ def test_real_raw_mosaic_route_equals_the_linear_route(shared_data, name):
     assert np.abs(mosaic - linear).max() <= 0.05
 
 
-def test_mosaic_route_on_every_bayer_phase_equals_demosaic_then_grey(tmp_path):
+@pytest.mark.parametrize("shape", [(20, 26), (21, 27), (3, 2)])
+def test_mosaic_route_on_every_bayer_phase_equals_demosaic_then_grey(tmp_path, shape):
     """An independent reference: bilinear per channel (scipy), then the grey weights."""
     from scipy.ndimage import convolve
 
     rng = np.random.default_rng(11)
-    data = rng.integers(0, 4096, (20, 26)).astype(np.uint16)
-    data[3, 4], data[7, 9] = 0, 4095  # clipped below black and at white
+    data = rng.integers(0, 4096, shape).astype(np.uint16)
+    data[0, 0], data[-1, -1] = 0, 4095  # clipped below black and at white
     for pattern in ([[0, 1], [3, 2]], [[1, 0], [2, 3]], [[3, 2], [0, 1]], [[2, 3], [1, 0]]):
-        colours = np.tile(np.array(pattern), (10, 13))
+        colours = np.tile(np.array(pattern), (11, 14))[: shape[0], : shape[1]]
         fake = _fake_raw(data, black=64)
         fake.raw_colors_visible, fake.raw_pattern = colours, np.array(pattern)
         fake.color_desc = b"RGBG"

@@ -39,7 +39,7 @@ from ._frame_error import GREY_WEIGHTS, _fail
 __all__ = ["bin_bayer", "mosaic_grey"]
 
 _BIN_BLOCK_PIXELS = 1 << 16  # binning block (output pixels): ~1 MB of photosites and grey
-_MOSAIC_BLOCK_PIXELS = 1 << 16  # mosaic block (photosites): its temporaries stay in cache
+_MOSAIC_BLOCK_PIXELS = 1 << 17  # mosaic block (photosites): about 1.5 MB of buffers
 
 
 def _bayer_sites(raw: rawpy.RawPy, path: Path, route: str) -> list[tuple]:
@@ -79,18 +79,6 @@ def bin_bayer(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     return np.clip(grey, 0.0, 1.0, out=grey)
 
 
-def _normalised(data: np.ndarray, rows: np.ndarray, sites) -> np.ndarray:
-    """Photosites of ``rows`` (any order, Bayer parity kept) to [0, 1], columns mirrored by one."""
-    block = data[rows].astype(np.float32)
-    for dy, dx, _, lo, span in sites:
-        parity = (rows % 2) == dy
-        site = block[parity, dx::2]
-        site -= lo
-        site *= np.float32(1.0) / span
-        block[parity, dx::2] = np.clip(site, 0.0, 1.0, out=site)
-    return np.pad(block, ((0, 0), (1, 1)), mode="reflect")
-
-
 def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     """The ``"mosaic"`` route: the ``"linear"`` route's grey frame, straight from the mosaic.
 
@@ -121,24 +109,44 @@ def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
             weights[(dy, dx)] = (wr if c == "R" else wb, 0.25 * wg, 0.25 * wg, 0.25 * other[c])
     grey = np.empty((m, n), np.float32)
     step = max(2, _MOSAIC_BLOCK_PIXELS // n // 2 * 2)  # even: every block starts on row parity 0
+    # The block's photosites, normalised, with one mirrored row above and below and one
+    # mirrored column each side (row -1 is row 1: the Bayer phase is kept). Buffer row j
+    # is photosite row r0 - 1 + j, buffer column k photosite column k - 1.
+    buf = np.empty((step + 2, n + 2), np.float32)
+    tmp = np.empty(((step + 1) // 2, (n + 1) // 2), np.float32)
     for r0 in range(0, m, step):
         r1 = min(r0 + step, m)
-        # One mirrored row above and below the block (row -1 is row 1, as for the columns).
-        rows = np.arange(r0 - 1, r1 + 1)
-        rows = np.where(rows < 0, -rows, rows)
-        rows = np.where(rows >= m, 2 * (m - 1) - rows, rows)
-        p = _normalised(data, rows, sites)
-        own = p[1:-1, 1:-1]
-        pair_row = p[1:-1, :-2] + p[1:-1, 2:]
-        pair_col = p[:-2, 1:-1] + p[2:, 1:-1]
-        diagonal = (p[:-2, :-2] + p[:-2, 2:]) + (p[2:, :-2] + p[2:, 2:])
-        out = grey[r0:r1]
+        h = r1 - r0
+        b = buf[: h + 2]
+        b[1 : h + 1, 1:-1] = data[r0:r1]
+        b[0, 1:-1] = data[r0 - 1 if r0 > 0 else 1]
+        b[h + 1, 1:-1] = data[r1 if r1 < m else m - 2]
+        for dy, dx, _, lo, span in sites:
+            v = b[(dy + 1) % 2 :: 2, 1 + dx : n + 1 : 2]
+            v -= lo
+            v *= np.float32(1.0) / span
+            np.clip(v, 0.0, 1.0, out=v)
+        b[:, 0], b[:, n + 1] = b[:, 2], b[:, n - 1]
         for (dy, dx), (w_own, w_row, w_col, w_diag) in weights.items():
-            s = (slice(dy, None, 2), slice(dx, None, 2))
-            g = own[s] * w_own
-            g += pair_row[s] * np.float32(w_row)
-            g += pair_col[s] * np.float32(w_col)
-            if w_diag:
-                g += diagonal[s] * np.float32(w_diag)
-            out[s] = g
+            rows, below, above = slice(1 + dy, h + 1, 2), slice(dy, h, 2), slice(2 + dy, h + 2, 2)
+            cols, left, right = slice(1 + dx, n + 1, 2), slice(dx, n, 2), slice(2 + dx, n + 2, 2)
+            out = grey[r0 + dy : r1 : 2, dx::2]
+            t = tmp[: out.shape[0], : out.shape[1]]
+            np.multiply(b[rows, cols], w_own, out=out)
+            np.add(b[rows, left], b[rows, right], out=t)
+            if w_row == w_col:  # a red or blue site: its four edge neighbours are green
+                t += b[below, cols]
+                t += b[above, cols]
+                t *= np.float32(w_row)
+                out += t
+                np.add(b[below, left], b[below, right], out=t)
+                t += b[above, left]
+                t += b[above, right]
+                t *= np.float32(w_diag)
+            else:
+                t *= np.float32(w_row)
+                out += t
+                np.add(b[below, cols], b[above, cols], out=t)
+                t *= np.float32(w_col)
+            out += t
     return np.clip(grey, 0.0, 1.0, out=grey)
