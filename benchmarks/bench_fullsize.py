@@ -180,7 +180,7 @@ def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:
     params = Parameters(res_px_per_mm=res, dot_mm=dot_mm)
     samples = {}
     t = time.perf_counter()
-    gen = iter_analyze(FrameSequence(seq), corners, params)
+    gen = iter_analyze(FrameSequence(seq, "linear"), corners, params)
     try:
         while True:
             done, _ = next(gen)

@@ -130,7 +130,8 @@ def test_console_script_is_installed():
 
 
 def test_raw_route_mosaic_gives_the_linear_routes_strains(tmp_path):
-    """``--raw-route mosaic`` reads DNGs without LibRaw's RGB output: the same analysis."""
+    """``--raw-route mosaic`` (and the default, auto) read DNGs without LibRaw's RGB output:
+    the same analysis as the linear route."""
     from napari_paperstrain.engine.synth_raw import write_dng
 
     seq = synth.demo_sequence(n_frames=4)
@@ -139,16 +140,21 @@ def test_raw_route_mosaic_gives_the_linear_routes_strains(tmp_path):
     for i, frame in enumerate(seq.frames):
         write_dng(folder / f"IMG_{i + 1}.DNG", frame)
     strains = {}
-    for route in ("linear", "mosaic"):
+    for route in ("linear", "mosaic", "auto"):
         out = tmp_path / route
         args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(out)]
-        assert main([*args, "--raw-route", route, "--quiet"]) == 0
-        assert json.loads((out / "summary.json").read_text())["raw_route"] == route
+        flags = [] if route == "auto" else ["--raw-route", route]  # auto: the default
+        assert main([*args, *flags, "--quiet"]) == 0
+        taken = json.loads((out / "summary.json").read_text())["raw_route"]
+        assert taken == ("mosaic" if route == "auto" else route)
         with open(out / "strain.csv") as f:
             rows = list(csv.DictReader(f))
         strains[route] = np.array(
             [[float(r["mean_strain_x"]), float(r["mean_strain_y"])] for r in rows]
         )
+    assert (tmp_path / "auto" / "strain.csv").read_bytes() == (
+        tmp_path / "mosaic" / "strain.csv"
+    ).read_bytes()
     # The grey frames differ by LibRaw's 16-bit rounding (2.5e-5): well under a microstrain.
     np.testing.assert_allclose(strains["mosaic"], strains["linear"], rtol=0, atol=1e-6)
     np.testing.assert_allclose(strains["mosaic"][:, 1], seq.true_strain_y, atol=30e-6)

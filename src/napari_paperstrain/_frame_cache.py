@@ -17,6 +17,7 @@ the GIL while it decodes, so the GUI thread keeps running meanwhile.
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 import weakref
 from collections import OrderedDict
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .engine.frames import FrameError, read_frame
+from .engine.frames import FrameError, read_frame, sequence_route
 
 __all__ = ["EXTRA_FRAMES", "CacheStats", "PrefetchCache", "cache_of"]
 
@@ -72,7 +73,9 @@ class PrefetchCache:
         Decode frame i + 1 in a background thread after frame i is asked for (False: each
         frame is decoded by the thread that asks for it, as a plain lazy stack would).
     read : callable, optional
-        ``read(path) -> ndarray (M, N)``; default :func:`~.engine.frames.read_frame`.
+        ``read(path) -> ndarray (M, N)``; default :func:`~.engine.frames.read_frame` by
+        the RAW route :func:`~.engine.frames.sequence_route` picks on frame 0, as
+        ``paperstrain analyze`` and ``run`` read the same files.
 
     Notes
     -----
@@ -85,12 +88,16 @@ class PrefetchCache:
         self,
         paths: Sequence[Path],
         prefetch: bool = True,
-        read: Callable[[Path], np.ndarray] = read_frame,
+        read: Callable[[Path], np.ndarray] | None = None,
     ) -> None:
         self.paths = [Path(p) for p in paths]
         self.prefetch = prefetch
-        self._read = read
-        self.frame0 = read(self.paths[0])
+        if read is None:
+            self.raw_route, self.frame0 = sequence_route(self.paths)
+            self._read = functools.partial(read_frame, raw_route=self.raw_route)
+        else:
+            self.raw_route, self._read = None, read
+            self.frame0 = read(self.paths[0])
         self._init_state()
 
     def _init_state(self) -> None:
@@ -103,7 +110,7 @@ class PrefetchCache:
     # A dask graph may be pickled or deep-copied (napari duplicating a layer): the frames
     # and the files travel, the lock, the thread and the held frames are made afresh.
     def __getstate__(self) -> dict:
-        keep = ("paths", "prefetch", "_read", "frame0")
+        keep = ("paths", "prefetch", "_read", "frame0", "raw_route")
         return {k: self.__dict__[k] for k in keep}
 
     def __setstate__(self, state: dict) -> None:

@@ -148,7 +148,7 @@ def cmd_analyze(args) -> int:
     write_results(analysis, args.out, [p.name for p in frames.paths])
     write_machine_results(rig, args.out, local_nodes=nodes)
     _print_summary(analysis, Path(args.out))
-    record = {**roi_record, "lens_from": args.lens_from, "raw_route": args.raw_route}
+    record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
     report_geometry(analysis, args.out, record)
     return 0
 
@@ -262,11 +262,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     a.add_argument(
         "--raw-route",
-        choices=("linear", "mosaic"),
-        default="linear",
+        choices=("auto", "linear", "mosaic"),
+        default="auto",
         help="camera RAW to grey: LibRaw's bilinear demosaic (linear), or the same filter "
         "applied to the Bayer mosaic directly, equal to 2.5e-5 and 2-3 times faster to "
-        "read (mosaic; Bayer sensors only)",
+        "read (mosaic; Bayer sensors only); auto (default): mosaic where it gives the "
+        "first frame as linear does, linear otherwise",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -353,7 +353,7 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
     with np.load(folder / "fields.npz") as fields:
         positions, valid = fields["positions_px"], fields["valid"]
     params, corrections = project.parameters(), project.corrections()
-    frame0 = read_frame(project.frame_paths()[0])
+    frame0 = read_frame(project.frame_paths()[0], "auto")  # the route run_project takes
     first = setup_first_frame(frame0, np.array(project.roi_corners), params, corrections)
     if positions.shape != (len(project.frames), *first.assignment.valid.shape, 2):
         raise ProjectError(

@@ -115,6 +115,31 @@ def test_mosaic_route_on_every_bayer_phase_equals_demosaic_then_grey(tmp_path, s
         np.testing.assert_allclose(found, grey, rtol=0, atol=2e-6)
 
 
+def test_sequence_route_takes_mosaic_only_where_it_equals_linear(shared_data, monkeypatch):
+    path = shared_data / "raw" / "imageio_Blackmagic.dng"
+    route, frame = frames.sequence_route([path])
+    assert route == "mosaic"
+    np.testing.assert_array_equal(frame, read_frame(path, "mosaic"))
+    seq = frames.FrameSequence([path, path])
+    assert seq.raw_route == "auto"
+    np.testing.assert_array_equal(seq[1], frame)
+    assert seq.raw_route == "mosaic" and seq[1:].raw_route == "mosaic"
+    # A camera whose frames the mosaic would not reproduce (here: no tolerance at all)
+    # keeps LibRaw's demosaic.
+    monkeypatch.setattr(frames, "MOSAIC_TOLERANCE", 0.0)
+    route, frame = frames.sequence_route([path])
+    assert route == "linear"
+    np.testing.assert_array_equal(frame, read_frame(path))
+
+
+def test_sequence_route_of_ordinary_images_is_linear(tmp_path):
+    import tifffile
+
+    tifffile.imwrite(tmp_path / "a.tif", np.linspace(0, 1, 64, dtype=np.float32).reshape(8, 8))
+    route, frame = frames.sequence_route([tmp_path / "a.tif"])
+    assert route == "linear" and frame.shape == (8, 8)
+
+
 def test_raw_extension_is_case_insensitive(shared_data, tmp_path):
     real = shared_data / "raw" / "RAW_KODAK_DC50.KDC"
     (tmp_path / "lower.kdc").symlink_to(real)

@@ -112,7 +112,7 @@ def test_dng_sequence_every_step_through_the_widgets_equals_the_cli(
     # 1. Open: the folder, as dropped onto the window, through the plugin's reader.
     (layer,) = viewer.open(folder, plugin="napari-paperstrain")
     assert isinstance(layer.data, da.Array) and layer.data.shape == (6, 420, 360)
-    frame0 = read_frame(folder / "IMG_1.DNG")
+    frame0 = read_frame(folder / "IMG_1.DNG", "auto")  # the route analyze takes: mosaic
     assert layer.contrast_limits == [float(frame0.min()), float(frame0.max())]
     widget = _dock(viewer)
     state = widget.state
@@ -216,7 +216,7 @@ def test_real_crw_folder_opens_lazily_and_the_roi_step_says_no_grid(
 
     folder = tmp_path / "crw"
     source = _crw_copies(shared_data, folder, 4)
-    expected = read_frame(source)
+    expected = read_frame(source, "auto")
     viewer = make_napari_viewer()
     (layer,) = viewer.open(folder, plugin="napari-paperstrain")
     assert isinstance(layer.data, da.Array) and layer.data.shape == (4, *expected.shape)

@@ -110,7 +110,8 @@ def test_real_raw_sequence_opens_lazily(shared_data, tmp_path, name):
     reader = napari_get_reader(str(tmp_path))
     assert reader is not None
     ((data, kwargs, _),) = reader(str(tmp_path))
-    expected = read_frame(source)
+    # The route paperstrain analyze takes for the same files (mosaic for these Bayer ones).
+    expected = read_frame(source, "auto")
     assert isinstance(data, da.Array) and data.shape == (len(copies), *expected.shape)
     assert kwargs["contrast_limits"] == [float(expected.min()), float(expected.max())]
     assert 0.0 <= float(expected.min()) < float(expected.max()) <= 1.0

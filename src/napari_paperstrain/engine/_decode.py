@@ -3,7 +3,7 @@
 Every frame goes through the same fixed processing (the rules for ordinary images are
 in :mod:`.frames`): nothing depends on a frame's content.
 
-Camera RAW (rawpy / LibRaw), route ``"linear"`` (the default)
+Camera RAW (rawpy / LibRaw), route ``"linear"`` (the default of single files)
     ``postprocess(demosaic_algorithm=LINEAR, output_color=raw, gamma=(1, 1), no_auto_bright=True,
     adjust_maximum_thr=0, user_wb=[1, 1, 1, 1], user_flip=0, output_bps=16)``, then /65535 and
     the grey weights above on the camera's own linear RGB. Each photosite keeps
@@ -18,7 +18,7 @@ Camera RAW (rawpy / LibRaw), route ``"linear"`` (the default)
     sensor needs, or with over 99 % zero photosites, raises FrameError: LibRaw would otherwise
     'decode' the missing data from uninitialised memory (seen with a stripped DNG).
 
-Camera RAW, routes ``"mosaic"`` and ``"bayer2x2"`` (never the default)
+Camera RAW, routes ``"mosaic"`` and ``"bayer2x2"`` (``"mosaic"``: sequences' ``"auto"``)
     Grey straight from the Bayer photosites, with no RGB image (:mod:`._bayer`):
     ``"mosaic"`` is the ``"linear"`` route's bilinear interpolation and grey weights as one
     3x3 filter on the mosaic (the same frame to LibRaw's 16-bit rounding, 2.5e-5, except

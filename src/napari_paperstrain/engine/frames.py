@@ -15,7 +15,10 @@ Ordinary images (TIFF, PNG, JPEG, BMP)
     FrameError rather than silently lose precision.
 
 Camera RAW (rawpy / LibRaw)
-    Routes ``"linear"`` (the default), ``"mosaic"`` and ``"bayer2x2"``: see :mod:`._decode`.
+    Routes ``"linear"``, ``"mosaic"`` and ``"bayer2x2"``: see :mod:`._decode`. Sequences
+    default to ``"auto"`` (:func:`sequence_route`): the ``"mosaic"`` route, two to three
+    times faster to read, wherever it gives the first frame of the sequence as the
+    ``"linear"`` route does; ``"linear"`` otherwise, and for single frames.
 
 Sequences
     :class:`FrameSequence` reads lazily and keeps one frame; :func:`prefetch` decodes the
@@ -49,8 +52,11 @@ from ._decode import (  # noqa: F401
     _why,
 )
 
-RawRoute = Literal["linear", "mosaic", "bayer2x2"]
-RAW_ROUTES: tuple[str, ...] = ("linear", "mosaic", "bayer2x2")
+RawRoute = Literal["auto", "linear", "mosaic", "bayer2x2"]
+RAW_ROUTES: tuple[str, ...] = ("auto", "linear", "mosaic", "bayer2x2")
+#: ``"auto"`` takes the ``"mosaic"`` route when it gives a sequence's first RAW frame to
+#: within this of the ``"linear"`` route (LibRaw's 16-bit rounding leaves 2.5e-5).
+MOSAIC_TOLERANCE = 1e-4
 RAW_EXTENSIONS = frozenset(
     ".3fr .ari .arw .bay .cap .cr2 .cr3 .crw .dcr .dcs .dng .drf .erf .fff .iiq .k25 .kdc .mdc "
     ".mef .mos .mrw .nef .nrw .orf .pef .ptx .pxn .raf .raw .rw2 .rwl .rwz .sr2 .srf .srw "
@@ -99,8 +105,9 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
     ----------
     path : str or os.PathLike
         A file whose extension is in IMAGE_EXTENSIONS or RAW_EXTENSIONS (any case).
-    raw_route : {"linear", "mosaic", "bayer2x2"}
-        How RAW files are decoded; ignored for ordinary images.
+    raw_route : {"linear", "mosaic", "bayer2x2", "auto"}
+        How RAW files are decoded; ignored for ordinary images. ``"auto"``: as
+        :func:`sequence_route` decides for this one file (it decodes the file twice).
 
     Returns
     -------
@@ -114,12 +121,45 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
     """
     if raw_route not in RAW_ROUTES:
         raise ValueError(f"raw_route must be one of {RAW_ROUTES}, not {raw_route!r}")
+    if raw_route == "auto":
+        return sequence_route([path])[1]
     path = Path(path)
     frame = _read_raw(path, raw_route) if _kind(path) == "raw" else _read_image(path)
     lo, hi = float(frame.min()), float(frame.max())
     if lo == hi:  # e.g. a blank export, or RAW data LibRaw could not find
         raise _fail(path, f"decodes to a constant image ({lo:.3g}); re-copy it or leave it out")
     return frame
+
+
+def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, np.ndarray]:
+    """The RAW route for a sequence, decided on its first frame, and that frame so read.
+
+    The ``"mosaic"`` route applies the ``"linear"`` route's two filters at once to the
+    Bayer photosites; it is taken when the first frame, decoded both ways, agrees to
+    :data:`MOSAIC_TOLERANCE` inside its border (a camera whose black levels or geometry
+    LibRaw treats in ways the photosites alone do not show would disagree). Ordinary
+    images, and RAW files from other sensors, get ``"linear"`` (for images it means
+    nothing).
+
+    Returns
+    -------
+    route : {"linear", "mosaic"}
+    frame : ndarray (M, N), float32
+        ``paths[0]`` read by that route.
+    """
+    path = Path(paths[0])
+    linear = read_frame(path, "linear")
+    if _kind(path) != "raw":
+        return "linear", linear
+    try:
+        mosaic = read_frame(path, "mosaic")
+    except FrameError:  # not a 2x2 RGB Bayer sensor
+        return "linear", linear
+    inner = (slice(1, -1), slice(1, -1))
+    if mosaic.shape == linear.shape and mosaic[inner].size:
+        if float(np.abs(mosaic[inner] - linear[inner]).max()) <= MOSAIC_TOLERANCE:
+            return "mosaic", mosaic
+    return "linear", linear
 
 
 def _one_kind(paths: list[Path], where: str) -> list[Path]:
@@ -189,8 +229,9 @@ class FrameSequence(collections.abc.Sequence):
     ----------
     paths : iterable of str or os.PathLike
         Frame files, not opened until read (:func:`open_sequence` checks that they exist).
-    raw_route : {"linear", "mosaic", "bayer2x2"}
-        Passed to :func:`read_frame`.
+    raw_route : {"auto", "linear", "mosaic", "bayer2x2"}
+        Passed to :func:`read_frame`; ``"auto"`` is decided when the first frame is read
+        (:func:`sequence_route`), and :attr:`raw_route` then says which it took.
 
     Notes
     -----
@@ -202,7 +243,7 @@ class FrameSequence(collections.abc.Sequence):
     def __init__(
         self,
         paths: Iterable[str | os.PathLike[str]],
-        raw_route: RawRoute = "linear",
+        raw_route: RawRoute = "auto",
         *,
         _reference: tuple[Path, tuple[int, int]] | None = None,
     ) -> None:
@@ -220,7 +261,7 @@ class FrameSequence(collections.abc.Sequence):
 
     @property
     def raw_route(self) -> RawRoute:
-        """How RAW files are decoded."""
+        """How RAW files are decoded (``"auto"`` until the first frame is read)."""
         return self._raw_route
 
     @property
@@ -252,7 +293,10 @@ class FrameSequence(collections.abc.Sequence):
         if self._reference is None and i != 0:
             self.frame_shape  # noqa: B018 -- the first frame is the reference: read it first
         self._cache = None  # let the previous frame go before the next one is decoded
-        frame = read_frame(self._paths[i], self._raw_route)
+        if self._raw_route == "auto":  # only ever frame 0: the reference is read first
+            self._raw_route, frame = sequence_route(self._paths[i : i + 1])
+        else:
+            frame = read_frame(self._paths[i], self._raw_route)
         if self._reference is None:
             self._reference = (self._paths[i], frame.shape)
         elif frame.shape != self._reference[1]:
@@ -278,7 +322,7 @@ class FrameSequence(collections.abc.Sequence):
 
 def open_sequence(
     source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
-    raw_route: RawRoute = "linear",
+    raw_route: RawRoute = "auto",
 ) -> FrameSequence:
     """A lazy FrameSequence of ``list_frames(source)``; no frame is read yet.
 
@@ -286,8 +330,8 @@ def open_sequence(
     ----------
     source : str, os.PathLike or iterable of them
         See :func:`list_frames`.
-    raw_route : {"linear", "mosaic", "bayer2x2"}
-        See :func:`read_frame`.
+    raw_route : {"auto", "linear", "mosaic", "bayer2x2"}
+        See :class:`FrameSequence`.
 
     Returns
     -------
