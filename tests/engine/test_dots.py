@@ -51,6 +51,25 @@ def test_refine_subpixel_is_unbiased_at_every_phase(dot_fraction):
     assert np.abs(errors).max() < 1e-3
 
 
+@pytest.mark.parametrize("start_px", [0.02, 0.08, 0.6])
+def test_keeping_the_hessian_changes_no_centre(start_px, monkeypatch):
+    """The Hessian kept after a short step only saves work: the same fixed points."""
+    from napari_paperstrain.engine import subpixel
+
+    rng = np.random.default_rng(5)
+    spec = synth.PaperSpec(shape=(240, 240), res_px_per_mm=31.7, n_rows=5, n_cols=5)
+    img = synth.render_frame(spec)
+    truth = synth.grid_centres(spec).reshape(-1, 2)
+    start = truth + rng.normal(0, start_px, truth.shape)
+    kept, ok_kept, st_kept = dots.refine_subpixel(img, start, spec.dot_radius_px, spec.pitch_px)
+    monkeypatch.setattr(subpixel, "_KEEP_HESSIAN_STEP", 0.0)  # a fresh Hessian every step
+    fresh, ok_fresh, st_fresh = dots.refine_subpixel(img, start, spec.dot_radius_px, spec.pitch_px)
+    assert ok_kept.all() and ok_fresh.all()
+    # Both stop within the stopping rule's ~1e-5 px of the same maximum.
+    np.testing.assert_allclose(kept, fresh, atol=2e-5)
+    np.testing.assert_allclose(st_kept, st_fresh, rtol=1e-3)
+
+
 def test_refine_subpixel_ignores_a_linear_illumination_gradient():
     spec = synth.PaperSpec(shape=(200, 200), res_px_per_mm=30.0, n_rows=4, n_cols=4, texture=0.0)
     img = synth.render_frame(spec).astype(float)

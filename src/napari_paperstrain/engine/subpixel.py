@@ -335,6 +335,8 @@ def refine_subpixel(
                 strength[sel] = st
                 reuse = norm < _KEEP_HESSIAN_STEP
                 hessian[sel[reuse]] = used[reuse]
+            else:  # a long step: the kept Hessian no longer describes the peak
+                hessian[sel[norm >= _KEEP_HESSIAN_STEP]] = np.nan
             done = norm < tolerance
             converged[sel] = done
             active[sel[done]] = False
