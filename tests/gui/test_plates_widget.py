@@ -71,3 +71,51 @@ def test_apply_before_tracking_is_refused(make_napari_viewer, qtbot):
     qtbot.addWidget(widget)
     assert widget.apply() is None
     assert widget.find_corners() == {}
+
+
+def test_plates_drawn_before_tracking_are_followed_in_the_same_pass(
+    make_napari_viewer, qtbot, monkeypatch
+):
+    """Regions drawn before "Track all frames": Apply to results reads no frame again."""
+    from napari_paperstrain._cli_machine import apply_rig
+    from napari_paperstrain._widgets._state import ROI_LAYER, roi_layer_kwargs
+    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.engine import rig as rig_module
+
+    seq = sp.rig_sequence(np.linspace(0.0, 0.01, 4))
+    viewer = make_napari_viewer()
+    viewer.add_image(np.stack(seq.frames), name="rig", contrast_limits=[0, 1])
+    viewer.add_points(seq.corners, name=ROI_LAYER, **roi_layer_kwargs())
+    widget = PaperStrainWidget(viewer)
+    viewer.window.add_dock_widget(widget, name="Paper strain analysis")
+    widget.tune.res.setValue(seq.spec.res_px_per_mm)
+    widget.tune.dot.setValue(seq.spec.dot_mm)
+    plates, state = widget.plates, widget.state
+    plates.add_regions()
+    viewer.layers[FIXED_LAYER].data = [_rect(seq.fixed_region)]
+    viewer.layers[MOVING_LAYER].data = [_rect(seq.moving_region)]
+    plates.rows.setValue(3)
+    plates.cols.setValue(7)
+    qtbot.waitUntil(lambda: state.first is not None and not widget.tune.busy, timeout=20000)
+    with qtbot.waitSignal(state.analysis_changed, timeout=60000):
+        assert widget.track.start() is not None
+    qtbot.waitUntil(lambda: widget.track.worker is None, timeout=10000)
+    assert state.plate_pass.for_run(plates.options(), state.tracked) is not None
+    two_pass = apply_rig(seq.frames, state.tracked, plates.options())[1]
+
+    def read_again(*args, **kwargs):
+        raise AssertionError("the frames were read again for the plates")
+
+    monkeypatch.setattr(rig_module, "track_plates", read_again)
+    with qtbot.waitSignal(state.analysis_changed, timeout=60000):
+        assert plates.apply() is not None
+    qtbot.waitUntil(lambda: plates.worker is None, timeout=10000)
+    assert "camera motion removed" in plates.status.text()
+    np.testing.assert_array_equal(plates.rig.fixed.corners, two_pass.fixed.corners)
+    np.testing.assert_array_equal(plates.rig.jaw_mm, two_pass.jaw_mm)
+    np.testing.assert_array_equal(
+        plates.rig.analysis.strain.mean_y, two_pass.analysis.strain.mean_y
+    )
+    # A region moved after the tracking: the plates followed then no longer apply.
+    viewer.layers[FIXED_LAYER].data = [_rect(seq.fixed_region) + 1.0]
+    assert state.plate_pass.for_run(plates.options(), state.tracked) is None

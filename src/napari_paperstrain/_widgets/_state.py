@@ -146,6 +146,9 @@ class AnalysisState:
         #: A plates result read back from an opened project's results, for the plots only:
         #: the plates were not applied here, so it is never saved again (None otherwise).
         self.restored_rig: RigResult | None = None
+        #: The plates followed while :attr:`tracked` was tracked (``_plate_pass``), for
+        #: the plates step to reuse instead of reading the frames again (None: none).
+        self.plate_pass = None
 
     @property
     def shown_rig(self) -> RigResult | None:

@@ -54,7 +54,12 @@ class PaperStrainWidget(QScrollArea):
         self.tune = TuneWidget(viewer, self.state)
         self.camera_geometry = GeometryWidget(viewer, self.state)
         self.correct = CorrectWidget(viewer, self.state)
-        self.track = TrackWidget(viewer, self.state, before_start=self._before_track)
+        self.track = TrackWidget(
+            viewer,
+            self.state,
+            before_start=self._before_track,
+            plate_options=lambda: self.plates.options(),
+        )
         self.plots = PlotsWidget(viewer, self.state)
         self.results = ResultsWidget(viewer, self.state, save_figure=self.plots.save)
         self.plates = PlatesWidget(viewer, self.state)

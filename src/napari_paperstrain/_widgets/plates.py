@@ -299,8 +299,12 @@ class PlatesWidget(QWidget):
         frames, tracked, run_inputs = state.frames(), state.tracked, state.analysis_inputs
         paths = state.image_layer.metadata.get(FRAME_PATHS_KEY)
 
+        # Plates followed during the tracking, if they are these: no second read.
+        passed = state.plate_pass
+        followed = None if passed is None else passed.for_run(options, tracked)
+
         def work() -> RigResult:
-            return apply_rig(frames, tracked, options, paths)[1]
+            return apply_rig(frames, tracked, options, paths, followed)[1]
 
         def done(rig: RigResult) -> None:
             self.rig = rig

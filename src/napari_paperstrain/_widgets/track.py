@@ -23,9 +23,11 @@ from napari.utils import progress
 from napari.utils.notifications import show_error, show_info
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
 
+from .._cli_machine import RigOptions
 from ..engine.pipeline import Analysis, iter_analyze
 from ..engine.results import marker_flags
 from ..engine.tracker import MarkerFlag
+from ._plate_pass import PlatePass
 from ._state import ROLE_KEY, TRACKED_LAYER, TRACKS_LAYER, AnalysisState, upsert_layer
 
 if TYPE_CHECKING:
@@ -122,6 +124,8 @@ class TrackWidget(QWidget):
     state : AnalysisState
     before_start : callable, optional
         Called before a run to bring the state up to date (e.g. a pending preview).
+    plate_options : callable, optional
+        The plate settings on screen; plates drawn before a run are followed in it.
     """
 
     def __init__(
@@ -129,11 +133,14 @@ class TrackWidget(QWidget):
         viewer: napari.viewer.Viewer,
         state: AnalysisState,
         before_start: Callable[[], None] | None = None,
+        plate_options: Callable[[], RigOptions | None] | None = None,
     ) -> None:
         super().__init__()
         self.viewer = viewer
         self.state = state
         self._before_start = before_start
+        self._plate_options = plate_options
+        self._plates: PlatePass | None = None
         self.worker: GeneratorWorker | None = None
         self.last_run_seconds = float("nan")
         self._progress: progress | None = None
@@ -183,8 +190,12 @@ class TrackWidget(QWidget):
             "aborted": self._on_aborted,
             "finished": self._on_finished,
         }
+        # Plates drawn already are followed in the same pass (_plate_pass).
+        options = None if self._plate_options is None else self._plate_options()
+        self._plates = PlatePass(options, len(frames))
+        on_frame = self._plates.step if self._plates.active else None
         worker = thread_worker(iter_analyze, start_thread=False, connect=connect)(
-            frames, s.corners, s.params, s.corrections
+            frames, s.corners, s.params, s.corrections, on_frame
         )
         self.worker = worker
         self.bar.setRange(0, len(frames))
@@ -213,6 +224,9 @@ class TrackWidget(QWidget):
         self.last_run_seconds = time.perf_counter() - self._t0
         self.add_layers(analysis)
         self.state.set_analysis(analysis)
+        if self._plates is not None:
+            self._plates.analysis = analysis
+        self.state.plate_pass = self._plates
         n = int(analysis.valid.sum())
         self.status.setText(
             f"Tracked {n} marker positions in {analysis.n_frames} frames "

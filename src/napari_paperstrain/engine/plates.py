@@ -135,6 +135,11 @@ class PlateTracker:
                 follower.step(f, image)
         self._next = f + 1
 
+    @property
+    def complete(self) -> bool:
+        """Whether every frame has been fed."""
+        return self._next == self.n_frames
+
     def tracks(self) -> list[PlateTrack]:
         """One :class:`PlateTrack` per region, in order (frames not fed yet are NaN)."""
         return [follower.track() for follower in self._followers]
