@@ -39,7 +39,7 @@ from ._frame_error import GREY_WEIGHTS, _fail
 __all__ = ["bin_bayer", "mosaic_grey"]
 
 _BIN_BLOCK_PIXELS = 1 << 16  # binning block (output pixels): ~1 MB of photosites and grey
-_MOSAIC_BLOCK_PIXELS = 1 << 17  # mosaic block (photosites): about 1.5 MB of buffers
+_MOSAIC_BLOCK_ROWS = 16  # rows of each colour plane per block: the planes stay in cache
 
 
 def _bayer_sites(raw: rawpy.RawPy, path: Path, route: str) -> list[tuple]:
@@ -79,6 +79,33 @@ def bin_bayer(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     return np.clip(grey, 0.0, 1.0, out=grey)
 
 
+def _planes(data: np.ndarray, sites, rows: np.ndarray, widths: dict) -> dict:
+    """The four colour planes of photosite rows ``2 * rows + dy``, normalised, each with
+    one repeated column either side (the mosaic mirrored about its edge photosite)."""
+    planes = {}
+    for dy, dx, _, lo, span in sites:
+        idx = np.clip(rows, 0, (data.shape[0] - 1 - dy) // 2)
+        plane = np.empty((len(idx), widths[dx] + 2), np.float32)
+        core = plane[:, 1:-1]
+        np.copyto(core, data[2 * idx + dy, dx::2], casting="unsafe")
+        core -= lo
+        core *= np.float32(1.0) / span
+        np.clip(core, 0.0, 1.0, out=core)
+        plane[:, 0], plane[:, -1] = plane[:, 1], plane[:, -2]
+        planes[(dy, dx)] = plane
+    return planes
+
+
+def _neighbours(planes: dict, dy: int, dx: int, h: int, w: int):
+    """``near(s, t)``: the (h, w) photosites at offset (s, t) of quad position (dy, dx)."""
+
+    def near(s: int, t: int) -> np.ndarray:
+        r, q = 1 + (dy + s) // 2, 1 + (dx + t) // 2
+        return planes[((dy + s) % 2, (dx + t) % 2)][r : r + h, q : q + w]
+
+    return near
+
+
 def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     """The ``"mosaic"`` route: the ``"linear"`` route's grey frame, straight from the mosaic.
 
@@ -86,6 +113,14 @@ def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     -------
     ndarray of shape (M, N), float32 in [0, 1]
         LibRaw's visible area, as the ``"linear"`` route gives it.
+
+    Notes
+    -----
+    The mosaic is split into its four colour planes (contiguous, so that every sum below
+    runs on whole rows), a block of rows at a time. Photosite (2i + dy + s, 2j + dx + t),
+    a neighbour of the output pixel (i, j) of quad position (dy, dx), is element
+    (i + (dy + s) // 2, j + (dx + t) // 2) of plane ((dy + s) % 2, (dx + t) % 2); mirroring
+    the mosaic about its edge photosite repeats each plane's edge row and column.
     """
     sites = _bayer_sites(raw, path, "mosaic")
     data = raw.raw_image_visible
@@ -93,60 +128,39 @@ def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     if m < 2 or n < 2:
         raise _fail(path, f"holds {m} x {n} photosites, too few to interpolate; use 'linear'")
     wr, wg, wb = (np.float32(w) for w in GREY_WEIGHTS)
-    other = {"R": wb, "B": wr}
-    # Per quad position: weights of (own, row pair, column pair, diagonals), halves and
-    # quarters folded in. A green site's row neighbours have the colour of the site
-    # beside it in the quad, its column neighbours the colour below or above it.
     colour = {(dy, dx): c for dy, dx, c, _, _ in sites}
-    weights = {}
-    for (dy, dx), c in colour.items():
-        if c == "G":
-            beside = colour[(dy, 1 - dx)]
-            row_w = wr if beside == "R" else wb
-            col_w = wb if beside == "R" else wr
-            weights[(dy, dx)] = (wg, 0.5 * row_w, 0.5 * col_w, np.float32(0.0))
-        else:
-            weights[(dy, dx)] = (wr if c == "R" else wb, 0.25 * wg, 0.25 * wg, 0.25 * other[c])
+    heights = {dy: len(range(dy, m, 2)) for dy in (0, 1)}
+    widths = {dx: len(range(dx, n, 2)) for dx in (0, 1)}
     grey = np.empty((m, n), np.float32)
-    step = max(2, _MOSAIC_BLOCK_PIXELS // n // 2 * 2)  # even: every block starts on row parity 0
-    # The block's photosites, normalised, with one mirrored row above and below and one
-    # mirrored column each side (row -1 is row 1: the Bayer phase is kept). Buffer row j
-    # is photosite row r0 - 1 + j, buffer column k photosite column k - 1.
-    buf = np.empty((step + 2, n + 2), np.float32)
-    tmp = np.empty(((step + 1) // 2, (n + 1) // 2), np.float32)
-    for r0 in range(0, m, step):
-        r1 = min(r0 + step, m)
-        h = r1 - r0
-        b = buf[: h + 2]
-        b[1 : h + 1, 1:-1] = data[r0:r1]
-        b[0, 1:-1] = data[r0 - 1 if r0 > 0 else 1]
-        b[h + 1, 1:-1] = data[r1 if r1 < m else m - 2]
-        for dy, dx, _, lo, span in sites:
-            v = b[(dy + 1) % 2 :: 2, 1 + dx : n + 1 : 2]
-            v -= lo
-            v *= np.float32(1.0) / span
-            np.clip(v, 0.0, 1.0, out=v)
-        b[:, 0], b[:, n + 1] = b[:, 2], b[:, n - 1]
-        for (dy, dx), (w_own, w_row, w_col, w_diag) in weights.items():
-            rows, below, above = slice(1 + dy, h + 1, 2), slice(dy, h, 2), slice(2 + dy, h + 2, 2)
-            cols, left, right = slice(1 + dx, n + 1, 2), slice(dx, n, 2), slice(2 + dx, n + 2, 2)
-            out = grey[r0 + dy : r1 : 2, dx::2]
-            t = tmp[: out.shape[0], : out.shape[1]]
-            np.multiply(b[rows, cols], w_own, out=out)
-            np.add(b[rows, left], b[rows, right], out=t)
-            if w_row == w_col:  # a red or blue site: its four edge neighbours are green
-                t += b[below, cols]
-                t += b[above, cols]
-                t *= np.float32(w_row)
-                out += t
-                np.add(b[below, left], b[below, right], out=t)
-                t += b[above, left]
-                t += b[above, right]
-                t *= np.float32(w_diag)
-            else:
-                t *= np.float32(w_row)
-                out += t
-                np.add(b[below, cols], b[above, cols], out=t)
-                t *= np.float32(w_col)
-            out += t
+    for i0 in range(0, heights[0], _MOSAIC_BLOCK_ROWS):
+        i1 = min(i0 + _MOSAIC_BLOCK_ROWS, heights[0])
+        planes = _planes(data, sites, np.arange(i0 - 1, i1 + 1), widths)
+        for (dy, dx), c in colour.items():
+            h, w = min(i1, heights[dy]) - i0, widths[dx]
+            if h <= 0:
+                continue
+            near = _neighbours(planes, dy, dx, h, w)
+            if c == "G":  # row neighbours of the colour beside it in the quad
+                beside = colour[(dy, 1 - dx)]
+                w_row, w_col = (wr, wb) if beside == "R" else (wb, wr)
+                g = near(0, 0) * wg
+                t = near(0, -1) + near(0, 1)
+                t *= np.float32(0.5) * w_row
+                g += t
+                np.add(near(-1, 0), near(1, 0), out=t)
+                t *= np.float32(0.5) * w_col
+            else:  # red or blue: four green edge neighbours, four diagonal ones
+                own, diagonal = (wr, wb) if c == "R" else (wb, wr)
+                g = near(0, 0) * own
+                t = near(0, -1) + near(0, 1)
+                t += near(-1, 0)
+                t += near(1, 0)
+                t *= np.float32(0.25) * wg
+                g += t
+                np.add(near(-1, -1), near(-1, 1), out=t)
+                t += near(1, -1)
+                t += near(1, 1)
+                t *= np.float32(0.25) * diagonal
+            g += t
+            grey[2 * i0 + dy : 2 * (i0 + h) + dy : 2, dx::2] = g
     return np.clip(grey, 0.0, 1.0, out=grey)
