@@ -132,6 +132,22 @@ def test_sequence_route_takes_mosaic_only_where_it_equals_linear(shared_data, mo
     np.testing.assert_array_equal(frame, read_frame(path))
 
 
+def test_sequence_route_of_a_sensor_the_mosaic_refuses_is_linear(shared_data, monkeypatch):
+    """An X-Trans or Foveon file: the mosaic route's one-line refusal means linear."""
+    path = shared_data / "raw" / "RAW_CANON_D30_SRGB.CRW"
+
+    def not_bayer(raw, where, route):
+        raise FrameError(f"{where.name}: raw_route={route!r} needs a 2x2 RGB Bayer sensor")
+
+    monkeypatch.setattr(_bayer, "_bayer_sites", not_bayer)
+    route, frame = frames.sequence_route([path])
+    assert route == "linear"
+    np.testing.assert_array_equal(frame, read_frame(path))
+    seq = frames.open_sequence([path])
+    seq[0]
+    assert seq.raw_route == "linear"
+
+
 def test_sequence_route_of_ordinary_images_is_linear(tmp_path):
     import tifffile
 
