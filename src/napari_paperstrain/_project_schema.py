@@ -31,6 +31,7 @@ from pydantic import (
 )
 
 from . import __version__
+from ._project_view import ViewRecord
 from ._results_dir import one_line
 from .engine.grid import Corrections
 from .engine.params import Parameters
@@ -220,6 +221,8 @@ class Project(BaseModel):
     machine: dict[str, Any] | None = None
     #: The plates and machine log that ``paperstrain run`` applies.
     rig: RigRecord | None = None
+    #: Display settings of napari (not part of the results: see :mod:`._project_view`).
+    view: ViewRecord | None = None
     notes: str = ""
     created: datetime
     modified: datetime
@@ -285,6 +288,7 @@ class Project(BaseModel):
         notes: str | None = None,
         machine: dict[str, Any] | None = None,
         rig: RigRecord | EllipsisType | None = ...,
+        view: ViewRecord | None = None,
     ) -> Project:
         """A validated copy with the given parts replaced (``None`` keeps a part).
 
@@ -300,6 +304,8 @@ class Project(BaseModel):
         data.update({k: v for k, v in (("notes", notes), ("machine", machine)) if v is not None})
         if rig is not ...:
             data["rig"] = rig
+        if view is not None:
+            data["view"] = view
         out = Project.model_validate(data)
         out._path = self._path
         return out

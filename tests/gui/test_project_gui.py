@@ -254,3 +254,38 @@ def test_a_project_without_results_moves_and_bad_ones_are_reported(
     assert len(message.splitlines()) == 1
     assert "frame IMG_03.tif listed in test.json not found" in message
     assert len(third.viewer.layers) == 0
+
+
+def test_display_settings_come_back_with_the_project(
+    make_napari_viewer, short_demo, frames, qtbot, tmp_path
+):
+    """The frame on screen and the layers' looks are saved, and do not stale the results."""
+    gui = _widget(make_napari_viewer, frames)
+    _click_corners(gui, short_demo.corners, qtbot)
+    qtbot.waitUntil(lambda: gui.state.first is not None, timeout=20000)
+    _track(gui, qtbot)
+    viewer = gui.viewer
+    strain = next(layer.name for layer in viewer.layers if layer.name.endswith("eps_y"))
+    viewer.layers[strain].colormap = "viridis"
+    viewer.layers[strain].opacity = 0.35
+    viewer.layers[strain].contrast_limits = [-0.01, 0.05]
+    viewer.layers[TRACKED_LAYER].visible = False
+    viewer.dims.set_current_step(0, 4)
+    path = tmp_path / "lab" / "looks.json"
+    _save(gui, path, qtbot)
+    view = load_project(path).view
+    assert view.current_frame == 4 and view.layers[TRACKED_LAYER].visible is False
+    assert view.layers[strain].colormap == "viridis" and view.layers[strain].opacity == 0.35
+    assert results_current(path)
+    # Another look, saved again: the results stay current (display settings are no input).
+    viewer.layers[strain].opacity = 0.8
+    _save(gui, path, qtbot)
+    assert results_current(path) and load_project(path).view.layers[strain].opacity == 0.8
+
+    again = _widget(make_napari_viewer)
+    _open(again, path, qtbot)
+    layers = again.viewer.layers
+    assert again.viewer.dims.current_step[0] == 4
+    assert layers[strain].colormap.name == "viridis" and layers[strain].opacity == 0.8
+    np.testing.assert_allclose(layers[strain].contrast_limits, [-0.01, 0.05])
+    assert layers[TRACKED_LAYER].visible is False

@@ -140,9 +140,13 @@ def test_plates_are_saved_rerun_headless_and_restored(
     seq, lab = rig_lab
     gui = _widget(make_napari_viewer, lab / "frames")
     _track_with_plates(gui, seq, lab, qtbot)
+    gui.machine_plots.local.set_node(99, 99)  # clamped: the last node with a local strain
+    followed = gui.machine_plots.local.choice()
+    assert followed is not None and followed.first != gui.machine_plots.local._nodes["centre"]
     path = lab / "test.json"
     _save(gui, path, qtbot)
     assert "results in test.results" in gui.project.status.text()
+    assert tuple(json.loads(path.read_text())["view"]["local_node"]) == followed.first
     rig = json.loads(path.read_text())["rig"]
     assert rig["machine_log"]["path"] == "machine.csv" and rig["plate_pattern"] == [3, 7]
     np.testing.assert_allclose(rig["fixed_plate"], _rect(seq.fixed_region), atol=1e-4)
@@ -186,6 +190,7 @@ def test_plates_are_saved_rerun_headless_and_restored(
     # results": the log synced again to the saved image times and jaw travel gives the
     # very curves the applying viewer drew.
     shown, plots, before = state.shown_rig, again.machine_plots, gui.machine_plots
+    assert plots.local.choice() == followed  # the node the saving viewer followed
     assert shown is state.restored_rig is plots.rig and shown.sync is not None
     assert again.viewer.window.dock_widgets["Machine plots"] is plots
     assert shown.sync.dt == gui.state.rig.sync.dt and shown.time_source == "interval"

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._project_view import ViewRecord
 from .._results_dir import one_line
 from .._rig_restore import restore_rig
 from ..engine.params import Parameters
@@ -50,6 +51,7 @@ def write_project(
     previous: Project | None,
     plates: RigOptions | None = None,
     rig: RigResult | None = None,
+    view: ViewRecord | None = None,
 ) -> tuple[Project, Path | None]:
     """Save a project (and the results of ``analysis``, if given); runs in a worker thread.
 
@@ -71,6 +73,8 @@ def write_project(
         The plate and machine settings (the machine log is fingerprinted here).
     rig : RigResult or None
         ``plates`` applied to ``analysis``: needed with both.
+    view : ViewRecord or None
+        The viewer's display settings, kept with the project (not with its results).
 
     Returns
     -------
@@ -90,6 +94,8 @@ def write_project(
         )
     else:
         project = new_project(frames, corners, params, corrections, path, rig=record)
+    if view is not None:
+        project = project.updated(view=view)
     saved = save_project(project, path)
     if analysis is None:  # e.g. saved again where it was opened: its results still hold
         return saved, results_dir(path) if results_current(path) else None

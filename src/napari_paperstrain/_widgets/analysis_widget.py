@@ -74,6 +74,8 @@ class PaperStrainWidget(QScrollArea):
             show_tracked=self.track.add_layers,
             plate_options=self.plates.options,
             show_plates=self.plates.show_options,
+            local_node=self._local_node,
+            show_local_node=lambda node: self.machine_plots.local.set_node(*node),
         )
         self._plots_docked = False
         self.plots_button = QPushButton("Show plots")
@@ -100,6 +102,10 @@ class PaperStrainWidget(QScrollArea):
         self.state.analysis_changed.connect(
             lambda a: self.state.shown_rig is not None and self.machine_plots.dock()
         )
+
+    def _local_node(self) -> tuple[int, int] | None:
+        choice = self.machine_plots.local.choice()
+        return None if choice is None else choice.first
 
     def _before_track(self) -> None:
         self.tune.flush()  # a pending preview: the parameters on screen

@@ -35,6 +35,7 @@ from ..engine.params import Parameters
 from ..project import Project, rig_options
 from ._project_io import read_project, write_project
 from ._state import ROLE_KEY, AnalysisState
+from ._view import apply_view, capture_view
 
 if TYPE_CHECKING:
     import napari
@@ -92,6 +93,8 @@ class ProjectWidget(QWidget):
         show_tracked: Callable[[Analysis], None],
         plate_options: Callable[[], RigOptions | None] = lambda: None,
         show_plates: Callable[[RigOptions | None], None] = lambda options: None,
+        local_node: Callable[[], tuple[int, int] | None] = lambda: None,
+        show_local_node: Callable[[tuple[int, int]], None] = lambda node: None,
     ) -> None:
         super().__init__()
         self.viewer = viewer
@@ -103,6 +106,8 @@ class ProjectWidget(QWidget):
         self._show_tracked = show_tracked
         self._plate_options = plate_options
         self._show_plates = show_plates
+        self._local_node = local_node
+        self._show_local_node = show_local_node
         self.project: Project | None = None
         self.worker: FunctionWorker | None = None
         self._why_not = ""  # why the last save left out the analysis on screen
@@ -183,6 +188,7 @@ class ProjectWidget(QWidget):
             analysis = None
         args = (Path(path).absolute(), frames, s.corners.copy(), s.params, s.corrections)
         args += (analysis, self.project, plates, s.rig if analysis is not None else None)
+        args += (capture_view(self.viewer, s.image_layer, self._local_node()),)
         return self._start(write_project, args, self._on_saved, f"Saving {args[0]}...")
 
     def _on_saved(self, value: tuple[Project, Path | None]) -> None:
@@ -256,6 +262,9 @@ class ProjectWidget(QWidget):
                 self.state.set_rig(analysis, None, plates, None, restored=rig)
             else:
                 self.state.set_analysis(analysis)
+        apply_view(self.viewer, project.view)
+        if project.view is not None and project.view.local_node is not None:
+            self._show_local_node(project.view.local_node)
         self.project = project
         return layer
 
