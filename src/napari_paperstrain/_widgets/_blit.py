@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 
 class FrameBlitter:
@@ -49,3 +50,21 @@ class FrameBlitter:
         # Not canvas.blit(): it repaints at once, and with it the whole napari window.
         # update() paints the new buffer with the window's next paint.
         self.canvas.update()
+
+    def save(self, path: str | Path) -> Path:
+        """Write the figure, the frame's artists included; the format follows the suffix
+        (.png, .svg, .pdf)."""
+        path = Path(path)
+        if path.suffix.lower() not in (".png", ".svg", ".pdf"):
+            raise ValueError(f"{path.name}: save the figure as .png, .svg or .pdf")
+        # Animated artists are left out of ordinary draws, savefig's included.
+        artists = [a for a in self._artists() if a is not None]
+        for artist in artists:
+            artist.set_animated(False)
+        try:
+            self.canvas.figure.savefig(path, dpi=150)
+        finally:
+            for artist in artists:
+                artist.set_animated(True)
+            self.canvas.draw_idle()
+        return path

@@ -183,17 +183,4 @@ class PlotsWidget(QWidget):
 
     def save(self, path: str | Path) -> Path:
         """Write the figure; the format follows the suffix (.png, .svg, .pdf)."""
-        path = Path(path)
-        if path.suffix.lower() not in (".png", ".svg", ".pdf"):
-            raise ValueError(f"{path.name}: save the figure as .png, .svg or .pdf")
-        # Animated artists are left out of ordinary draws, savefig's included.
-        artists = self._frame_artists()
-        for artist in artists:
-            artist.set_animated(False)
-        try:
-            self.figure.savefig(path, dpi=150)
-        finally:
-            for artist in artists:
-                artist.set_animated(True)
-            self.canvas.draw_idle()
-        return path
+        return self.blitter.save(path)
