@@ -93,10 +93,10 @@ class PrefetchCache:
         self.paths = [Path(p) for p in paths]
         self.prefetch = prefetch
         if read is None:
-            self.raw_route, self.frame0 = sequence_route(self.paths)
-            self._read = functools.partial(read_frame, raw_route=self.raw_route)
+            route, self.frame0 = sequence_route(self.paths)
+            self._read = functools.partial(read_frame, raw_route=route)
         else:
-            self.raw_route, self._read = None, read
+            self._read = read
             self.frame0 = read(self.paths[0])
         self._init_state()
 
@@ -110,7 +110,7 @@ class PrefetchCache:
     # A dask graph may be pickled or deep-copied (napari duplicating a layer): the frames
     # and the files travel, the lock, the thread and the held frames are made afresh.
     def __getstate__(self) -> dict:
-        keep = ("paths", "prefetch", "_read", "frame0", "raw_route")
+        keep = ("paths", "prefetch", "_read", "frame0")
         return {k: self.__dict__[k] for k in keep}
 
     def __setstate__(self, state: dict) -> None:

@@ -178,7 +178,9 @@ def fast_match(
     pitch_px = res_px_per_mm * pitch_mm
     pad = dot_kernel(res_px_per_mm, dot_mm).shape[0] + int(pitch_px)
     span = np.ptp(pred[known], axis=0) + 2 * pad
-    if (known & ~seen).sum() * (2 * pad + 1) ** 2 > MAX_WINDOW_FRACTION * np.prod(span):
+    # More lost nodes than this and their windows cost as much as the full search.
+    most = int(MAX_WINDOW_FRACTION * np.prod(span)) // (2 * pad + 1) ** 2
+    if (known & ~seen).sum() > most:  # the nodes lost before are too many already
         return None
     k = len(pred)
     ref = np.asarray(reference_strength, float).reshape(-1)
@@ -195,7 +197,7 @@ def fast_match(
         seen[np.flatnonzero(seen)[~ok]] = False
         pos, st, ok = pos[ok], st[ok], ok[ok]
     lost = known & ~seen
-    if lost.sum() * (2 * pad + 1) ** 2 > MAX_WINDOW_FRACTION * np.prod(span):
+    if lost.sum() > most:
         return None
     out = np.full((k, 2), np.nan)
     strength = np.zeros(k)
