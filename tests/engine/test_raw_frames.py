@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import rawpy
 
+from _frames import assert_frame, assert_one_line
 from napari_paperstrain.engine import _bayer, frames
 from napari_paperstrain.engine.frames import GREY_WEIGHTS, FrameError, read_frame
 
@@ -20,19 +21,6 @@ REAL_RAW = {  # file in ../shared/data/raw -> (rows, cols) of the linear route
 BROKEN_RAW = ["CanonRaw.cr2", "CanonRaw.cr3", "CanonRaw.crw", "DNG.dng", "Nikon.nef"]
 
 
-def _assert_frame(frame: np.ndarray, shape: tuple[int, int]) -> None:
-    assert frame.dtype == np.float32
-    assert frame.shape == shape
-    assert np.isfinite(frame).all()
-    assert 0.0 <= frame.min() < frame.max() <= 1.0
-
-
-def _assert_one_line(exc: pytest.ExceptionInfo[FrameError], name: str) -> None:
-    message = str(exc.value)
-    assert "\n" not in message and "\r" not in message
-    assert name in message
-
-
 # ----------------------------------------------------------------------------- real RAW
 
 
@@ -40,7 +28,7 @@ def _assert_one_line(exc: pytest.ExceptionInfo[FrameError], name: str) -> None:
 def test_real_raw_decodes_deterministically(shared_data, name, shape):
     path = shared_data / "raw" / name
     first = read_frame(path)
-    _assert_frame(first, shape)
+    assert_frame(first, shape)
     assert first.std() > 0.01  # a real photograph, not a flat frame
     assert np.array_equal(first, read_frame(path))
 
@@ -60,7 +48,7 @@ def test_real_raw_bayer2x2_route_matches_reference_and_linear_route(shared_data,
     reference = weighted.reshape(m // 2, 2, n // 2, 2).sum(axis=(1, 3))
 
     binned = read_frame(path, raw_route="bayer2x2")
-    _assert_frame(binned, (REAL_RAW[name][0] // 2, REAL_RAW[name][1] // 2))
+    assert_frame(binned, (REAL_RAW[name][0] // 2, REAL_RAW[name][1] // 2))
     np.testing.assert_allclose(binned, reference, rtol=0, atol=1e-5)
     # Both routes are linear with the same black/white levels and bilinear interpolation keeps
     # each channel's mean to ~1e-4, so the means agree; LibRaw's default per-image maximum
@@ -75,7 +63,7 @@ def test_real_raw_mosaic_route_equals_the_linear_route(shared_data, name):
     path = shared_data / "raw" / name
     mosaic = read_frame(path, raw_route="mosaic")
     linear = read_frame(path)
-    _assert_frame(mosaic, REAL_RAW[name])
+    assert_frame(mosaic, REAL_RAW[name])
     inner = np.abs(mosaic - linear)[1:-1, 1:-1]
     # LibRaw rounds each channel to 16 bits twice (scaling, interpolation): <= 3 / 65535.
     assert inner.max() <= 5e-5
@@ -132,6 +120,23 @@ def test_sequence_route_takes_mosaic_only_where_it_equals_linear(shared_data, mo
     np.testing.assert_array_equal(frame, read_frame(path))
 
 
+def test_sequence_route_unpacks_the_first_file_once(shared_data, monkeypatch):
+    """Both routes of the check come from one LibRaw object: one open, one unpack."""
+    path = shared_data / "raw" / "imageio_Blackmagic.dng"
+    opened = []
+
+    def counting_imread(name, *args, **kwargs):
+        opened.append(name)
+        return real_imread(name, *args, **kwargs)
+
+    real_imread = rawpy.imread
+    monkeypatch.setattr(rawpy, "imread", counting_imread)
+    route, frame = frames.sequence_route([path])
+    assert len(opened) == 1
+    monkeypatch.undo()
+    np.testing.assert_array_equal(frame, read_frame(path, route))
+
+
 def test_sequence_route_of_a_sensor_the_mosaic_refuses_is_linear(shared_data, monkeypatch):
     """An X-Trans or Foveon file: the mosaic route's one-line refusal means linear."""
     path = shared_data / "raw" / "RAW_CANON_D30_SRGB.CRW"
@@ -173,7 +178,7 @@ def test_broken_raw_gives_one_line_frame_error(shared_data, name, raw_route):
         pytest.skip(f"{path} not found")
     with pytest.raises(FrameError) as exc:
         read_frame(path, raw_route=raw_route)
-    _assert_one_line(exc, name)
+    assert_one_line(exc, name)
 
 
 def test_every_file_in_raw_broken_gives_frame_error(shared_data):
@@ -182,7 +187,7 @@ def test_every_file_in_raw_broken_gives_frame_error(shared_data):
     for path in broken:
         with pytest.raises(FrameError) as exc:
             read_frame(path)
-        _assert_one_line(exc, path.name)
+        assert_one_line(exc, path.name)
 
 
 # ------------------------------------------------------------------- LibRaw data checks

@@ -268,15 +268,14 @@ def _check_raw_data(raw: rawpy.RawPy, path: Path) -> None:
         raise _fail(path, f"black level {black} >= white level {white}; re-copy the file")
 
 
-def _read_raw(path: Path, raw_route: str) -> np.ndarray:
+@contextlib.contextmanager
+def _open_raw(path: Path) -> Iterator[rawpy.RawPy]:
+    """A checked RawPy of ``path``; LibRaw's errors, also those of the caller's decoding
+    inside the block, become one-line :class:`FrameError`."""
     try:
         with libraw_quiet(), rawpy.imread(os.fspath(path)) as raw:  # closing frees buffers
             _check_raw_data(raw, path)
-            if raw_route == "bayer2x2":
-                return bin_bayer(raw, path)
-            if raw_route == "mosaic":
-                return mosaic_grey(raw, path)
-            rgb = raw.postprocess(**_LINEAR_RAW)  # a new array, owned by numpy
+            yield raw
     except FrameError:
         raise
     except rawpy.LibRawFileUnsupportedError as exc:
@@ -287,4 +286,25 @@ def _read_raw(path: Path, raw_route: str) -> np.ndarray:
     except (rawpy.LibRawError, *_DECODE_ERRORS) as exc:
         msg = f"its RAW image data cannot be decoded ({_why(exc, 'LibRaw')})"
         raise _fail(path, f"{msg}; it may be truncated: re-copy it from the card") from exc
+
+
+def _read_raw(path: Path, raw_route: str) -> np.ndarray:
+    with _open_raw(path) as raw:
+        if raw_route == "bayer2x2":
+            return bin_bayer(raw, path)
+        if raw_route == "mosaic":
+            return mosaic_grey(raw, path)
+        rgb = raw.postprocess(**_LINEAR_RAW)  # a new array, owned by numpy
     return _rgb16_to_grey(rgb)
+
+
+def _read_raw_both(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """The ``"linear"`` and ``"mosaic"`` frames of one RAW file from one unpack; the
+    mosaic is None when the sensor is not a 2x2 RGB Bayer one."""
+    with _open_raw(path) as raw:
+        try:
+            mosaic = mosaic_grey(raw, path)  # reads the photosites, changes nothing
+        except FrameError:
+            mosaic = None
+        rgb = raw.postprocess(**_LINEAR_RAW)
+    return _rgb16_to_grey(rgb), mosaic

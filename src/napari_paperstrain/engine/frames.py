@@ -49,6 +49,7 @@ from ._decode import (  # noqa: F401
     _fail,
     _read_image,
     _read_raw,
+    _read_raw_both,
     _why,
 )
 
@@ -107,7 +108,7 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
         A file whose extension is in IMAGE_EXTENSIONS or RAW_EXTENSIONS (any case).
     raw_route : {"linear", "mosaic", "bayer2x2", "auto"}
         How RAW files are decoded; ignored for ordinary images. ``"auto"``: as
-        :func:`sequence_route` decides for this one file (it decodes the file twice).
+        :func:`sequence_route` decides for this one file (both routes from one unpack).
 
     Returns
     -------
@@ -125,10 +126,14 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
         return sequence_route([path])[1]
     path = Path(path)
     frame = _read_raw(path, raw_route) if _kind(path) == "raw" else _read_image(path)
+    _refuse_constant(frame, path)
+    return frame
+
+
+def _refuse_constant(frame: np.ndarray, path: Path) -> None:
     lo, hi = float(frame.min()), float(frame.max())
     if lo == hi:  # e.g. a blank export, or RAW data LibRaw could not find
         raise _fail(path, f"decodes to a constant image ({lo:.3g}); re-copy it or leave it out")
-    return frame
 
 
 def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, np.ndarray]:
@@ -148,15 +153,12 @@ def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, n
         ``paths[0]`` read by that route.
     """
     path = Path(paths[0])
-    linear = read_frame(path, "linear")
     if _kind(path) != "raw":
-        return "linear", linear
-    try:
-        mosaic = read_frame(path, "mosaic")
-    except FrameError:  # not a 2x2 RGB Bayer sensor
-        return "linear", linear
+        return "linear", read_frame(path)
+    linear, mosaic = _read_raw_both(path)
+    _refuse_constant(linear, path)
     inner = (slice(1, -1), slice(1, -1))
-    if mosaic.shape == linear.shape and mosaic[inner].size:
+    if mosaic is not None and mosaic.shape == linear.shape and mosaic[inner].size:
         if float(np.abs(mosaic[inner] - linear[inner]).max()) <= MOSAIC_TOLERANCE:
             return "mosaic", mosaic
     return "linear", linear
