@@ -360,15 +360,15 @@ def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | N
 
 
 def apply_machine(
-    args, frames, analysis: Analysis, plates: PlateTracker | None = None
+    options: RigOptions | None, frames, analysis: Analysis, plates: PlateTracker | None = None
 ) -> tuple[Analysis, RigResult | None]:
     """Plates, compensation and machine log for ``analyze``, as its flags ask.
 
-    Returns the analysis to write (camera motion removed with ``--fixed-plate``) and the
-    rig's result, or the analysis unchanged and None when no plate or log flag is given.
-    ``plates``: :func:`plate_tracker`'s, when it followed the plates during the analysis.
+    ``options``: :func:`rig_options` of the flags. Returns the analysis to write (camera
+    motion removed with ``--fixed-plate``) and the rig's result, or the analysis unchanged
+    and None when no plate or log flag is given. ``plates``: :func:`plate_tracker`'s, when
+    it followed the plates during the analysis.
     """
-    options = rig_options(args)
     if options is None:
         return analysis, None
     return apply_rig(frames, analysis, options, getattr(frames, "paths", None), plates)

@@ -8,6 +8,7 @@ the timing as :class:`~._cli_machine.RigOptions` hold them, so that ``paperstrai
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -15,6 +16,19 @@ from ._cli_machine import RigOptions
 from ._project_schema import FrameRecord, LogColumns, Project, ProjectError, RigRecord
 
 __all__ = ["rig_options", "rig_record"]
+
+# RigOptions field -> RigRecord field where the names differ: the record's are the flags'.
+_RECORD_NAME = {
+    "fixed_region": "fixed_plate",
+    "moving_region": "moving_plate",
+    "pattern": "plate_pattern",
+    "motion": "plate_motion",
+    "square_mm": "plate_square_mm",
+}
+# The options' fields stored as they are; the log's path and columns are converted.
+_PLAIN = tuple(
+    f.name for f in dataclasses.fields(RigOptions) if f.name not in ("log_path", "log_columns")
+)
 
 
 def rig_record(options: RigOptions | None, folder: str | os.PathLike[str]) -> RigRecord | None:
@@ -40,20 +54,8 @@ def rig_record(options: RigOptions | None, folder: str | os.PathLike[str]) -> Ri
         except OSError as exc:
             raise ProjectError(f"cannot read machine log {path}: {exc.strerror or exc}") from None
     columns = None if options.log_columns is None else LogColumns(**options.log_columns)
-    return RigRecord(
-        fixed_plate=options.fixed_region,
-        moving_plate=options.moving_region,
-        plate_pattern=options.pattern,
-        plate_motion=options.motion,
-        plate_square_mm=options.square_mm,
-        machine_log=log,
-        log_columns=columns,
-        frame_interval_s=options.frame_interval_s,
-        time_shift_s=options.time_shift_s,
-        width_mm=options.width_mm,
-        thickness_mm=options.thickness_mm,
-        clamp_length_mm=options.clamp_length_mm,
-    )
+    plain = {_RECORD_NAME.get(k, k): getattr(options, k) for k in _PLAIN}
+    return RigRecord(machine_log=log, log_columns=columns, **plain)
 
 
 def rig_options(project: Project, base: str | os.PathLike[str] | None = None) -> RigOptions | None:
@@ -66,16 +68,7 @@ def rig_options(project: Project, base: str | os.PathLike[str] | None = None) ->
         return None
     log = None if r.machine_log is None else project.resolve(r.machine_log.path, base)
     return RigOptions(
-        fixed_region=r.fixed_plate,
-        moving_region=r.moving_plate,
-        pattern=r.plate_pattern,
-        motion=r.plate_motion,
-        square_mm=r.plate_square_mm,
         log_path=log,
         log_columns=None if r.log_columns is None else r.log_columns.model_dump(),
-        frame_interval_s=r.frame_interval_s,
-        time_shift_s=r.time_shift_s,
-        width_mm=r.width_mm,
-        thickness_mm=r.thickness_mm,
-        clamp_length_mm=r.clamp_length_mm,
+        **{k: getattr(r, _RECORD_NAME.get(k, k)) for k in _PLAIN},
     )

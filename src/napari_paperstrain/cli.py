@@ -138,11 +138,12 @@ def cmd_analyze(args) -> int:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
-    plates = plate_tracker(rig_options(args), len(frames))  # followed as the frames are read
+    options = rig_options(args)
+    plates = plate_tracker(options, len(frames))  # followed as the frames are read
     on_frame = None if plates is None else plates.step
     analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet, on_frame)
     # Camera motion out, before writing.
-    analysis, rig = apply_machine(args, frames, analysis, plates)
+    analysis, rig = apply_machine(options, frames, analysis, plates)
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
     write_results(analysis, args.out, [p.name for p in frames.paths])
