@@ -1,8 +1,14 @@
-"""Shared test helpers: where the project's real test data live (never copied into the repo)."""
+"""Shared test helpers: where the project's real test data live (never copied into the repo).
+
+The helper modules beside this file (``_frames``, ``_fuzz``, ``_results``, ``_rig_lab``)
+are imported by name: pytest puts this folder on ``sys.path`` when it loads this file.
+"""
 
 from pathlib import Path
 
 import pytest
+
+from _rig_lab import write_rig_lab
 
 #: ``../shared/data`` relative to the project root (see its README.md for what each file is).
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -14,3 +20,9 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"real test data not found at {SHARED_DATA} (expected ../shared/data)")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="module")
+def rig_lab(tmp_path_factory):
+    """``lab/frames/IMG_*.tif`` and ``lab/machine.csv`` of the generated rig test."""
+    return write_rig_lab(tmp_path_factory.mktemp("rig") / "lab")

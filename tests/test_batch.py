@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import shutil
@@ -13,10 +12,10 @@ import time
 from pathlib import Path
 
 import dask
-import numpy as np
 import pytest
-import tifffile
 
+from _frames import write_tiffs
+from _results import assert_same_results
 from napari_paperstrain._results_dir import RESULT_FILES, read_done
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import synth
@@ -30,10 +29,7 @@ N_FRAMES = 10
 def sequence(tmp_path_factory):
     """Ten generated frames as 16-bit TIFFs."""
     seq = synth.demo_sequence(n_frames=N_FRAMES)
-    folder = tmp_path_factory.mktemp("frames")
-    for i, frame in enumerate(seq.frames):
-        tifffile.imwrite(folder / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16))
-    return seq, folder
+    return seq, write_tiffs(seq.frames, tmp_path_factory.mktemp("frames"))
 
 
 def _projects(sequence, root: Path, n: int, n_frames: int) -> list[Path]:
@@ -50,17 +46,6 @@ def _projects(sequence, root: Path, n: int, n_frames: int) -> list[Path]:
         project = new_project(folder / "frames", seq.corners, params, None, folder / "p.json")
         paths.append(save_project(project).path)
     return paths
-
-
-def _assert_same_results(a: Path, b: Path) -> None:
-    for name in ("markers.csv", "strain.csv"):
-        assert (a / name).read_bytes() == (b / name).read_bytes(), name
-    assert json.loads((a / "summary.json").read_text()) == json.loads(
-        (b / "summary.json").read_text()
-    )
-    with np.load(a / "fields.npz") as fa, np.load(b / "fields.npz") as fb:
-        for key in fa.files:
-            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
 
 
 def _leftovers(paths: list[Path]) -> list[str]:
@@ -87,7 +72,7 @@ def test_batch_reports_a_broken_project_and_finishes_the_others(sequence, tmp_pa
     for p in (paths[0], paths[1], paths[3]):
         clean = p.parent / "clean"
         run_project(p, clean)
-        _assert_same_results(results_dir(p), clean)
+        assert_same_results(results_dir(p), clean)
     assert not results_dir(paths[2]).exists() and _leftovers(paths) == []
     # Again: the finished ones are current and skipped, the broken one fails again.
     assert main(["batch", *map(str, paths), "--workers", "2", "--quiet"]) == 1
@@ -135,7 +120,7 @@ def test_batch_on_a_local_cluster_of_two_workers(sequence, tmp_path, capsys):
     for p in paths:
         clean = tmp_path / "clean" / p.parent.name
         run_project(p, clean)
-        _assert_same_results(results_dir(p), clean)
+        assert_same_results(results_dir(p), clean)
 
 
 def test_batch_options_are_checked(sequence, tmp_path, capsys):
@@ -201,7 +186,7 @@ def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
     for p in finished:
         assert sorted(os.listdir(results_dir(p))) == sorted(RESULT_FILES)
         assert read_done(results_dir(p)) is not None  # every file there at its full size
-        _assert_same_results(results_dir(p), clean[p])
+        assert_same_results(results_dir(p), clean[p])
         kept[p] = (results_dir(p) / "done.json").stat().st_ino
     time.sleep(0.5)  # the worker processes die with the group, give the kernel a moment
     proc = _batch(paths, tmp_path / "log2.txt")
@@ -215,7 +200,7 @@ def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
     assert "4 of 4 projects done, 0 failed" in log
     for p in paths:
         assert sorted(os.listdir(results_dir(p))) == sorted(RESULT_FILES)
-        _assert_same_results(results_dir(p), clean[p])
+        assert_same_results(results_dir(p), clean[p])
     # The projects finished before the kill were skipped, not written again.
     assert {p: (results_dir(p) / "done.json").stat().st_ino for p in finished} == kept
     assert _leftovers(paths) == []

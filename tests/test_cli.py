@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-import tifffile
 
+from _frames import write_tiffs
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import synth
 from napari_paperstrain.engine.params import Parameters
@@ -18,11 +18,8 @@ from napari_paperstrain.engine.pipeline import analyze
 @pytest.fixture(scope="module")
 def tiff_sequence(tmp_path_factory):
     seq = synth.demo_sequence(n_frames=8)
-    folder = tmp_path_factory.mktemp("frames")
-    for i, frame in enumerate(seq.frames):
-        # 16-bit, as a camera would store them; names that sort wrongly as plain text.
-        tifffile.imwrite(folder / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16))
-    return seq, folder
+    # 16-bit, as a camera would store them; names that sort wrongly as plain text.
+    return seq, write_tiffs(seq.frames, tmp_path_factory.mktemp("frames"))
 
 
 def _roi(corners):

@@ -14,10 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import tifffile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _frames import write_tiffs
+from _fuzz import damage_at, json_values, load_or_project_error, locations
+from _results import assert_same_results
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import synth
 from napari_paperstrain.engine.frames import open_sequence
@@ -48,10 +50,7 @@ RESULT_FILES = ("markers.csv", "strain.csv", "summary.json", "fields.npz")
 def sequence(tmp_path_factory):
     """Five generated frames as 16-bit TIFFs, as a camera would store them."""
     seq = synth.demo_sequence(n_frames=5)
-    folder = tmp_path_factory.mktemp("frames")
-    for i, frame in enumerate(seq.frames):
-        tifffile.imwrite(folder / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16))
-    return seq, folder
+    return seq, write_tiffs(seq.frames, tmp_path_factory.mktemp("frames"))
 
 
 def _make(sequence, where: Path, name: str = "test.json") -> Path:
@@ -66,17 +65,6 @@ def _one_line_error(excinfo) -> str:
     message = str(excinfo.value)
     assert len(message.splitlines()) == 1
     return message
-
-
-def _assert_same_results(a: Path, b: Path) -> None:
-    for name in ("markers.csv", "strain.csv"):
-        assert (a / name).read_bytes() == (b / name).read_bytes(), name
-    summary_a, summary_b = (json.loads((d / "summary.json").read_text()) for d in (a, b))
-    assert summary_a == summary_b
-    with np.load(a / "fields.npz") as fa, np.load(b / "fields.npz") as fb:
-        assert set(fa.files) == set(fb.files)
-        for key in fa.files:
-            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
 
 
 def test_new_save_load_round_trip(sequence, tmp_path):
@@ -130,7 +118,7 @@ def test_run_gives_the_results_of_analyze(sequence, tmp_path, capsys):
         assert not fields["valid"][:, 3, 4].any()  # the deleted node stays deleted
     direct = tmp_path / "direct"
     write_results(a, direct, [p.name for p in frames.paths])
-    _assert_same_results(out, direct)
+    assert_same_results(out, direct)
     assert results_current(path)
     assert json.loads((out / "done.json").read_text())["frames"] == 5
 
@@ -142,7 +130,7 @@ def test_a_moved_project_folder_runs_the_same(sequence, tmp_path):
     # Moved with the project: still current; rerun anyway into a new folder to compare.
     assert results_current(moved / "test.json")
     run_project(moved / "test.json", moved / "rerun")
-    _assert_same_results(moved / "test.results", moved / "rerun")
+    assert_same_results(moved / "test.results", moved / "rerun")
 
 
 def test_results_read_back_give_the_same_analysis(sequence, tmp_path):
@@ -154,7 +142,7 @@ def test_results_read_back_give_the_same_analysis(sequence, tmp_path):
     np.testing.assert_array_equal(back.strain.eps_y, ran.strain.eps_y)
     assert back.fit.intercept == ran.fit.intercept and back.corrections == CORRECTIONS
     write_results(back, tmp_path / "again", [f"IMG_{i}.tif" for i in range(1, 6)])
-    _assert_same_results(tmp_path / "again", results_dir(path))
+    assert_same_results(tmp_path / "again", results_dir(path))
     save_project(load_project(path).updated(params=Parameters(dot_mm=0.25, base_m=3)))
     assert load_results(load_project(path)) is None  # of other parameters: not current
     unsaved = Project.model_validate(load_project(path).model_dump())  # no file
@@ -275,30 +263,11 @@ def test_a_changed_frame_gives_a_warning(sequence, tmp_path):
 
 # --- The loader against anything: it loads a valid Project or raises ProjectError. ---
 
-JSON = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=12),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner),
-    max_leaves=12,
-)
+JSON = json_values(max_list=4, max_leaves=12)
 KEYS = st.sampled_from(
     "schema_version frames path size mtime sha256 roi_corners parameters base_m dot_mm "
     "corrections forced deleted notes machine created modified".split()
 ) | st.text(max_size=8)
-
-
-def _locations(doc, where=()):
-    yield where
-    children = (
-        doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) else ()
-    )
-    for key, value in children:
-        yield from _locations(value, (*where, key))
-
-
-def _at(doc, where):
-    for key in where:
-        doc = doc[key]
-    return doc
 
 
 @st.composite
@@ -307,18 +276,8 @@ def corrupted(draw, valid: dict):
     doc = copy.deepcopy(valid)
     for _ in range(draw(st.integers(1, 3))):
         # Not the whole document: test_loader_on_arbitrary_bytes covers that.
-        where = draw(st.sampled_from(list(_locations(doc))[1:] or [("schema_version",)]))
-        parent = _at(doc, where[:-1])
-        action = draw(st.sampled_from(["replace", "delete", "add"]))
-        if action == "replace":  # by anything, or by a value from elsewhere in the file
-            elsewhere = st.sampled_from(list(_locations(valid))).map(lambda w: _at(valid, w))
-            parent[where[-1]] = copy.deepcopy(draw(JSON | elsewhere))
-        elif action == "delete":
-            del parent[where[-1]]
-        elif isinstance(parent, dict):
-            parent[draw(KEYS)] = draw(JSON)
-        else:
-            parent.insert(draw(st.integers(0, len(parent))), draw(JSON))
+        where = draw(st.sampled_from(list(locations(doc))[1:] or [("schema_version",)]))
+        damage_at(draw, doc, where, valid, JSON, KEYS)
     return doc
 
 
@@ -328,15 +287,10 @@ def valid_project(sequence, tmp_path_factory):
 
 
 def _load_or_project_error(path: Path) -> None:
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FrameChangedWarning)
-            project = load_project(path)
-    except ProjectError as exc:
-        assert len(str(exc).splitlines()) == 1
-        return
-    assert isinstance(project, Project)
-    project.parameters(), project.corrections(), project.frame_paths(), project.analysis_key()
+    project = load_or_project_error(path)
+    if project is not None:
+        project.parameters(), project.corrections(), project.frame_paths()
+        project.analysis_key()
 
 
 _FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

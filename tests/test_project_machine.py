@@ -10,23 +10,21 @@ from __future__ import annotations
 import copy
 import json
 import shutil
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tifffile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _fuzz import damage_at, json_values, load_or_project_error, locations
+from _rig_lab import DT, INTERVAL
 from napari_paperstrain._cli_machine import rig_options as options_of_flags
 from napari_paperstrain.cli import build_parser, main
-from napari_paperstrain.engine import synth_plates as sp
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.results import STRAIN_COLUMNS
 from napari_paperstrain.project import (
     FrameChangedWarning,
-    Project,
     ProjectError,
     load_project,
     new_project,
@@ -39,28 +37,9 @@ from napari_paperstrain.project import (
     save_results,
 )
 
-DT, INTERVAL, START, SPEED = 1.37, 1.0, 3.0, 0.0125  # s, s, s, mm/s
-STIFFNESS = 900.0  # N per mm of crosshead
 STANDARD = ("markers.csv", "strain.csv", "summary.json", "fields.npz", "done.json")
 MACHINE = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png",
            "local_strain_force.csv")  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def lab(tmp_path_factory):
-    """``lab/frames/IMG_*.tif`` and ``lab/machine.csv`` of one generated rig test."""
-    t = np.arange(8) * INTERVAL
-    seq = sp.rig_sequence(SPEED * np.maximum(t + DT - START, 0.0) / 7.0)  # clamps 7 mm apart
-    folder = tmp_path_factory.mktemp("rig") / "lab"
-    (folder / "frames").mkdir(parents=True)
-    for i, frame in enumerate(seq.frames):
-        image = np.round(frame * 65535).astype(np.uint16)
-        tifffile.imwrite(folder / "frames" / f"IMG_{i:03d}.tif", image)
-    mt = np.arange(0.0, 12.0, 0.02)
-    cross = SPEED * np.maximum(mt - START, 0.0)
-    rows = [f"{a:.2f},{STIFFNESS * c:.5f},{c:.6f}" for a, c in zip(mt, cross, strict=True)]
-    (folder / "machine.csv").write_text("Time [s],Force [N],Crosshead [mm]\n" + "\n".join(rows))
-    return seq, folder
 
 
 def _flags(seq, folder: Path) -> list[str]:
@@ -116,8 +95,8 @@ def _assert_same(run: Path, analyzed: Path) -> None:
                 np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name} {key}")
 
 
-def test_run_and_batch_apply_the_rig_as_analyze_does(lab, tmp_path, capsys):
-    seq, folder = lab
+def test_run_and_batch_apply_the_rig_as_analyze_does(rig_lab, tmp_path, capsys):
+    seq, folder = rig_lab
     flags = _flags(seq, folder)
     path = _project(seq, folder, flags)
     saved = json.loads(path.read_text())["rig"]
@@ -154,8 +133,8 @@ def test_run_and_batch_apply_the_rig_as_analyze_does(lab, tmp_path, capsys):
     assert "results up to date, not rerun" in capsys.readouterr().out
 
 
-def test_a_given_time_shift_and_a_moved_project(lab, tmp_path):
-    seq, lab_folder = lab
+def test_a_given_time_shift_and_a_moved_project(rig_lab, tmp_path):
+    seq, lab_folder = rig_lab
     folder = Path(shutil.copytree(lab_folder / "frames", tmp_path / "lab" / "frames")).parent
     shutil.copy(lab_folder / "machine.csv", folder)
     flags = [
@@ -190,8 +169,8 @@ def test_a_given_time_shift_and_a_moved_project(lab, tmp_path):
     assert not (moved / "p.results" / "sync.png").exists()  # no shift found, nothing to plot
 
 
-def test_the_machine_log_is_checked_like_a_frame(lab, tmp_path):
-    seq, lab_folder = lab
+def test_the_machine_log_is_checked_like_a_frame(rig_lab, tmp_path):
+    seq, lab_folder = rig_lab
     folder = Path(shutil.copytree(lab_folder, tmp_path / "lab"))
     path = _project(seq, folder, _flags(seq, folder))
     log = folder / "machine.csv"
@@ -213,8 +192,8 @@ def test_the_machine_log_is_checked_like_a_frame(lab, tmp_path):
     assert project.updated(rig=None).rig is None and project.updated().rig == project.rig
 
 
-def test_results_without_the_rig_applied_are_refused(lab, tmp_path):
-    seq, lab_folder = lab
+def test_results_without_the_rig_applied_are_refused(rig_lab, tmp_path):
+    seq, lab_folder = rig_lab
     folder = Path(shutil.copytree(lab_folder, tmp_path / "lab"))
     path = _project(seq, folder, _flags(seq, folder))
     analysis = run_project(path)
@@ -229,8 +208,8 @@ def test_results_without_the_rig_applied_are_refused(lab, tmp_path):
     assert results_current(path)
 
 
-def test_old_project_files_load_and_run_the_same(lab, tmp_path):
-    seq, lab_folder = lab
+def test_old_project_files_load_and_run_the_same(rig_lab, tmp_path):
+    seq, lab_folder = rig_lab
     folder = Path(shutil.copytree(lab_folder / "frames", tmp_path / "lab" / "frames")).parent
     path = _project(seq, folder, [])
     data = json.loads(path.read_text())
@@ -250,31 +229,12 @@ def test_old_project_files_load_and_run_the_same(lab, tmp_path):
 
 # --- The loader against corrupted rig sections: a valid Project or ProjectError. ---
 
-JSON = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=12),
-    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=8), inner),
-    max_leaves=10,
-)
+JSON = json_values(max_list=5, max_leaves=10)
 RIG_KEYS = st.sampled_from(
     "fixed_plate moving_plate plate_pattern plate_motion plate_square_mm machine_log path size "
     "mtime sha256 log_columns time force crosshead frame_interval_s time_shift_s width_mm "
     "thickness_mm clamp_length_mm".split()
 )
-
-
-def _locations(doc, where=()):
-    yield where
-    items = (
-        doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) else ()
-    )
-    for key, value in items:
-        yield from _locations(value, (*where, key))
-
-
-def _at(doc, where):
-    for key in where:
-        doc = doc[key]
-    return doc
 
 
 @st.composite
@@ -285,28 +245,18 @@ def corrupted_rig(draw, valid: dict):
         if not isinstance(doc.get("rig"), dict):
             doc["rig"] = draw(JSON)
             continue
-        where = draw(st.sampled_from(list(_locations(doc["rig"], ("rig",)))))
+        where = draw(st.sampled_from(list(locations(doc["rig"], ("rig",)))))
         if where == ("rig",):
             doc["rig"] = draw(JSON)
             continue
-        parent, action = _at(doc, where[:-1]), draw(st.sampled_from(["replace", "delete", "add"]))
-        if action == "replace":  # by anything, or by a value from elsewhere in the section
-            elsewhere = st.sampled_from(list(_locations(valid["rig"]))).map(
-                lambda w: _at(valid["rig"], w)
-            )
-            parent[where[-1]] = copy.deepcopy(draw(JSON | elsewhere))
-        elif action == "delete":
-            del parent[where[-1]]
-        elif isinstance(parent, dict):
-            parent[draw(RIG_KEYS | st.text(max_size=8))] = draw(JSON)
-        else:
-            parent.insert(draw(st.integers(0, len(parent))), draw(JSON))
+        # A replacement may come from elsewhere in the section.
+        damage_at(draw, doc, where, valid["rig"], JSON, RIG_KEYS | st.text(max_size=8))
     return doc
 
 
 @pytest.fixture(scope="module")
-def rig_project(lab, tmp_path_factory):
-    seq, lab_folder = lab
+def rig_project(rig_lab, tmp_path_factory):
+    seq, lab_folder = rig_lab
     folder = Path(shutil.copytree(lab_folder, tmp_path_factory.mktemp("fuzz") / "lab"))
     return _project(seq, folder, _flags(seq, folder))
 
@@ -318,14 +268,9 @@ def test_loader_on_corrupted_rig_sections(rig_project, data):
     doc = data.draw(corrupted_rig(valid))
     target = rig_project.with_name("fuzz_rig.json")
     target.write_text(json.dumps(doc))
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FrameChangedWarning)
-            project = load_project(target)
-    except ProjectError as exc:
-        assert len(str(exc).splitlines()) == 1
+    project = load_or_project_error(target)
+    if project is None:
         return
-    assert isinstance(project, Project)
     project.analysis_key()
     options = rig_options(project)
     assert (options is None) == (project.rig is None)

@@ -9,24 +9,18 @@ byte by byte. The readers must return a valid result or raise their own one-line
 """
 
 import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tifffile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _frames import write_tiffs
+from _fuzz import load_or_project_error, read_or_frame_error, read_or_machine_error
 from napari_paperstrain.engine import synth
-from napari_paperstrain.engine.frames import FrameError, read_frame
-from napari_paperstrain.engine.machine import MachineError, read_machine_log
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.project import (
-    FrameChangedWarning,
-    Project,
-    ProjectError,
-    load_project,
     new_project,
     save_project,
 )
@@ -94,13 +88,7 @@ def test_damaged_real_raw_files_give_a_frame_or_frame_error(case):
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / f"IMG_0001{suffix}"
         path.write_bytes(data)
-        try:
-            frame = read_frame(path)
-        except FrameError as exc:
-            assert "\n" not in str(exc) and path.name in str(exc)
-        else:
-            assert frame.dtype == np.float32 and frame.ndim == 2
-            assert np.isfinite(frame).all() and 0.0 <= frame.min() <= frame.max() <= 1.0
+        read_or_frame_error(path)
 
 
 @st.composite
@@ -131,13 +119,8 @@ def test_damaged_real_machine_exports_give_a_log_or_machine_error(data):
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "export.csv"
         path.write_bytes(data)
-        try:
-            log = read_machine_log(path)
-        except MachineError as exc:
-            assert "\n" not in str(exc)
-        else:
-            n = len(log.time_s)
-            assert n == len(log.force_n) == len(log.crosshead_mm) > 0
+        log = read_or_machine_error(path)
+        if log is not None:
             assert np.isfinite(log.time_s).all()
 
 
@@ -146,11 +129,7 @@ def project_bytes(tmp_path_factory):
     """A saved project of two generated frames, and its folder."""
     seq = synth.demo_sequence(n_frames=2)
     where = tmp_path_factory.mktemp("project")
-    (where / "frames").mkdir()
-    for i, frame in enumerate(seq.frames):
-        tifffile.imwrite(
-            where / "frames" / f"IMG_{i + 1}.tif", np.round(frame * 65535).astype(np.uint16)
-        )
+    write_tiffs(seq.frames, where / "frames")
     project = new_project(where / "frames", seq.corners, Parameters(), None, where / "p.json")
     path = save_project(project).path
     return path.read_bytes(), where
@@ -167,12 +146,6 @@ def test_project_loader_on_byte_level_damage(project_bytes, data):
     _, damaged_file = data.draw(damaged([(".json", original)], header=len(original)))
     target = where / "damaged.json"
     target.write_bytes(damaged_file)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FrameChangedWarning)
-            project = load_project(target)
-    except ProjectError as exc:
-        assert len(str(exc).splitlines()) == 1
-    else:
-        assert isinstance(project, Project)
+    project = load_or_project_error(target)
+    if project is not None:
         project.parameters(), project.corrections(), project.frame_paths()

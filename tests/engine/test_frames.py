@@ -14,6 +14,8 @@ import tifffile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _frames import assert_frame, assert_one_line
+from _fuzz import read_or_frame_error
 from napari_paperstrain.engine import frames
 from napari_paperstrain.engine.frames import (
     GREY_WEIGHTS,
@@ -45,19 +47,6 @@ def _expected_grey(arr: np.ndarray, full_scale: float) -> np.ndarray:
     return values if values.ndim == 2 else values[..., :3] @ W
 
 
-def _assert_frame(frame: np.ndarray, shape: tuple[int, int]) -> None:
-    assert frame.dtype == np.float32
-    assert frame.shape == shape
-    assert np.isfinite(frame).all()
-    assert 0.0 <= frame.min() < frame.max() <= 1.0
-
-
-def _assert_one_line(exc: pytest.ExceptionInfo[FrameError], name: str) -> None:
-    message = str(exc.value)
-    assert "\n" not in message and "\r" not in message
-    assert name in message
-
-
 def _write_png16_colour(path: Path, rgb: np.ndarray) -> None:
     """A 16-bit RGB PNG written by hand: Pillow cannot write one."""
     rows = b"".join(b"\0" + row.astype(">u2").tobytes() for row in rgb)
@@ -87,7 +76,7 @@ def test_tiff_integer_round_trip_is_exact(tmp_path, dtype, channels):
     path = tmp_path / "frame.tif"
     tifffile.imwrite(path, arr, photometric="minisblack" if channels is None else "rgb")
     frame = read_frame(path)
-    _assert_frame(frame, (23, 31))
+    assert_frame(frame, (23, 31))
     # float32 rounding only: far below one 16-bit step (1.5e-5)
     np.testing.assert_allclose(frame, _expected_grey(arr, np.iinfo(dtype).max), rtol=0, atol=1e-6)
     if channels is None and dtype == np.uint16:
@@ -99,7 +88,7 @@ def test_tiff_float_round_trip(tmp_path, dtype):
     arr = _rng().random((17, 19)).astype(dtype)
     tifffile.imwrite(tmp_path / "f.tiff", arr)
     frame = read_frame(tmp_path / "f.tiff")
-    _assert_frame(frame, (17, 19))
+    assert_frame(frame, (17, 19))
     np.testing.assert_allclose(frame, arr, rtol=0, atol=1e-7)
 
 
@@ -148,7 +137,7 @@ def test_compressed_16bit_colour_tiff_refuses_pillow_truncation(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(FrameError, match="imagecodecs") as exc:
         read_frame(path)
-    _assert_one_line(exc, "lzw16.tif")
+    assert_one_line(exc, "lzw16.tif")
 
 
 @pytest.mark.parametrize("channels", [None, 3, 4])
@@ -157,7 +146,7 @@ def test_png_8bit_round_trip_is_exact(tmp_path, channels):
     arr = _rng().integers(0, 256, shape, dtype=np.uint8)
     iio.imwrite(tmp_path / "f.png", arr)
     frame = read_frame(tmp_path / "f.png")
-    _assert_frame(frame, (15, 26))
+    assert_frame(frame, (15, 26))
     np.testing.assert_allclose(frame, _expected_grey(arr, 255), rtol=0, atol=1e-6)
 
 
@@ -165,7 +154,7 @@ def test_png_16bit_grey_round_trip_is_exact(tmp_path):
     arr = _rng().integers(0, 65536, (15, 26), dtype=np.uint16)
     iio.imwrite(tmp_path / "f16.png", arr)
     frame = read_frame(tmp_path / "f16.png")
-    _assert_frame(frame, (15, 26))
+    assert_frame(frame, (15, 26))
     assert np.array_equal(np.round(frame * 65535).astype(np.uint16), arr)
 
 
@@ -173,7 +162,7 @@ def test_png_16bit_colour_is_refused_not_truncated(tmp_path):
     _write_png16_colour(tmp_path / "rgb16.png", _rng().integers(0, 65536, (6, 7, 3)))
     with pytest.raises(FrameError, match="16-bit colour") as exc:
         read_frame(tmp_path / "rgb16.png")
-    _assert_one_line(exc, "rgb16.png")
+    assert_one_line(exc, "rgb16.png")
 
 
 @pytest.mark.parametrize("channels", [None, 3])
@@ -190,7 +179,7 @@ def test_jpeg_round_trip_within_compression_error(tmp_path, channels):
     arr = np.round(_smooth(shape) * 255).astype(np.uint8)
     iio.imwrite(tmp_path / "f.JPG", arr, quality=95)
     frame = read_frame(tmp_path / "f.JPG")
-    _assert_frame(frame, (64, 80))
+    assert_frame(frame, (64, 80))
     error = np.abs(frame - _expected_grey(arr, 255))
     # quality 95 on a smooth image: about 1 grey level typical, a few at worst
     assert error.mean() < 1.5 / 255
@@ -222,7 +211,7 @@ def test_float_tiff_outside_unit_range_or_nan_is_refused(tmp_path):
         tifffile.imwrite(tmp_path / name, arr)
         with pytest.raises(FrameError, match="not \\[0, 1\\]") as exc:
             read_frame(tmp_path / name)
-        _assert_one_line(exc, name)
+        assert_one_line(exc, name)
 
 
 # ---------------------------------------------------------------------------- bad inputs
@@ -249,7 +238,7 @@ def test_bad_single_files_give_one_line_frame_errors(tmp_path):
     for name, reason in cases.items():
         with pytest.raises(FrameError, match=reason) as exc:
             read_frame(tmp_path / name)
-        _assert_one_line(exc, name)
+        assert_one_line(exc, name)
         assert exc.value.path == tmp_path / name
 
 
@@ -327,10 +316,4 @@ def damaged_files(draw: st.DrawFn) -> bytes:
 def test_arbitrary_bytes_give_a_valid_frame_or_frame_error(tmp_path, suffix, data):
     path = tmp_path / f"x{suffix}"
     path.write_bytes(data)
-    try:
-        frame = read_frame(path)
-    except FrameError as exc:
-        assert "\n" not in str(exc) and path.name in str(exc)
-    else:
-        assert frame.dtype == np.float32 and frame.ndim == 2
-        assert np.isfinite(frame).all() and 0.0 <= frame.min() <= frame.max() <= 1.0
+    read_or_frame_error(path)

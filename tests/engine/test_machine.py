@@ -8,6 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _fuzz import read_or_machine_error
 from napari_paperstrain.engine.machine import MachineError, MachineLog, read_machine_log
 
 MACHINE = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "testing_machine"
@@ -187,9 +188,4 @@ def test_arbitrary_bytes_give_a_log_or_a_machine_error(data):
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "fuzz.csv"
         path.write_bytes(data)
-        try:
-            log = read_machine_log(path)
-        except MachineError as exc:
-            assert "\n" not in str(exc)
-        else:
-            assert len(log.time_s) == len(log.force_n) == len(log.crosshead_mm) > 0
+        read_or_machine_error(path)

@@ -8,6 +8,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
+from _frames import assert_one_line
 from napari_paperstrain.engine import frames
 from napari_paperstrain.engine.frames import (
     FrameError,
@@ -23,12 +24,6 @@ RNG_SEED = 20240611
 
 def _rng() -> np.random.Generator:
     return np.random.default_rng(RNG_SEED)
-
-
-def _assert_one_line(exc: pytest.ExceptionInfo[FrameError], name: str) -> None:
-    message = str(exc.value)
-    assert "\n" not in message and "\r" not in message
-    assert name in message
 
 
 # ------------------------------------------------------------------------------ ordering
@@ -152,6 +147,6 @@ def test_sequence_of_mixed_frame_sizes_fails_on_the_odd_frame(tmp_path):
     seq = open_sequence(paths)
     with pytest.raises(FrameError) as exc:
         seq[1]  # read before frame 0: frame 0 is still the reference
-    _assert_one_line(exc, "frame_1.png")
+    assert_one_line(exc, "frame_1.png")
     assert "7 x 8" in str(exc.value) and "frame_0.png is 6 x 8" in str(exc.value)
     assert seq[2].shape == (6, 8)

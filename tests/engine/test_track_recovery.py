@@ -10,43 +10,23 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _tracking import params_of, track_frames
 
 from napari_paperstrain.engine import synth, synth_events
 from napari_paperstrain.engine.dots import refine_subpixel
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze, analyze_tracks, setup_first_frame
+from napari_paperstrain.engine.pipeline import analyze, analyze_tracks
 from napari_paperstrain.engine.quality import find_break
 from napari_paperstrain.engine.registration import register_pattern
 from napari_paperstrain.engine.results import summary
-from napari_paperstrain.engine.tracker import MarkerFlag, Tracker
+from napari_paperstrain.engine.tracker import MarkerFlag
 
 PITCH = synth_events.EVENT_SPEC.pitch_px
 TOL_PX = 0.05
 
 
-def _params(seq):
-    return Parameters(res_px_per_mm=seq.res_px_per_mm, dot_mm=seq.dot_mm, pitch_mm=seq.pitch_mm)
-
-
 def _track(seq):
-    """Positions (F, R, C, 2), validity, the closed report and the first frame."""
-    first = setup_first_frame(seq.frames[0], seq.corners, _params(seq))
-    a = first.assignment
-    tracker = Tracker(
-        a.positions,
-        a.valid,
-        first.strength,
-        first.threshold,
-        first.res_px_per_mm,
-        first.dot_mm,
-        seq.pitch_mm,
-        seq.frames[0],
-    )
-    steps = [tracker.step(frame) for frame in seq.frames[1:]]
-    positions = np.stack([a.positions] + [s[0] for s in steps])
-    valid = np.stack([a.valid] + [s[1] for s in steps])
-    strength = np.stack([first.strength] + [s[2] for s in steps])
-    return positions, valid, strength, tracker.close(), first
+    """Positions (F, R, C, 2), validity, strength, the closed report and the first frame."""
+    return track_frames(seq.frames, seq.corners, params_of(seq))
 
 
 def _displacement_error(positions, valid, truth):
@@ -164,7 +144,7 @@ def test_dots_alone_cannot_tell_whole_pitch_jumps_apart():
 def test_frame_by_frame_tracking_of_the_pipeline_survives_the_jump():
     # track.track_frame (the pipeline's step) re-registers too, from the dots alone.
     seq = synth_events.jump_sequence((3 * PITCH, 0.0))
-    a = analyze(seq.frames, seq.corners, _params(seq))
+    a = analyze(seq.frames, seq.corners, params_of(seq))
     assert a.valid.all()
     assert np.nanmax(_displacement_error(a.positions, a.valid, seq.true_positions)) < TOL_PX
 
@@ -177,7 +157,7 @@ def test_skipped_frames_of_a_tensile_test_are_reregistered():
     assert [f for f, _ in report.reregistered] == [5]
     assert valid.all()
     assert np.nanmax(_displacement_error(pos, valid, seq.true_positions)) < TOL_PX
-    a = analyze(seq.frames, seq.corners, _params(seq))
+    a = analyze(seq.frames, seq.corners, params_of(seq))
     assert a.valid.all()
     np.testing.assert_allclose(a.strain.mean_y, seq.true_strain_y, atol=30e-6)
 
@@ -212,7 +192,7 @@ def test_slowly_opening_crack_is_a_break_once_a_quarter_pitch_wide():
 
 def test_summary_reports_the_break(torn):
     seq, (pos, valid, strength, report, first) = torn
-    a = analyze_tracks(pos, valid, strength, first, _params(seq))
+    a = analyze_tracks(pos, valid, strength, first, params_of(seq))
     names = [""] * len(seq.frames)
     s = summary(a, names)
     assert s["break_frame"] == 6 and s["last_valid_frame"] == 5
@@ -226,7 +206,7 @@ def test_summary_reports_the_break(torn):
         assert with_report[key] == s[key], key
     # Frame-by-frame tracking (the pipeline's) goes on past the break: the summary
     # finds the crack in the positions.
-    b = analyze(seq.frames, seq.corners, _params(seq))
+    b = analyze(seq.frames, seq.corners, params_of(seq))
     assert summary(b, names)["break_frame"] == 6
 
 
@@ -252,6 +232,6 @@ def test_scattered_losses_and_edge_losses_are_not_a_break():
 def test_clean_sequence_tracks_as_the_pipeline():
     seq = synth.demo_sequence(n_frames=8)
     pos, valid, _, report, _ = _track(seq)
-    a = analyze(seq.frames, seq.corners, _params(seq))
+    a = analyze(seq.frames, seq.corners, params_of(seq))
     assert valid.all() and (report.flags == 0).all() and report.gaps == []
     np.testing.assert_allclose(pos, a.positions, atol=1e-9)

@@ -10,14 +10,13 @@ ones. Nothing here is timed.
 
 import numpy as np
 import pytest
+from _tracking import params_of, track_frames
 from scipy.ndimage import map_coordinates
 
 from napari_paperstrain.engine import synth_events, tracker
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import setup_first_frame
 from napari_paperstrain.engine.quality import dot_asymmetry
 from napari_paperstrain.engine.registration import texture_similarity
-from napari_paperstrain.engine.tracker import MarkerFlag, Tracker
+from napari_paperstrain.engine.tracker import MarkerFlag
 from napari_paperstrain.engine.tracker_fast import (
     few_newly_lost,
     local_texture_similarity,
@@ -32,23 +31,9 @@ JUMP_FRAME, JUMP_PX = 9, 2 * synth_events.EVENT_SPEC.pitch_px
 
 
 def _track(frames, corners, seq):
-    params = Parameters(res_px_per_mm=seq.res_px_per_mm, dot_mm=seq.dot_mm, pitch_mm=seq.pitch_mm)
-    first = setup_first_frame(frames[0], corners, params)
-    a = first.assignment
-    t = Tracker(
-        a.positions,
-        a.valid,
-        first.strength,
-        first.threshold,
-        first.res_px_per_mm,
-        first.dot_mm,
-        seq.pitch_mm,
-        frames[0],
-    )
-    steps = [t.step(frame) for frame in frames[1:]]
-    positions = np.stack([a.positions] + [s[0] for s in steps])
-    valid = np.stack([a.valid] + [s[1] for s in steps])
-    return positions, valid, t.close()
+    """Positions, validity and the closed report of ``frames`` tracked frame by frame."""
+    positions, valid, _, report, _ = track_frames(frames, corners, params_of(seq))
+    return positions, valid, report
 
 
 @pytest.fixture(scope="module")

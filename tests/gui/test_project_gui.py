@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import tifffile
+from _project_widget import open_widget, save
 
+from _frames import write_tiffs
+from _results import assert_same_results
 from napari_paperstrain._reader import FRAME_PATHS_KEY
 from napari_paperstrain._widgets._state import (
     GRID_LAYER,
@@ -38,22 +40,7 @@ pytestmark = pytest.mark.gui
 @pytest.fixture
 def frames(short_demo, tmp_path) -> Path:
     """The 7-frame demo as a camera would store it, in ``lab/frames``."""
-    folder = tmp_path / "lab" / "frames"
-    folder.mkdir(parents=True)
-    for i, frame in enumerate(short_demo.frames):
-        tifffile.imwrite(
-            folder / f"IMG_{i + 1:02d}.tif", np.round(frame * 65535).astype(np.uint16)
-        )
-    return folder
-
-
-def _widget(make_napari_viewer, folder: Path | None = None) -> PaperStrainWidget:
-    viewer = make_napari_viewer()
-    if folder is not None:
-        viewer.open(folder, plugin="napari-paperstrain")
-    widget = PaperStrainWidget(viewer)
-    viewer.window.add_dock_widget(widget, name="Paper strain analysis")
-    return widget
+    return write_tiffs(short_demo.frames, tmp_path / "lab" / "frames", "IMG_{:02d}.tif")
 
 
 def _click_corners(widget: PaperStrainWidget, corners: np.ndarray, qtbot) -> None:
@@ -101,14 +88,6 @@ def _track(widget: PaperStrainWidget, qtbot):
     return widget.state.analysis
 
 
-def _save(widget: PaperStrainWidget, path: Path, qtbot) -> float:
-    t0 = time.perf_counter()
-    with qtbot.waitSignal(widget.project.saved, timeout=60000):
-        assert widget.project.save_to(path) is not None
-    qtbot.waitUntil(lambda: widget.project.worker is None, timeout=10000)
-    return time.perf_counter() - t0
-
-
 def _open(widget: PaperStrainWidget, path: Path, qtbot) -> float:
     t0 = time.perf_counter()
     with qtbot.waitSignal(widget.project.opened, timeout=60000):
@@ -117,18 +96,6 @@ def _open(widget: PaperStrainWidget, path: Path, qtbot) -> float:
     # The frame-0 grid of the corrections comes from the preview, in its own worker.
     qtbot.waitUntil(lambda: widget.state.first is not None, timeout=20000)
     return time.perf_counter() - t0
-
-
-def _assert_same_results(a: Path, b: Path) -> None:
-    for name in ("markers.csv", "strain.csv"):
-        assert (a / name).read_bytes() == (b / name).read_bytes(), name
-    assert json.loads((a / "summary.json").read_text()) == json.loads(
-        (b / "summary.json").read_text()
-    )
-    with np.load(a / "fields.npz") as fa, np.load(b / "fields.npz") as fb:
-        assert set(fa.files) == set(fb.files)
-        for key in fa.files:
-            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
 
 
 def _assert_same_points(a, b) -> None:
@@ -141,13 +108,13 @@ def _assert_same_points(a, b) -> None:
 def test_gui_project_reruns_headless_and_reopens_exactly(
     make_napari_viewer, short_demo, frames, qtbot, tmp_path
 ):
-    gui = _widget(make_napari_viewer, frames)
+    gui = open_widget(make_napari_viewer, frames)
     _click_corners(gui, short_demo.corners, qtbot)
     _correct(gui, qtbot)
     analysis = _track(gui, qtbot)
     assert not analysis.valid[:, 5, 6].any() and analysis.valid[0, 8, 8]
     path = tmp_path / "lab" / "test.json"
-    t_save = _save(gui, path, qtbot)
+    t_save = save(gui, path, qtbot)
     saved = json.loads(path.read_text())
     assert [f["path"] for f in saved["frames"]][:2] == ["frames/IMG_01.tif", "frames/IMG_02.tif"]
     assert saved["corrections"]["deleted"] == [[5, 6]]
@@ -158,13 +125,13 @@ def test_gui_project_reruns_headless_and_reopens_exactly(
 
     # paperstrain run on the saved file: the very results the GUI wrote.
     assert main(["run", str(path), "--out", str(tmp_path / "cli"), "--quiet"]) == 0
-    _assert_same_results(results_dir(path), tmp_path / "cli")
+    assert_same_results(results_dir(path), tmp_path / "cli")
     with np.load(tmp_path / "cli" / "fields.npz") as cli:
         np.testing.assert_array_equal(cli["eps_y"], analysis.strain.eps_y)
         np.testing.assert_array_equal(cli["positions_px"], analysis.positions)
 
     # Open it in a new viewer: the same frames, ROI, parameters, corrections and layers.
-    again = _widget(make_napari_viewer)
+    again = open_widget(make_napari_viewer)
     t_open = _open(again, path, qtbot)
     print(f"save {t_save:.2f} s, open {t_open:.2f} s ({len(short_demo.frames)} frames)")
     one, two = gui.viewer.layers, again.viewer.layers
@@ -190,8 +157,8 @@ def test_gui_project_reruns_headless_and_reopens_exactly(
 
     # Saved again from the reopened viewer: the results are current, so they are written.
     copy = tmp_path / "lab" / "copy.json"
-    _save(again, copy, qtbot)
-    _assert_same_results(results_dir(copy), results_dir(path))
+    save(again, copy, qtbot)
+    assert_same_results(results_dir(copy), results_dir(path))
     assert load_project(copy).frames == load_project(path).frames  # not re-hashed, same
 
     # A results folder that holds other files is never replaced; the project is saved.
@@ -207,7 +174,7 @@ def test_gui_project_reruns_headless_and_reopens_exactly(
 
     # A change after tracking: the project is saved, the out-of-date results are not.
     again.tune.base_m.setValue(3)
-    _save(again, tmp_path / "lab" / "changed.json", qtbot)
+    save(again, tmp_path / "lab" / "changed.json", qtbot)
     assert not results_dir(tmp_path / "lab" / "changed.json").exists()
     assert "inputs changed since tracking" in again.project.status.text()
 
@@ -216,7 +183,7 @@ def test_a_project_without_results_moves_and_bad_ones_are_reported(
     make_napari_viewer, short_demo, frames, qtbot, tmp_path
 ):
     # Frames that are not files (an array) cannot be saved as a project.
-    array = _widget(make_napari_viewer)
+    array = open_widget(make_napari_viewer)
     array.viewer.add_image(np.stack(short_demo.frames), name="array", contrast_limits=[0, 1])
     array.viewer.add_points(short_demo.corners, name=ROI_LAYER, **roi_layer_kwargs())
     with qtbot.waitSignal(array.project.failed, timeout=10000) as blocker:
@@ -225,16 +192,16 @@ def test_a_project_without_results_moves_and_bad_ones_are_reported(
     assert not (tmp_path / "array.json").exists()
 
     # Saved before tracking: frames, ROI, parameters and corrections, no results.
-    gui = _widget(make_napari_viewer, frames)
+    gui = open_widget(make_napari_viewer, frames)
     _click_corners(gui, short_demo.corners, qtbot)
     with qtbot.waitSignal(gui.state.first_changed, timeout=10000):
         gui.tune.base_m.setValue(3)
-    _save(gui, tmp_path / "lab" / "test.json", qtbot)
+    save(gui, tmp_path / "lab" / "test.json", qtbot)
     assert not results_dir(tmp_path / "lab" / "test.json").exists()
     assert "no results yet" in gui.project.status.text()
 
     moved = Path(shutil.move(tmp_path / "lab", tmp_path / "elsewhere" / "lab"))
-    again = _widget(make_napari_viewer)
+    again = open_widget(make_napari_viewer)
     _open(again, moved / "test.json", qtbot)
     paths = again.state.image_layer.metadata[FRAME_PATHS_KEY]
     assert paths[0] == str(moved / "frames" / "IMG_01.tif")
@@ -247,7 +214,7 @@ def test_a_project_without_results_moves_and_bad_ones_are_reported(
 
     # A missing frame: one line naming it, and nothing added to the viewer.
     (moved / "frames" / "IMG_03.tif").unlink()
-    third = _widget(make_napari_viewer)
+    third = open_widget(make_napari_viewer)
     with qtbot.waitSignal(third.project.failed, timeout=10000) as blocker:
         third.project.open_from(moved / "test.json")
     message = blocker.args[0]
@@ -260,7 +227,7 @@ def test_display_settings_come_back_with_the_project(
     make_napari_viewer, short_demo, frames, qtbot, tmp_path
 ):
     """The frame on screen and the layers' looks are saved, and do not stale the results."""
-    gui = _widget(make_napari_viewer, frames)
+    gui = open_widget(make_napari_viewer, frames)
     _click_corners(gui, short_demo.corners, qtbot)
     qtbot.waitUntil(lambda: gui.state.first is not None, timeout=20000)
     _track(gui, qtbot)
@@ -272,17 +239,17 @@ def test_display_settings_come_back_with_the_project(
     viewer.layers[TRACKED_LAYER].visible = False
     viewer.dims.set_current_step(0, 4)
     path = tmp_path / "lab" / "looks.json"
-    _save(gui, path, qtbot)
+    save(gui, path, qtbot)
     view = load_project(path).view
     assert view.current_frame == 4 and view.layers[TRACKED_LAYER].visible is False
     assert view.layers[strain].colormap == "viridis" and view.layers[strain].opacity == 0.35
     assert results_current(path)
     # Another look, saved again: the results stay current (display settings are no input).
     viewer.layers[strain].opacity = 0.8
-    _save(gui, path, qtbot)
+    save(gui, path, qtbot)
     assert results_current(path) and load_project(path).view.layers[strain].opacity == 0.8
 
-    again = _widget(make_napari_viewer)
+    again = open_widget(make_napari_viewer)
     _open(again, path, qtbot)
     layers = again.viewer.layers
     assert again.viewer.dims.current_step[0] == 4

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import tifffile
+from _project_widget import open_widget, save
 
+from _rig_lab import DT
 from napari_paperstrain._cli_machine import RigOptions
 from napari_paperstrain._widgets._state import ROI_LAYER
 from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
 from napari_paperstrain._widgets.plates import FIXED_LAYER, MOVING_LAYER
 from napari_paperstrain.cli import main
-from napari_paperstrain.engine import synth_plates as sp
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.project import (
     load_project,
@@ -33,35 +33,8 @@ from napari_paperstrain.project import (
 
 pytestmark = pytest.mark.gui
 
-DT, START, SPEED = 1.37, 3.0, 0.0125  # s, s, mm/s
 MACHINE = ("plates.npz", "sync.json", "tensile.json", "sync.png", "force_strain.png",
            "local_strain_force.csv")  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def rig_lab(tmp_path_factory):
-    """``lab/frames/IMG_*.tif`` and ``lab/machine.csv``: 8 frames, one a second."""
-    t = np.arange(8.0)
-    seq = sp.rig_sequence(SPEED * np.maximum(t + DT - START, 0.0) / 7.0)  # clamps 7 mm apart
-    lab = tmp_path_factory.mktemp("gui_rig") / "lab"
-    (lab / "frames").mkdir(parents=True)
-    for i, frame in enumerate(seq.frames):
-        image = np.round(frame * 65535).astype(np.uint16)
-        tifffile.imwrite(lab / "frames" / f"IMG_{i:02d}.tif", image)
-    mt = np.arange(0.0, 12.0, 0.02)
-    cross = SPEED * np.maximum(mt - START, 0.0)
-    rows = [f"{a:.2f},{900 * c:.5f},{c:.6f}" for a, c in zip(mt, cross, strict=True)]
-    (lab / "machine.csv").write_text("Time [s],Force [N],Crosshead [mm]\n" + "\n".join(rows))
-    return seq, lab
-
-
-def _widget(make_napari_viewer, folder: Path | None = None) -> PaperStrainWidget:
-    viewer = make_napari_viewer()
-    if folder is not None:
-        viewer.open(folder, plugin="napari-paperstrain")
-    widget = PaperStrainWidget(viewer)
-    viewer.window.add_dock_widget(widget, name="Paper strain analysis")
-    return widget
 
 
 def _rect(region) -> np.ndarray:
@@ -114,12 +87,6 @@ def _track_with_plates(gui: PaperStrainWidget, seq, lab: Path, qtbot) -> None:
     np.testing.assert_array_equal(state.analysis.positions, first.positions)
 
 
-def _save(widget: PaperStrainWidget, path: Path, qtbot) -> None:
-    with qtbot.waitSignal(widget.project.saved, timeout=60000):
-        assert widget.project.save_to(path) is not None
-    qtbot.waitUntil(lambda: widget.project.worker is None, timeout=10000)
-
-
 def _assert_same_results(a: Path, b: Path) -> None:
     assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
     for name in ("markers.csv", "strain.csv", "sync.png", "force_strain.png",
@@ -138,13 +105,13 @@ def test_plates_are_saved_rerun_headless_and_restored(
     make_napari_viewer, rig_lab, qtbot, tmp_path
 ):
     seq, lab = rig_lab
-    gui = _widget(make_napari_viewer, lab / "frames")
+    gui = open_widget(make_napari_viewer, lab / "frames")
     _track_with_plates(gui, seq, lab, qtbot)
     gui.machine_plots.local.set_node(99, 99)  # clamped: the last node with a local strain
     followed = gui.machine_plots.local.choice()
     assert followed is not None and followed.first != gui.machine_plots.local._nodes["centre"]
     path = lab / "test.json"
-    _save(gui, path, qtbot)
+    save(gui, path, qtbot)
     assert "results in test.results" in gui.project.status.text()
     assert tuple(json.loads(path.read_text())["view"]["local_node"]) == followed.first
     rig = json.loads(path.read_text())["rig"]
@@ -167,7 +134,7 @@ def test_plates_are_saved_rerun_headless_and_restored(
     _assert_same_results(copy, tmp_path / "cli")
 
     # Opened in a new viewer: the plate rectangles, the log and the settings come back.
-    again = _widget(make_napari_viewer)
+    again = open_widget(make_napari_viewer)
     with qtbot.waitSignal(again.project.opened, timeout=60000):
         assert again.project.open_from(path) is not None
     qtbot.waitUntil(lambda: again.project.worker is None, timeout=10000)
@@ -209,17 +176,17 @@ def test_plates_are_saved_rerun_headless_and_restored(
 
     # Saved again where it was opened: its results still hold and are kept.
     stamp, saved_rig = (results_dir(path) / "done.json").stat().st_mtime_ns, load_project(path).rig
-    _save(again, path, qtbot)
+    save(again, path, qtbot)
     assert "results in test.results" in again.project.status.text()
     assert (results_dir(path) / "done.json").stat().st_mtime_ns == stamp
     assert results_current(path) and load_project(path).rig == saved_rig
     # Elsewhere, the results are not written (their plate files are not in memory).
-    _save(again, lab / "other.json", qtbot)
+    save(again, lab / "other.json", qtbot)
     assert "the plates were opened, not applied here" in again.project.status.text()
     assert not results_dir(lab / "other.json").exists()
     # A plate moved after applying: the project is saved, not the results.
     gui.viewer.layers[FIXED_LAYER].data = [_rect(seq.fixed_region) + 1.0]
-    _save(gui, lab / "moved.json", qtbot)
+    save(gui, lab / "moved.json", qtbot)
     assert "plate settings are not those applied" in gui.project.status.text()
     assert not results_dir(lab / "moved.json").exists()
 
@@ -244,17 +211,17 @@ def test_settings_the_controls_do_not_show_are_kept(make_napari_viewer, rig_lab,
     project = new_project(lab / "frames", seq.corners, params, None, lab / "headless.json",
                           rig=rig_record(options, lab))  # fmt: skip
     path = save_project(project).path
-    gui = _widget(make_napari_viewer)
+    gui = open_widget(make_napari_viewer)
     with qtbot.waitSignal(gui.project.opened, timeout=60000):
         assert gui.project.open_from(path) is not None
     qtbot.waitUntil(lambda: gui.project.worker is None, timeout=10000)
     assert gui.plates.options() == options == rig_options(load_project(path))
     assert gui.plates.motion.currentText() == "similarity" and gui.plates.interval.value() == 0
-    _save(gui, lab / "again.json", qtbot)
+    save(gui, lab / "again.json", qtbot)
     assert load_project(lab / "again.json").rig == load_project(path).rig
     # A plate moved by the user is saved as the vertices on screen; the rest is kept.
     gui.viewer.layers[FIXED_LAYER].data = [_rect(seq.fixed_region) + 2.0]
-    _save(gui, lab / "moved.json", qtbot)
+    save(gui, lab / "moved.json", qtbot)
     moved = load_project(lab / "moved.json").rig
     np.testing.assert_allclose(moved.fixed_plate, _rect(seq.fixed_region) + 2.0, atol=1e-4)
     assert moved.model_copy(update={"fixed_plate": None}) == load_project(path).rig.model_copy(
