@@ -28,6 +28,7 @@ import dask.array as da
 import numpy as np
 
 from ._frame_cache import PrefetchCache
+from ._widgets._state import axis_labels
 from .engine.frames import IMAGE_EXTENSIONS, RAW_EXTENSIONS, FrameError, list_frames
 
 __all__ = ["FRAME_PATHS_KEY", "lazy_stack", "napari_get_reader", "read_sequence"]
@@ -123,6 +124,7 @@ def read_sequence(path: PathOrPaths, prefetch: bool = True) -> list[LayerData]:
         # Frames are in [0, 1] by construction; frame 0 gives a tighter, still fixed, range
         # so that the slider never triggers a read of every frame to compute limits.
         "contrast_limits": [float(frame0.min()), float(frame0.max())],
+        "axis_labels": axis_labels(stack.ndim),
         "metadata": {FRAME_PATHS_KEY: [str(p) for p in paths]},
         # One decode per frame shown beats holding every frame shown (module docstring).
         "cache": False,

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ._widgets._state import ROI_LAYER, roi_layer_kwargs
+from ._widgets._state import ROI_LAYER, axis_labels, roi_layer_kwargs
 from .engine.synth import demo_sequence
 
 __all__ = ["demo_tensile_test"]
@@ -34,6 +34,7 @@ def demo_tensile_test() -> list[tuple[Any, dict, str]]:
         {
             "name": "Demo tensile test",
             "contrast_limits": [0.0, 1.0],
+            "axis_labels": axis_labels(3),
             "metadata": {
                 "paperstrain_demo": {
                     "res_px_per_mm": seq.res_px_per_mm,

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import TRACKED_LAYER, TRACKS_LAYER
+from napari_paperstrain._widgets._state import AXIS_LABELS, TRACKED_LAYER, TRACKS_LAYER
 from napari_paperstrain._widgets.results import STRAIN_LAYERS
 from napari_paperstrain.engine.pipeline import analyze
 
@@ -143,6 +143,11 @@ def test_tracking_a_folder_opened_by_the_reader(make_napari_viewer, short_demo, 
     written = widget.results.export_results(tmp_path / "results")
     header, first_row = written["markers"].read_text().splitlines()[:2]
     assert "IMG_1.tif" in first_row, (header, first_row)
+    # Every layer names its axes, so napari's frame slider reads "frame", not "-3".
+    assert viewer.dims.axis_labels == ("frame", "row", "col")
+    labels = {layer.name: layer.axis_labels for layer in viewer.layers}
+    assert labels == {layer.name: AXIS_LABELS[-layer.ndim :] for layer in viewer.layers}
+    assert {TRACKED_LAYER, TRACKS_LAYER, ROI_LAYER, *STRAIN_LAYERS} <= set(labels)
 
 
 def test_tracking_error_is_one_readable_line(tracking_widget, qtbot):

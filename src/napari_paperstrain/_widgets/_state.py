@@ -50,9 +50,21 @@ TRACKS_LAYER = "Tracks"
 ROLE_KEY = "paperstrain_role"
 
 
+#: Axis names of the plugin's layers, right-aligned as napari aligns layers: a frame
+#: stack is (frame, row, col), a frame-0 annotation (row, col). napari names the viewer's
+#: axes after them, so the slider reads "frame".
+AXIS_LABELS = ("frame", "row", "col")
+
+
+def axis_labels(ndim: int) -> tuple[str, ...]:
+    """The last ``ndim`` of :data:`AXIS_LABELS`."""
+    return AXIS_LABELS[-ndim:]
+
+
 def roi_layer_kwargs() -> dict[str, Any]:
     """Style of the "ROI corners" Points layer (also used by the sample data)."""
     return {
+        "axis_labels": axis_labels(2),
         "face_color": "transparent",
         "border_color": "yellow",
         "border_width": 0.15,
@@ -283,4 +295,6 @@ def upsert_layer(viewer: napari.viewer.Viewer, name: str, kind: str, data: Any, 
     add = getattr(viewer, f"add_{kind}")
     if features is not None:
         kwargs["features"] = features
-    return add(data, name=name, **kwargs)
+    layer = add(data, name=name, **kwargs)
+    layer.axis_labels = axis_labels(layer.ndim)
+    return layer

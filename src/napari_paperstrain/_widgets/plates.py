@@ -40,7 +40,7 @@ from .._cli_machine import RigOptions, apply_rig
 from .._reader import FRAME_PATHS_KEY
 from ..engine.chessboard import PlateError, find_chessboard_corners
 from ..engine.rig import RigResult
-from ._state import ROLE_KEY, AnalysisState, upsert_layer
+from ._state import ROLE_KEY, AnalysisState, axis_labels, upsert_layer
 
 if TYPE_CHECKING:
     import napari
@@ -168,6 +168,7 @@ class PlatesWidget(QWidget):
                 edge_color=colour,
                 face_color="transparent",
                 metadata={ROLE_KEY: "plate"},
+                axis_labels=axis_labels(2),
             )
         self.viewer.layers.selection.active = self.viewer.layers[MOVING_LAYER]
         self.viewer.layers[MOVING_LAYER].mode = "select"
@@ -271,6 +272,7 @@ class PlatesWidget(QWidget):
                 edge_color=_COLOURS[name],
                 face_color="transparent",
                 metadata={ROLE_KEY: "plate"},
+                axis_labels=axis_labels(2),
             )
         self.rows.setValue(o.pattern[0] if o.pattern else 1)
         self.cols.setValue(o.pattern[1] if o.pattern else 1)

@@ -10,7 +10,14 @@ from napari.utils.notifications import show_error
 from qtpy.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QWidget
 
 from ..engine.grid import order_corners
-from ._state import ROI_LAYER, ROI_SHAPE_LAYER, ROLE_KEY, AnalysisState, roi_layer_kwargs
+from ._state import (
+    ROI_LAYER,
+    ROI_SHAPE_LAYER,
+    ROLE_KEY,
+    AnalysisState,
+    axis_labels,
+    roi_layer_kwargs,
+)
 from .propose import add_propose_button
 
 if TYPE_CHECKING:
@@ -193,6 +200,7 @@ class RoiWidget(QWidget):
             edge_width=1.5,
             face_color="transparent",
             opacity=0.8,
+            axis_labels=axis_labels(2),
             metadata={ROLE_KEY: "roi_shape"},
         )
         # The shapes layer must not take the clicks meant for the corners layer.
