@@ -165,7 +165,11 @@ def test_gross_outlier_and_missing_nodes():
     assert hom.residual_px < 1e-6
     report = quality_report(grid, SPEC.pitch_mm, SPEC.shape, homography_corrected=True)
     assert report["empty_cols"] == [0] and report["missing_nodes"] == 12
-    assert any("missing" in w for w in report["warnings"])
+    assert any(w.startswith("12 grid dots are missing") for w in report["warnings"])
+    grid[:, 0] = seq.true_positions[0][:, 0]
+    grid[7, 7] = np.nan
+    one = quality_report(grid, SPEC.pitch_mm, SPEC.shape, homography_corrected=True)
+    assert any(w.startswith("1 grid dot is missing (rows [7]") for w in one["warnings"])
 
 
 def _opencv_centres(path: Path) -> np.ndarray:

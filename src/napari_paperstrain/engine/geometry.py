@@ -334,9 +334,10 @@ def quality_report(
             f"uneven pitch in the sample plane ({report['pitch_uniformity']:.1%} relative std "
             "of the local spacing): the print, a bent sample or uncorrected distortion"
         )
-    if report["missing_nodes"]:
+    if n_missing := report["missing_nodes"]:
+        dots = "1 grid dot is" if n_missing == 1 else f"{n_missing} grid dots are"
         warn.append(
-            f"{report['missing_nodes']} grid dots are missing (rows "
+            f"{dots} missing (rows "
             f"{report['incomplete_rows']}, columns {report['incomplete_cols']}); strains next "
             "to them are lost and a missing edge row shifts the grid fit"
         )
