@@ -29,6 +29,7 @@ cache, with per pixel the same float32 arithmetic as whole-frame passes.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +80,7 @@ def bin_bayer(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     return np.clip(grey, 0.0, 1.0, out=grey)
 
 
-def _planes(data: np.ndarray, sites, rows: np.ndarray, widths: dict) -> dict:
+def _planes(data: np.ndarray, sites: list[tuple], rows: np.ndarray, widths: dict) -> dict:
     """The four colour planes of photosite rows ``2 * rows + dy``, normalised, each with
     one repeated column either side (the mosaic mirrored about its edge photosite)."""
     planes = {}
@@ -96,7 +97,9 @@ def _planes(data: np.ndarray, sites, rows: np.ndarray, widths: dict) -> dict:
     return planes
 
 
-def _neighbours(planes: dict, dy: int, dx: int, h: int, w: int):
+def _neighbours(
+    planes: dict, dy: int, dx: int, h: int, w: int
+) -> Callable[[int, int], np.ndarray]:
     """``near(s, t)``: the (h, w) photosites at offset (s, t) of quad position (dy, dx)."""
 
     def near(s: int, t: int) -> np.ndarray:

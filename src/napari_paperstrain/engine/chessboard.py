@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import ndimage
 from scipy.spatial import cKDTree
 from skimage.draw import polygon
@@ -44,7 +45,7 @@ class _Spline:
         coef = ndimage.spline_filter(self.smooth, order=3, mode="mirror")
         self.coef = np.pad(coef, self.PAD, mode="reflect")
 
-    def windows(self, c: np.ndarray, h: int):
+    def windows(self, c: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``I(c + d)`` and its gradient for integer ``d`` in ``[-h, h]^2``, each (K, n, n)."""
         n, fl = 2 * h + 1, np.floor(c).astype(int)
         wr, dwr = _bspline(c[:, 0] - fl[:, 0])
@@ -68,7 +69,9 @@ class _Refined:
     contrast: np.ndarray
 
 
-def _refine(spline: _Spline, start, h: int, max_move: float, tol: float = 1e-5) -> _Refined:
+def _refine(
+    spline: _Spline, start: ArrayLike, h: int, max_move: float, tol: float = 1e-5
+) -> _Refined:
     """Gauss-Newton on the symmetry residual, for all points at once."""
     c = np.array(start, dtype=float).reshape(-1, 2)
     k, d = len(c), np.arange(-h, h + 1, dtype=float)
@@ -117,7 +120,12 @@ def _half_window(grid: np.ndarray) -> np.ndarray:
     return np.clip(np.floor(0.45 * side), 3, 15).astype(int).reshape(grid.shape[:2])
 
 
-def refine_corners(image: np.ndarray, corners: np.ndarray, half_window=None, smooth_px=1.0):
+def refine_corners(
+    image: np.ndarray,
+    corners: np.ndarray,
+    half_window: float | None = None,
+    smooth_px: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel chessboard corners from approximate ``corners`` (R, C, 2) (row, col).
 
     Each must lie within half a window of its corner; ``half_window`` (px) defaults to 0.45
@@ -140,7 +148,7 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, half_window=None, smo
     return out, ok
 
 
-def _region_mask(shape: tuple[int, int], region) -> np.ndarray:
+def _region_mask(shape: tuple[int, int], region: ArrayLike | None) -> np.ndarray:
     """Mask of ``region``: None, a bbox (r0, c0, r1, c1) or a (4, 2) quadrilateral."""
     if region is None:
         return np.ones(shape, bool)
@@ -243,7 +251,7 @@ def _trim(grid: np.ndarray) -> np.ndarray:
     return grid
 
 
-def _canonical(grid: np.ndarray, pattern) -> np.ndarray | None:
+def _canonical(grid: np.ndarray, pattern: tuple[int, int] | None) -> np.ndarray | None:
     """Rows downwards and columns rightwards, as far as the board's rotation allows.
 
     Of the labellings that are right-handed like the image's own (and have ``pattern``'s
@@ -263,7 +271,11 @@ def _canonical(grid: np.ndarray, pattern) -> np.ndarray | None:
 
 
 def find_chessboard_corners(
-    image: np.ndarray, region=None, pattern: tuple[int, int] | None = None, *, sigma=1.5
+    image: np.ndarray,
+    region: ArrayLike | None = None,
+    pattern: tuple[int, int] | None = None,
+    *,
+    sigma: float = 1.5,
 ) -> np.ndarray:
     """Sub-pixel inner corners of a chessboard, as an (n_rows, n_cols, 2) (row, col) grid.
 

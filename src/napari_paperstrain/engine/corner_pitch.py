@@ -42,7 +42,7 @@ def _darkest_near(smooth: NDArray, points: NDArray, radius: float) -> NDArray:
 class _Smoothed:
     """The crop smoothed at a few scales: dot centres are darkest at about a tenth of a pitch."""
 
-    def __init__(self, crop: NDArray):
+    def __init__(self, crop: NDArray) -> None:
         self.crop = crop
         self.levels: dict[int, NDArray] = {}
 

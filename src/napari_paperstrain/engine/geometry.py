@@ -28,6 +28,7 @@ everything public is importable from here.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,7 @@ class Distortion:
 
     @property
     def coefficients(self) -> np.ndarray:
+        """The lens coefficients (k1, k2, p1, p2) as one array."""
         return np.array([self.k1, self.k2, self.p1, self.p2])
 
     def distort(self, points_px: np.ndarray) -> np.ndarray:
@@ -208,7 +210,12 @@ def assign_projective(
     return GridAssignment(grid, np.isfinite(grid).all(-1), nodes.reshape(n_rows, n_cols, 2))
 
 
-def _apparent_strain(view, read, q: np.ndarray, shift_mm: float = 1.0) -> float:
+def _apparent_strain(
+    view: Callable[[np.ndarray], np.ndarray],
+    read: Callable[[np.ndarray], np.ndarray],
+    q: np.ndarray,
+    shift_mm: float = 1.0,
+) -> float:
     """Largest mean strain a rigid shift of the sample shows when measured wrongly.
 
     The nodes ``q`` (plane mm) are imaged by ``view`` (plane -> px), shifted by

@@ -46,7 +46,7 @@ class Corrections:
     deleted: tuple[tuple[int, int], ...] = ()
     forced: tuple[tuple[int, int, float, float], ...] = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "deleted", tuple((int(r), int(c)) for r, c in self.deleted))
         object.__setattr__(
             self,
@@ -55,6 +55,7 @@ class Corrections:
         )
 
     def is_empty(self) -> bool:
+        """Whether no node is deleted or forced."""
         return not self.deleted and not self.forced
 
 
@@ -161,7 +162,7 @@ def grid_shape(
         return int(round(height / pitch_px)) + 1, int(round(width / pitch_px)) + 1
     pos = np.asarray(positions, dtype=float)
 
-    def count(a0, a1, b0, b1) -> int:
+    def count(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> int:
         first, second = _edge_gaps(a0, a1, pos, pitch_px), _edge_gaps(b0, b1, pos, pitch_px)
         if first == second:
             return first
@@ -262,6 +263,7 @@ class GridAssignment:
 
     @property
     def missing(self) -> list[tuple[int, int]]:
+        """The (grid_row, grid_col) of every node without a valid dot."""
         return [tuple(map(int, rc)) for rc in np.argwhere(~self.valid)]
 
 

@@ -8,9 +8,11 @@ Coordinates are (row, col) px in the image and (y, x) mm in the sample plane.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 from skimage.measure import ransac
 from skimage.transform import ProjectiveTransform
@@ -55,14 +57,23 @@ def _nodes_mm(shape: tuple[int, int], pitch_mm: float) -> np.ndarray:
     return np.stack([rr, cc], axis=-1) * float(pitch_mm)
 
 
-def _image_frame(image_shape, p: np.ndarray) -> tuple[np.ndarray, float]:
+def _image_frame(image_shape: tuple | None, p: np.ndarray) -> tuple[np.ndarray, float]:
     """Centre and half-diagonal (px) normalising the image; the points' own without a shape."""
     if image_shape is not None:
         return (np.asarray(image_shape[:2], float) - 1) / 2, float(np.hypot(*image_shape[:2]) / 2)
     return p.mean(axis=0), float(np.abs(p - p.mean(axis=0)).max())
 
 
-def _robust_fit(q, p, centre, scale, terms, h0, inliers, floor_px):
+def _robust_fit(
+    q: np.ndarray,
+    p: np.ndarray,
+    centre: np.ndarray,
+    scale: float,
+    terms: Sequence[str],
+    h0: np.ndarray,
+    inliers: np.ndarray,
+    floor_px: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Homography (mm -> px) plus distortion ``terms`` by LSQ in px, trimming outliers.
 
     Returns (H, k, residual vectors px for all points, inliers).
@@ -76,12 +87,12 @@ def _robust_fit(q, p, centre, scale, terms, h0, inliers, floor_px):
     qn, pn = _apply(tq, q), _apply(tp, p)
     slots = [TERMS.index(t) for t in terms]
 
-    def unpack(x):
+    def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = np.zeros(4)
         k[slots] = x[8:]
         return np.append(x[:8], 1.0).reshape(3, 3), k
 
-    def model(x, sel):
+    def model(x: np.ndarray, sel: np.ndarray | slice) -> np.ndarray:
         h, k = unpack(x)
         return (_distort_n(_apply(h, qn[sel]), k) - pn[sel]) * scale
 
@@ -193,7 +204,9 @@ class GridHomography:
         )
 
 
-def _prepare(grid_positions, pitch_mm):
+def _prepare(
+    grid_positions: ArrayLike, pitch_mm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     g = np.asarray(grid_positions, dtype=float)
     if g.ndim != 3 or g.shape[-1] != 2:
         raise ValueError(f"grid positions must be (rows, cols, 2); got shape {g.shape}")
@@ -207,7 +220,15 @@ def _prepare(grid_positions, pitch_mm):
     return g, ok, _nodes_mm(g.shape[:2], pitch_mm)[ok], g[ok], float(np.nanmedian(spacing))
 
 
-def _homography_from(g, ok, h, k_inl, res, pitch_mm, image_shape) -> GridHomography:
+def _homography_from(
+    g: np.ndarray,
+    ok: np.ndarray,
+    h: np.ndarray,
+    k_inl: np.ndarray,
+    res: np.ndarray,
+    pitch_mm: float,
+    image_shape: tuple | None,
+) -> GridHomography:
     residuals = np.full(g.shape, np.nan)
     residuals[ok] = -res
     inliers = np.zeros(ok.shape, bool)

@@ -79,7 +79,9 @@ def _seeds(pos: np.ndarray, strength: np.ndarray, limit: int) -> list[tuple[int,
     return out
 
 
-def _grow(pos, strength, seed, axes) -> dict[tuple[int, int], int]:
+def _grow(
+    pos: np.ndarray, strength: np.ndarray, seed: int, axes: np.ndarray
+) -> dict[tuple[int, int], int]:
     """Lattice (i, j) -> dot index grown from ``seed`` along ``axes`` (two steps, px)."""
     tree = cKDTree(pos)
     # The row axis is the more vertical one, both pointing to increasing row / col.
@@ -143,7 +145,9 @@ def _largest_rectangle(occ: np.ndarray) -> tuple[int, int, int, int]:
     return box
 
 
-def _candidates(image, pitch_px, dot_px):
+def _candidates(
+    image: np.ndarray, pitch_px: float, dot_px: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Integer maxima of the eq. 3 filter and their contrast (fraction of the paper level).
 
     No sub-pixel refinement here: a few hypotheses are tried on thousands of maxima of
@@ -160,7 +164,9 @@ def _candidates(image, pitch_px, dot_px):
     return np.argwhere(peaks)[keep].astype(float), values[keep]
 
 
-def _search(image, pitch_px, dot_px):
+def _search(
+    image: np.ndarray, pitch_px: float, dot_px: float
+) -> tuple[float, np.ndarray | None, float]:
     """Best complete rectangle for one (pitch, dot) hypothesis: (score, positions, step)."""
     pos, strength = _candidates(image, pitch_px, dot_px)
     best = (0.0, None, pitch_px)

@@ -19,9 +19,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # typing only: the pipeline is not needed to read fields.npz
+    from .pipeline import Analysis
+    from .strain import StrainResult
 
 __all__ = [
     "COMPONENTS",
@@ -115,7 +120,9 @@ class LocalCurve:
         return f"{self.kind} ({r0}, {c0})"
 
 
-def strain_fields(source) -> dict[str, np.ndarray]:
+def strain_fields(
+    source: Analysis | StrainResult | Mapping[str, ArrayLike],
+) -> dict[str, np.ndarray]:
     """The local strain fields (F, R, C) of an analysis, its strains or its ``fields.npz``.
 
     Parameters
@@ -248,7 +255,7 @@ def local_strain(
 
 
 def local_curves(
-    source,
+    source: Analysis | StrainResult | Mapping[str, ArrayLike],
     choices: Sequence[NodeChoice] = DEFAULT_NODES,
     force_n: np.ndarray | None = None,
 ) -> list[LocalCurve]:

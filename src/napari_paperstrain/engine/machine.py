@@ -25,7 +25,7 @@ import itertools
 import os
 import re
 import unicodedata
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -175,7 +175,7 @@ def _is_number(cell: str, marks: str = ".,") -> bool:
     return re.fullmatch(_NUMBER.format(marks), cell) is not None
 
 
-def _share(cells: list[str], test) -> float:
+def _share(cells: list[str], test: Callable[[str], bool]) -> float:
     full = [c for c in cells if c]
     return sum(map(test, full)) / len(full) if full else 0.0
 
@@ -230,7 +230,9 @@ def _header(lines: list[str], d: str) -> tuple[dict[str, str], dict[str, object]
     return header, metadata
 
 
-def _pick(role: str, names: list[str | None], taken: set[int], want: str | int | None):
+def _pick(
+    role: str, names: list[str | None], taken: set[int], want: str | int | None
+) -> int | None:
     """Index of the column for ``role``: the one asked for, else the best synonym."""
     if isinstance(want, int) and not isinstance(want, bool):
         return want if 0 <= want < len(names) and names[want] is not None else None

@@ -53,7 +53,7 @@ class Parameters:
     lens_distortion: bool = False
     lens_coefficients: tuple[float, float, float, float] | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.lens_coefficients is not None:
             # A list (from JSON or a caller) would make the frozen parameters unhashable.
             object.__setattr__(self, "lens_coefficients", tuple(self.lens_coefficients))
@@ -98,4 +98,5 @@ class Parameters:
                 raise ValueError(f"invalid parameter: {message}")
 
     def to_dict(self) -> dict:
+        """Every parameter by field name (:func:`dataclasses.asdict`)."""
         return asdict(self)

@@ -153,7 +153,7 @@ def correct_perspective_bias(
     q = _nodes_mm(g.shape[:2], pitch_mm)
     radius = 0.5 * float(dot_mm)
 
-    def fit(points):
+    def fit(points: np.ndarray) -> tuple[GridHomography, Distortion | None]:
         if lens_distortion:
             lens = estimate_distortion(points, pitch_mm, image_shape)
             return lens.homography, lens

@@ -42,6 +42,7 @@ class FirstFrame:
 
     @property
     def pitch_px(self) -> float:
+        """Grid pitch in px of the first frame."""
         return self.res_px_per_mm * self._pitch_mm
 
     _pitch_mm: float = 1.0
@@ -160,10 +161,12 @@ class Analysis:
 
     @property
     def n_frames(self) -> int:
+        """Number of frames analysed."""
         return self.positions.shape[0]
 
     @property
     def grid_shape(self) -> tuple[int, int]:
+        """The dot grid's (n_rows, n_cols)."""
         return self.positions.shape[1:3]
 
 

@@ -14,8 +14,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
-from skimage.transform import AffineTransform, EuclideanTransform, SimilarityTransform
+from skimage.transform import (
+    AffineTransform,
+    EuclideanTransform,
+    ProjectiveTransform,
+    SimilarityTransform,
+)
 
 from .chessboard import PlateError, find_chessboard_corners, refine_corners
 
@@ -50,11 +56,11 @@ class PlateTrack:
         return [plate_motion(self.corners[0], c, kind) for c in self.corners]
 
 
-def _matrix(transform) -> np.ndarray:
+def _matrix(transform: ProjectiveTransform | ArrayLike) -> np.ndarray:
     return np.asarray(getattr(transform, "params", transform), dtype=float)
 
 
-def _reacquire(image: np.ndarray, pred: np.ndarray, side: float):
+def _reacquire(image: np.ndarray, pred: np.ndarray, side: float) -> np.ndarray | None:
     """The whole plate found afresh near ``pred`` and labelled like it, or None."""
     lo, hi = np.nanmin(pred, axis=(0, 1)) - 2 * side, np.nanmax(pred, axis=(0, 1)) + 2 * side
     try:
@@ -71,7 +77,13 @@ def _reacquire(image: np.ndarray, pred: np.ndarray, side: float):
 class _Follower:
     """One plate's corners, frame after frame (:func:`track_plates` says how)."""
 
-    def __init__(self, image: np.ndarray, region, pattern, n_frames: int) -> None:
+    def __init__(
+        self,
+        image: np.ndarray,
+        region: ArrayLike | None,
+        pattern: tuple[int, int] | None,
+        n_frames: int,
+    ) -> None:
         self.first = find_chessboard_corners(image, region, pattern)
         self.ref = self.first.reshape(-1, 2)
         self.side = float(np.median(cKDTree(self.ref).query(self.ref, k=2)[0][:, 1]))
@@ -116,7 +128,9 @@ class PlateTracker:
     n_frames : int
     """
 
-    def __init__(self, regions: Sequence, pattern=None, n_frames: int = 1) -> None:
+    def __init__(
+        self, regions: Sequence, pattern: tuple[int, int] | None = None, n_frames: int = 1
+    ) -> None:
         self.regions, self.pattern, self.n_frames = list(regions), pattern, int(n_frames)
         self._followers: list[_Follower] = []
         self._next = 0
@@ -145,7 +159,9 @@ class PlateTracker:
         return [follower.track() for follower in self._followers]
 
 
-def track_plates(frames: Sequence[np.ndarray], regions: Sequence, pattern=None) -> list:
+def track_plates(
+    frames: Sequence[np.ndarray], regions: Sequence, pattern: tuple[int, int] | None = None
+) -> list[PlateTrack]:
     """Follow several plates' inner corners through ``frames``, reading each frame once.
 
     Frame 0: :func:`find_chessboard_corners` in each region (see there for ``pattern``).
@@ -166,7 +182,9 @@ def track_plates(frames: Sequence[np.ndarray], regions: Sequence, pattern=None) 
     return tracker.tracks()
 
 
-def track_plate(frames: Sequence[np.ndarray], region, pattern=None) -> PlateTrack:
+def track_plate(
+    frames: Sequence[np.ndarray], region: ArrayLike | None, pattern: tuple[int, int] | None = None
+) -> PlateTrack:
     """Follow one plate's inner corners through ``frames`` (:func:`track_plates`)."""
     return track_plates(frames, [region], pattern)[0]
 
@@ -189,7 +207,9 @@ def _fit(src: np.ndarray, dst: np.ndarray, kind: str) -> np.ndarray:
     return m
 
 
-def plate_motion(ref_corners, corners, kind: str = "similarity"):
+def plate_motion(
+    ref_corners: ArrayLike, corners: ArrayLike, kind: str = "similarity"
+) -> SimilarityTransform | EuclideanTransform | AffineTransform:
     """The plate's motion taking ``ref_corners`` to ``corners``, fitted robustly.
 
     Parameters
@@ -224,7 +244,9 @@ def plate_motion(ref_corners, corners, kind: str = "similarity"):
     return cls(matrix=m)
 
 
-def compensate(points, transforms):
+def compensate(
+    points: ArrayLike, transforms: ProjectiveTransform | Sequence[ProjectiveTransform] | ArrayLike
+) -> np.ndarray:
     """Remove the camera's apparent motion (the fixed plate's) from (row, col) ``points``.
 
     ``transforms`` is one transform, applied to every point, or one per frame (the fixed
@@ -244,7 +266,13 @@ def compensate(points, transforms):
     return out[0] if single else out
 
 
-def jaw_displacement_mm(track: PlateTrack, res_px_per_mm=None, *, square_mm=None, fixed=None):
+def jaw_displacement_mm(
+    track: PlateTrack,
+    res_px_per_mm: float | None = None,
+    *,
+    square_mm: float | None = None,
+    fixed: PlateTrack | Sequence[ProjectiveTransform] | None = None,
+) -> np.ndarray:
     """The moving plate's displacement from frame 0, (F, 2) (dy, dx) mm per frame.
 
     The displacement of the plate's centre under its fitted rigid motion, after ``fixed``

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.ndimage import map_coordinates, maximum_filter
 from scipy.spatial import cKDTree
 
@@ -86,7 +87,7 @@ def compose_affine(outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
     return np.column_stack([outer[:, :2] @ inner[:, :2], outer[:, :2] @ inner[:, 2] + outer[:, 2]])
 
 
-def _translation(shift) -> np.ndarray:
+def _translation(shift: ArrayLike) -> np.ndarray:
     return np.column_stack([np.eye(2), np.asarray(shift, float)])
 
 
@@ -105,7 +106,14 @@ def fit_affine(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return np.column_stack([np.eye(2), shift])
 
 
-def _grow(tree, maxima, nodes, affine, radius, rounds=8):
+def _grow(
+    tree: cKDTree,
+    maxima: np.ndarray,
+    nodes: np.ndarray,
+    affine: np.ndarray,
+    radius: float,
+    rounds: int = 8,
+) -> tuple[np.ndarray, int]:
     """Refine a seed motion: fit an affine map to the nodes it matches, re-match, repeat.
 
     A seed shift usually fits only a band of the grid when the jump came with strain (a
@@ -203,7 +211,7 @@ def register_pattern(
         if all(np.abs(moved[i] - moved[j]).max() > radius for j in keep):
             keep.append(int(i))
 
-    def result(i, ambiguous=False):
+    def result(i: int, ambiguous: bool = False) -> Registration:
         return Registration(affines[i], shifts[i], int(scores[i]), ambiguous)
 
     if len(keep) == 1:

@@ -74,7 +74,7 @@ def _prepared(img: NDArray, m: NDArray) -> NDArray:
 class _Spectrum:
     """Half-plane power spectrum with its ring-normalised significance map ``ratio``."""
 
-    def __init__(self, data: NDArray, f_low: float):
+    def __init__(self, data: NDArray, f_low: float) -> None:
         self.shape = M, N = data.shape
         self.f_low = f_low
         half = sfft.rfft2(data, workers=-1)

@@ -40,7 +40,7 @@ import io
 import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -107,7 +107,7 @@ def _fmt(value: float) -> str:
     return "" if not np.isfinite(value) else repr(float(value))
 
 
-def _csv_bytes(header: Sequence[str], rows) -> bytes:
+def _csv_bytes(header: Sequence[str], rows: Iterable[Sequence]) -> bytes:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
@@ -115,7 +115,7 @@ def _csv_bytes(header: Sequence[str], rows) -> bytes:
     return buf.getvalue().encode()
 
 
-def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray):
+def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray) -> Iterator[tuple]:
     pos_mm = a.strain.positions_mm
     disp = a.strain.displacement_mm
     n_rows, n_cols = a.grid_shape
@@ -140,7 +140,7 @@ def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray):
                 )
 
 
-def _strain_rows(a: Analysis, names: Sequence[str]):
+def _strain_rows(a: Analysis, names: Sequence[str]) -> Iterator[tuple]:
     used = set(a.fit.frames.tolist())
     for f in range(a.n_frames):
         yield (

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .machine import MachineLog
 from .pipeline import Analysis, analyze_tracks
@@ -129,7 +130,7 @@ def compensate_analysis(analysis: Analysis, camera: Sequence) -> Analysis:
     return out
 
 
-def camera_drift(camera: Sequence, point) -> np.ndarray:
+def camera_drift(camera: Sequence, point: ArrayLike) -> np.ndarray:
     """The camera motion per frame at ``point`` (row, col): (F, 3) dy px, dx px, rotation deg.
 
     The apparent shift of a still point at ``point`` (the sample's centre, say) and the
@@ -146,7 +147,7 @@ def camera_drift(camera: Sequence, point) -> np.ndarray:
 
 def jaw_travel_mm(
     moving: PlateTrack,
-    sample_centre,
+    sample_centre: ArrayLike,
     res_px_per_mm: float | None = None,
     *,
     square_mm: float | None = None,
@@ -199,8 +200,8 @@ def run_rig(
     frames: Sequence[np.ndarray],
     analysis: Analysis,
     *,
-    fixed_region=None,
-    moving_region=None,
+    fixed_region: ArrayLike | None = None,
+    moving_region: ArrayLike | None = None,
     pattern: tuple[int, int] | None = None,
     motion: str = "rigid",
     square_mm: float | None = None,

@@ -153,7 +153,10 @@ class StrainResult:
     mean_xy: np.ndarray
 
     @classmethod
-    def compute(cls, positions_px, res_px_per_mm, origin_px, m=2) -> StrainResult:
+    def compute(
+        cls, positions_px: np.ndarray, res_px_per_mm: float, origin_px: np.ndarray, m: int = 2
+    ) -> StrainResult:
+        """Eqs. 1 to 8 on (F, R, C, 2) (row, col) px, in mm from ``origin_px``, base ``2 m``."""
         pos_mm = to_mm(positions_px, res_px_per_mm, origin_px)
         eps_x, eps_y = local_strains(pos_mm, m)
         tensor = strain_tensor(pos_mm, m)

@@ -92,7 +92,7 @@ class DotTemplate:
         """The template of a dot of radius ``radius_px`` on a grid of pitch ``pitch_px``."""
         return _template(float(radius_px), float(pitch_px))
 
-    def _profile(self, q):
+    def _profile(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = 2.0 * self.radius * self.edge
         z = np.clip((q - self.radius**2) / s, -60, 60)
         e = np.exp(z)
@@ -101,7 +101,7 @@ class DotTemplate:
         d2p = dp * (1.0 - 2.0 * (1.0 - p)) / s
         return p, dp, d2p
 
-    def _window(self, q):
+    def _window(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.flat**2, self.support**2
         t = np.clip((q - a) / (b - a), 0.0, 1.0)
         # Smootherstep: continuous up to the second derivative at both ends.
@@ -110,7 +110,9 @@ class DotTemplate:
         d2w = -60 * t * (1 - t) * (1 - 2 * t) / (b - a) ** 2
         return w, dw, d2w
 
-    def values(self, q, pixel: bool = False, rows: tuple[int, ...] | None = None):
+    def values(
+        self, q: np.ndarray, pixel: bool = False, rows: tuple[int, ...] | None = None
+    ) -> tuple[np.ndarray, ...]:
         """``h``, ``dh/dq`` and ``d2h/dq2`` at ``q = r**2`` (zero beyond the support).
 
         With ``pixel`` the five rows ``A, dA/dq, d2A/dq2, B, dB/dq`` of the
@@ -123,7 +125,7 @@ class DotTemplate:
             return self._exact_values(q)
         return _lookup(self.table, self.table_step, q)
 
-    def _exact_values(self, q):
+    def _exact_values(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p, dp, d2p = self._profile(q)
         w, dw, d2w = self._window(q)
         pc = p - self.offset
@@ -201,7 +203,13 @@ def _patches(image: np.ndarray, base: np.ndarray, offsets: np.ndarray) -> np.nda
     return patch
 
 
-def _newton_step(image, c, tpl, offsets, hessian=None):
+def _newton_step(
+    image: np.ndarray,
+    c: np.ndarray,
+    tpl: DotTemplate,
+    offsets: np.ndarray,
+    hessian: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One Newton step of the template correlation for the dots at ``c`` (all inside).
 
     ``hessian`` (K, 3: yy, yx, xx), when given, is used instead of computing it: the

@@ -227,7 +227,9 @@ def _monotonic(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return t_unique, values[ok][first]
 
 
-def _ssr(y: np.ndarray, m: np.ndarray, use: np.ndarray, fit_scale: bool):
+def _ssr(
+    y: np.ndarray, m: np.ndarray, use: np.ndarray, fit_scale: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sum of squared residuals of y ~ a m + c over ``use`` (rows of 2-D arrays), n, a, c."""
     n = use.sum(axis=-1)
     w = np.maximum(n, 1)

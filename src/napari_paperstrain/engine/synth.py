@@ -21,6 +21,7 @@ is the tracker's own.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -64,10 +65,12 @@ class PaperSpec:
 
     @property
     def pitch_px(self) -> float:
+        """Grid pitch in px of frame 0."""
         return self.res_px_per_mm * self.pitch_mm
 
     @property
     def dot_radius_px(self) -> float:
+        """Dot radius in px of frame 0."""
         return 0.5 * self.dot_mm * self.res_px_per_mm
 
 
@@ -79,6 +82,7 @@ class Motion:
     offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def apply(self, points: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """``points`` (..., 2) (row, col) px moved by this motion about ``centre``."""
         return (points - centre) @ np.asarray(self.matrix).T + centre + np.asarray(self.offset)
 
 
@@ -97,14 +101,17 @@ class SyntheticSequence:
 
     @property
     def res_px_per_mm(self) -> float:
+        """Resolution of frame 0 in px per mm (``spec.res_px_per_mm``)."""
         return self.spec.res_px_per_mm
 
     @property
     def pitch_mm(self) -> float:
+        """Grid pitch in mm (``spec.pitch_mm``)."""
         return self.spec.pitch_mm
 
     @property
     def dot_mm(self) -> float:
+        """Dot diameter in mm (``spec.dot_mm``)."""
         return self.spec.dot_mm
 
 
@@ -122,6 +129,7 @@ def grid_centres(spec: PaperSpec) -> np.ndarray:
 
 
 def image_centre(spec: PaperSpec) -> np.ndarray:
+    """The (row, col) px about which frame motions act, near the image's centre."""
     # Slightly off the pixel grid so that no dot sits on a symmetric sub-pixel phase.
     return np.array([(spec.shape[0] - 1) / 2 + 0.173, (spec.shape[1] - 1) / 2 - 0.291])
 
@@ -130,6 +138,12 @@ def _oversampling(blur_px: float) -> int:
     # The rendered field is band-limited by the PSF; oversample until its transfer
     # function is below ~1e-8 at the patch Nyquist frequency, so decimation is exact.
     return int(np.clip(np.ceil(6.0 / (np.pi * max(blur_px, 0.3))), 1, 8))
+
+
+# ``spectrum(ky, kx, idx)``: the elements ``idx``'s continuous transforms on frequency grids;
+# one element's own spectrum ignores ``idx`` (None will do).
+_Spectrum = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+_OneSpectrum = Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]
 
 
 def _transfer(ky: np.ndarray, kx: np.ndarray, blur_px: float) -> np.ndarray:
@@ -143,7 +157,7 @@ def _render_patches(
     centres: np.ndarray,
     size: int,
     blur_px: float,
-    spectrum,
+    spectrum: _Spectrum,
     chunk: int = 64,
 ) -> None:
     """Add, around each centre, the field whose spectrum ``spectrum(ky, kx, idx)`` gives.
@@ -174,12 +188,12 @@ def _render_patches(
                 image[rr0:rr1, cc0:cc1] += p[rr0 - r0 : rr1 - r0, cc0 - c0 : cc1 - c0]
 
 
-def _disc_spectrum(radius: float, matrix: np.ndarray, amplitude: float):
+def _disc_spectrum(radius: float, matrix: np.ndarray, amplitude: float) -> _OneSpectrum:
     """Transform of ``amplitude`` on a disc of the material plane mapped by ``matrix``."""
     det = abs(np.linalg.det(matrix))
     mt = np.asarray(matrix).T
 
-    def spectrum(ky, kx, idx):
+    def spectrum(ky: np.ndarray, kx: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
         # f(A^-1 x) has transform |det A| F(A^T k).
         qy = mt[0, 0] * ky + mt[0, 1] * kx
         qx = mt[1, 0] * ky + mt[1, 1] * kx
@@ -191,12 +205,12 @@ def _disc_spectrum(radius: float, matrix: np.ndarray, amplitude: float):
     return spectrum
 
 
-def _blob_spectrum(sigma: float, matrix: np.ndarray, amplitude: float):
+def _blob_spectrum(sigma: float, matrix: np.ndarray, amplitude: float) -> _OneSpectrum:
     """Transform of a Gaussian blob (peak ``amplitude``) of the material plane, mapped."""
     cov = sigma**2 * np.asarray(matrix) @ np.asarray(matrix).T
     norm = amplitude * 2 * np.pi * np.sqrt(np.linalg.det(cov))
 
-    def spectrum(ky, kx, idx):
+    def spectrum(ky: np.ndarray, kx: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
         quad = cov[0, 0] * ky**2 + 2 * cov[0, 1] * ky * kx + cov[1, 1] * kx**2
         return norm * np.exp(-0.5 * quad)
 
@@ -301,7 +315,9 @@ def render_frame(
     return np.clip(image, 0, 1).astype(np.float32)
 
 
-def motion_series(kind: str, n_frames: int, amount: float, angle_deg: float = 30.0):
+def motion_series(
+    kind: str, n_frames: int, amount: float, angle_deg: float = 30.0
+) -> list[Motion]:
     """Motions growing linearly from identity (frame 0) to ``amount`` (last frame).
 
     ``kind`` is one of the paper's Table 1 cases: ``"translation"`` (vertical, px),
@@ -333,7 +349,9 @@ def motion_series(kind: str, n_frames: int, amount: float, angle_deg: float = 30
     return motions
 
 
-def make_sequence(spec: PaperSpec, motions: list[Motion], poisson: float = float("nan")):
+def make_sequence(
+    spec: PaperSpec, motions: list[Motion], poisson: float = float("nan")
+) -> SyntheticSequence:
     """Render ``motions`` of ``spec`` into a :class:`SyntheticSequence` with its truth."""
     scene = _draw_scene(spec)
     centre = image_centre(spec)
@@ -347,7 +365,9 @@ def make_sequence(spec: PaperSpec, motions: list[Motion], poisson: float = float
     return SyntheticSequence(frames, corners, truth, motions, spec, strain_x, strain_y, poisson)
 
 
-def demo_sequence(n_frames: int = 21, max_strain: float = 0.04, seed: int = 1):
+def demo_sequence(
+    n_frames: int = 21, max_strain: float = 0.04, seed: int = 1
+) -> SyntheticSequence:
     """The built-in tensile test: strain 0 to 4 % along the rows, Poisson's ratio 0.25.
 
     A textured paper with a few dark fibres, lens blur, fall-off and mild sensor noise,

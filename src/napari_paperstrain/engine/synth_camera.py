@@ -21,6 +21,7 @@ plane wave of a perspective image); illumination fall-off and sensor noise are.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,16 +52,18 @@ class Camera:
     k1: float = 0.0
 
     def focal(self, shape: tuple[int, int]) -> float:
+        """Focal length in px for an image of ``shape``: the diagonal if ``focal_px`` is None."""
         return float(self.focal_px or np.hypot(*shape))
 
     def rotation(self) -> np.ndarray:
+        """The 3x3 rotation ``Ry(tilt_y) Rx(tilt_x)`` of sample-plane (x, y, z) into the camera."""
         a, b = np.radians(self.tilt_x_deg), np.radians(self.tilt_y_deg)
         rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
         ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
         return ry @ rx
 
 
-def camera_map(spec: PaperSpec, camera: Camera):
+def camera_map(spec: PaperSpec, camera: Camera) -> Callable[[np.ndarray], np.ndarray]:
     """The map from sample-plane px (row, col) of the flat view to image (row, col) px.
 
     Returns a function of (K, 2) points. The flat view's centre lands at the same
@@ -87,7 +90,9 @@ def camera_map(spec: PaperSpec, camera: Camera):
     return mapping
 
 
-def _jacobians(mapping, points: np.ndarray, step: float = 1e-3) -> np.ndarray:
+def _jacobians(
+    mapping: Callable[[np.ndarray], np.ndarray], points: np.ndarray, step: float = 1e-3
+) -> np.ndarray:
     """d(image)/d(plane) at each point, (K, 2, 2), by central differences (the map is
     smooth on the scale of a pixel, so the truncation error is ~1e-9)."""
     cols = []
@@ -119,7 +124,7 @@ def render_camera_frame(
     size = int(2 * np.ceil(np.abs(local).max() * r + 5 * spec.blur_px + 3))
     discs = [_disc_spectrum(r, a, -spec.dot_contrast) for a in local]
 
-    def spectrum(ky, kx, idx):
+    def spectrum(ky: np.ndarray, kx: np.ndarray, idx: np.ndarray) -> np.ndarray:
         # Each dot has its own local affine map: one closed-form disc spectrum per dot.
         return np.concatenate([discs[i](ky, kx, None) for i in idx], axis=0)
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .synth import (
     Motion,
@@ -66,7 +67,7 @@ class Occlusion:
     kind: str = "speck"
 
 
-def _paint_speck(image, centre, radius, level):
+def _paint_speck(image: np.ndarray, centre: np.ndarray, radius: float, level: float) -> None:
     yy, xx = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
     r = np.hypot(yy - centre[0], xx - centre[1])
     # Soft-edged (1 px logistic) so that it adds no sharp maximum of its own.
@@ -74,7 +75,15 @@ def _paint_speck(image, centre, radius, level):
     image[:] = image * (1 - cover) + level * cover
 
 
-def _paint_fibre(image, centre, direction, offset, length, contrast, width=0.7):
+def _paint_fibre(
+    image: np.ndarray,
+    centre: np.ndarray,
+    direction: ArrayLike,
+    offset: float,
+    length: float,
+    contrast: float,
+    width: float = 0.7,
+) -> None:
     yy, xx = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
     u = np.asarray(direction, float) / np.hypot(*direction)
     normal = np.array([-u[1], u[0]])
@@ -95,7 +104,13 @@ def _truth(spec: PaperSpec, motions: list[Motion]) -> np.ndarray:
     return np.stack([m.apply(g0.reshape(-1, 2), c).reshape(g0.shape) for m in motions])
 
 
-def _sequence(spec, frames, motions, truth, roi=None) -> SyntheticSequence:
+def _sequence(
+    spec: PaperSpec,
+    frames: list[np.ndarray],
+    motions: list[Motion],
+    truth: np.ndarray,
+    roi: tuple[slice, slice] | None = None,
+) -> SyntheticSequence:
     g0 = truth[0] if roi is None else truth[0][roi]
     corners = np.array([g0[0, 0], g0[0, -1], g0[-1, -1], g0[-1, 0]])
     sy = np.array([m.matrix[0, 0] - 1.0 for m in motions])

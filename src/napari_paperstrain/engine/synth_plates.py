@@ -17,11 +17,16 @@ corner's true position is the image of the board corner with no approximation at
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import ndtr
 
 from .synth import Motion, PaperSpec
+
+if TYPE_CHECKING:
+    from skimage.transform import ProjectiveTransform
 
 __all__ = [
     "PlateSpec",
@@ -78,7 +83,7 @@ def _board_axes(spec: PlateSpec) -> np.ndarray:
     return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
 
 
-def _as_matrix(transform) -> np.ndarray:
+def _as_matrix(transform: ProjectiveTransform | ArrayLike | None) -> np.ndarray:
     if transform is None:
         return np.eye(3)
     m = np.asarray(getattr(transform, "params", transform), dtype=float)
@@ -87,7 +92,9 @@ def _as_matrix(transform) -> np.ndarray:
     return m
 
 
-def plate_corners(spec: PlateSpec, transform=None) -> np.ndarray:
+def plate_corners(
+    spec: PlateSpec, transform: ProjectiveTransform | ArrayLike | None = None
+) -> np.ndarray:
     """True inner-corner positions (n_rows, n_cols, 2) (row, col) after ``transform``.
 
     ``transform`` is a 3x3 homogeneous (row, col) matrix (or anything with such a
@@ -129,7 +136,7 @@ def _square_wave(t: np.ndarray, n_squares: int, a: float, sigma: float) -> np.nd
 def render_plate(
     image: np.ndarray,
     spec: PlateSpec,
-    transform=None,
+    transform: ProjectiveTransform | ArrayLike | None = None,
     quadrature: int = 4,
 ) -> np.ndarray:
     """Draw the plate moved by ``transform`` into ``image`` (in place); return its corners.

@@ -24,6 +24,7 @@ the break) and flags (:class:`~.tracker.MarkerFlag`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,7 +120,14 @@ def predict_positions(state: TrackState) -> np.ndarray:
     return pred
 
 
-def _maxima_near(image, nodes, pad, kernel, threshold, pitch_px):
+def _maxima_near(
+    image: np.ndarray,
+    nodes: np.ndarray,
+    pad: int,
+    kernel: np.ndarray,
+    threshold: float,
+    pitch_px: float,
+) -> tuple[np.ndarray, float]:
     """Local maxima of the dot-filtered image over the nodes' bounding box grown by ``pad``."""
     lo = np.maximum(np.floor(nodes.min(axis=0)).astype(int) - pad, 0)
     hi = np.minimum(np.ceil(nodes.max(axis=0)).astype(int) + pad + 1, image.shape)
@@ -131,7 +139,14 @@ def _maxima_near(image, nodes, pad, kernel, threshold, pitch_px):
     return find_maxima(response, threshold, int(0.35 * pitch_px)) + lo, threshold
 
 
-def _offsets_split(pred, known, hit, offset, grid_shape, pitch_px) -> bool:
+def _offsets_split(
+    pred: np.ndarray,
+    known: np.ndarray,
+    hit: np.ndarray,
+    offset: np.ndarray,
+    grid_shape: tuple[int, int] | None,
+    pitch_px: float,
+) -> bool:
     """Whether neighbouring nodes took maxima offset differently by over a quarter pitch.
 
     Paper deforms smoothly, so the offsets from the predictions vary smoothly over the
@@ -179,7 +194,7 @@ def match_frame(
     dot_mm: float,
     pitch_mm: float,
     threshold: float,
-    texture=None,
+    texture: Callable[[np.ndarray], float] | None = None,
     force_registration: bool = False,
     grid_shape: tuple[int, int] | None = None,
 ) -> FrameMatch:

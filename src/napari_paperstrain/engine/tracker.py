@@ -230,7 +230,7 @@ class Tracker:
         return local_texture_similarity(self._texture_values, image, self._texture_points, motion)
 
     # ------------------------------------------------------------------ one frame
-    def _fast(self, image, pred) -> tuple[FrameMatch, str] | None:
+    def _fast(self, image: np.ndarray, pred: np.ndarray) -> tuple[FrameMatch, str] | None:
         """:func:`~.tracker_fast.fast_match` from the nodes seen last frame, or None."""
         seen = np.isfinite(self.history[-1]).all(axis=1) & self.tracked
         return fast_match(
@@ -245,7 +245,7 @@ class Tracker:
             self.shape,
         )
 
-    def _match(self, image, pred, force=False) -> FrameMatch:
+    def _match(self, image: np.ndarray, pred: np.ndarray, force: bool = False) -> FrameMatch:
         fast = None if force else self._fast(image, pred)
         if fast is not None:
             self._path = fast[1]
@@ -257,7 +257,7 @@ class Tracker:
         if self._texture_values is not None and seen.sum() >= 3:
             base = fit_affine(prev[seen], pred[seen])
 
-            def texture(affine):
+            def texture(affine: np.ndarray) -> float:
                 # Previous frame -> prediction -> the candidate motion onto the new frame.
                 motion = compose_affine(affine, base)
                 return local_texture_similarity(
@@ -368,7 +368,13 @@ class Tracker:
         self.last_seen[valid] = frame
         return self._finish(positions, match.strength, flags, valid)
 
-    def _finish(self, positions, strength, flags, valid=None):
+    def _finish(
+        self,
+        positions: np.ndarray,
+        strength: np.ndarray,
+        flags: np.ndarray,
+        valid: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         valid = np.isfinite(positions).all(axis=1) if valid is None else valid
         self.history.append(positions)
         self.valid_history.append(valid)

@@ -106,7 +106,16 @@ def local_texture_similarity(
     return texture_similarity(values, patches.reshape(-1, 2), local, _IDENTITY)
 
 
-def _search_windows(image, pred, lost, known, res_px_per_mm, dot_mm, pitch_mm, threshold):
+def _search_windows(
+    image: np.ndarray,
+    pred: np.ndarray,
+    lost: np.ndarray,
+    known: np.ndarray,
+    res_px_per_mm: float,
+    dot_mm: float,
+    pitch_mm: float,
+    threshold: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The full search's matching for each ``lost`` node, in a window around it.
 
     Returns the lost nodes that took a maximum, their refined positions, refinement

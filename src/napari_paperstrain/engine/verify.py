@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .params import Parameters
-from .pipeline import analyze
+from .pipeline import Analysis, analyze
 from .synth import (
     Motion,
     PaperSpec,
@@ -86,7 +86,7 @@ class VerificationRow:
     crb_ratio: float = float("nan")
 
 
-def _tensor_errors(analysis, truth: np.ndarray) -> np.ndarray:
+def _tensor_errors(analysis: Analysis, truth: np.ndarray) -> np.ndarray:
     disp = analysis.positions - analysis.positions[0]
     true_disp = truth - truth[0]
     return (disp - true_disp)[1:]
@@ -202,7 +202,9 @@ def table1_from_image(
     ]
 
 
-def table1(n_frames: int = 6, noise_levels: tuple[float, ...] = (0.01, 0.03)):
+def table1(
+    n_frames: int = 6, noise_levels: tuple[float, ...] = (0.01, 0.03)
+) -> list[VerificationRow]:
     """All five Table 1 cases noise-free, then the noisy cases with their CRB ratio."""
     rows = [run_case(label, kind, amount, n_frames=n_frames) for label, kind, amount in CASES]
     for sigma in noise_levels:
