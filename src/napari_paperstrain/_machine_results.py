@@ -11,7 +11,7 @@ import csv
 import io
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -177,29 +177,9 @@ def write_machine_results(
     if rig is None:
         return []
     out = Path(out_dir)
-    curves = []
-    if rig.force_n is not None:
-        nodes = DEFAULT_NODES if local_nodes is None else local_nodes
-        try:
-            curves = local_curves(rig.analysis, nodes, rig.force_n)
-        except LocalStrainError as exc:
-            if local_nodes is not None:
-                raise
-            # The default nodes on a grid too small for the strain base: the rest holds.
-            print(f"paperstrain {command}: no local_strain_force.csv: {exc}", file=sys.stderr)
+    curves = _chosen_curves(rig, local_nodes, command)  # raises before any file is written
     _append_columns(out / "strain.csv", _extra_columns(rig))
-    written = [out / "strain.csv"]
-    plates = {}
-    for name, track in (("fixed", rig.fixed), ("moving", rig.moving)):
-        if track is not None:
-            plates |= {f"{name}_corners_px": track.corners, f"{name}_valid": track.valid}
-    if rig.camera is not None:
-        plates["camera_matrix"] = np.array([np.asarray(t.params) for t in rig.camera])
-    if plates:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **plates)
-        atomic_write(out / "plates.npz", buf.getvalue())
-        written.append(out / "plates.npz")
+    written = [out / "strain.csv", *_write_plates(rig, out)]
     say = (lambda *a: None) if quiet else print
     if rig.camera is not None:
         d = _extra_columns(rig)
@@ -214,6 +194,45 @@ def write_machine_results(
     if curves:
         atomic_write(out / "local_strain_force.csv", _local_csv(rig, curves))
         written.append(out / "local_strain_force.csv")
+    _report_machine(rig, say, command)
+    return written + _write_plots(rig, out, curves, say, command)
+
+
+def _chosen_curves(
+    rig: RigResult, local_nodes: Sequence[NodeChoice] | None, command: str
+) -> list[LocalCurve]:
+    """The local curves against force; none without a force, or when the default nodes do
+    not fit the grid (the user's own nodes raise instead)."""
+    if rig.force_n is None:
+        return []
+    try:
+        nodes = DEFAULT_NODES if local_nodes is None else local_nodes
+        return local_curves(rig.analysis, nodes, rig.force_n)
+    except LocalStrainError as exc:
+        if local_nodes is not None:
+            raise
+        # The default nodes on a grid too small for the strain base: the rest holds.
+        print(f"paperstrain {command}: no local_strain_force.csv: {exc}", file=sys.stderr)
+        return []
+
+
+def _write_plates(rig: RigResult, out: Path) -> list[Path]:
+    """``plates.npz``: each plate's corners and validity per frame, the camera motion."""
+    plates = {}
+    for name, track in (("fixed", rig.fixed), ("moving", rig.moving)):
+        if track is not None:
+            plates |= {f"{name}_corners_px": track.corners, f"{name}_valid": track.valid}
+    if rig.camera is not None:
+        plates["camera_matrix"] = np.array([np.asarray(t.params) for t in rig.camera])
+    if not plates:
+        return []
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **plates)
+    atomic_write(out / "plates.npz", buf.getvalue())
+    return [out / "plates.npz"]
+
+
+def _report_machine(rig: RigResult, say: Callable[[str], object], command: str) -> None:
     if rig.sync is not None:
         s = rig.sync
         say(
@@ -230,7 +249,16 @@ def write_machine_results(
         print(
             f"paperstrain {command}: no tensile properties: {rig.tensile_error}", file=sys.stderr
         )
-    from . import _plots_machine
+
+
+def _write_plots(
+    rig: RigResult,
+    out: Path,
+    curves: list[LocalCurve],
+    say: Callable[[str], object],
+    command: str,
+) -> list[Path]:
+    from . import _plots_machine  # matplotlib is optional for the command line
 
     try:
         plots = _plots_machine.write_plots(rig, out, curves)
@@ -240,6 +268,6 @@ def write_machine_results(
             "skipped (pip install matplotlib)",
             file=sys.stderr,
         )
-        return written
+        return []
     say("plots: " + ", ".join(p.name for p in plots))
-    return written + plots
+    return plots
