@@ -25,15 +25,13 @@ falls back to the full search of :func:`~.track.match_frame` when a seen node fa
 
 from __future__ import annotations
 
-import enum
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from .dots import dot_kernel
 from .quality import dot_asymmetry, find_break, outlier_nodes
 from .registration import compose_affine, fit_affine, texture_points
 from .track import FrameMatch, _maxima_near, match_frame, trusted
+from .track_report import MarkerFlag, TrackReport
 from .tracker_fast import fast_match, local_texture_similarity
 from .tracker_fast import fill_smooth as _fill_smooth
 
@@ -44,52 +42,6 @@ __all__ = ["MarkerFlag", "TrackReport", "Tracker"]
 TEXTURE_COLLAPSE = 0.5
 # The texture check is used only on paper with this much similarity between frames.
 MIN_TEXTURE = 0.3
-
-
-class MarkerFlag(enum.IntFlag):
-    """Why a marker is invalid, or what happened to it, in one frame (bits of a uint8)."""
-
-    NOT_FOUND = 1  #: no dot within half a pitch of the prediction
-    WEAK = 2  #: much fainter than in the first frame: hidden
-    ASYMMETRIC = 4  #: its shape changed: a fibre or dust across it
-    INCONSISTENT = 8  #: its motion disagrees with all its neighbours'
-    RECOVERED = 16  #: found again after a gap
-    REREGISTERED = 32  #: the whole grid was re-registered in this frame
-    AMBIGUOUS = 64  #: the re-registration could not tell whole-pitch shifts apart
-    BROKEN = 128  #: the sample broke at or before this frame
-
-
-@dataclass
-class TrackReport:
-    """What happened during tracking, for the summary and the user.
-
-    Attributes
-    ----------
-    flags : ndarray of shape (F, R, C), uint8
-        :class:`MarkerFlag` bits per marker per frame.
-    reregistered : list of (frame, (d_row, d_col))
-        Frames where the whole grid was re-registered, with the shift found, px.
-    gaps : list of (grid_row, grid_col, first_lost_frame, recovered_frame or None)
-    break_frame : int or None
-        The frame at which the sample broke; tracking ended there.
-    paths : list of str
-        How each frame was matched: ``"first"`` (frame 0), ``"fast"`` (every tracked
-        node refined from its prediction), ``"windows"`` (the nodes seen in the previous
-        frame refined from their predictions, the lost ones searched in windows),
-        ``"search"`` (the full search, re-registering when needed) or ``"broken"``.
-    """
-
-    flags: np.ndarray
-    reregistered: list[tuple[int, tuple[float, float]]] = field(default_factory=list)
-    gaps: list[tuple[int, int, int, int | None]] = field(default_factory=list)
-    break_frame: int | None = None
-    paths: list[str] = field(default_factory=lambda: ["first"])
-
-    @property
-    def last_valid_frame(self) -> int:
-        """The last frame tracked before the break (the last frame without a break)."""
-        n = self.flags.shape[0]
-        return n - 1 if self.break_frame is None else self.break_frame - 1
 
 
 def _with_ring(grid: np.ndarray) -> np.ndarray:
@@ -287,47 +239,17 @@ class Tracker:
         strength : ndarray of shape (R, C)
         """
         frame = len(self.history)
-        k = len(self.tracked)
-        flags = np.zeros(k, np.uint8)
+        flags = np.zeros(len(self.tracked), np.uint8)
         self._path = "broken"
         if self.report.break_frame is not None:
-            return self._finish(
-                np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
-            )
+            return self._broken(flags)
         image = np.asarray(image)
-        pred = self.predict()
-        pred[~self.tracked] = np.nan
-        match = self._match(image, pred)
-        prev = self.history[-1]
-        found = np.isfinite(match.positions).all(axis=1)
-        both = found & np.isfinite(prev).all(axis=1)
-        sim = self._texture_of(image, prev[both], match.positions[both])
-        if (
-            match.registration is None
-            and self._texture_typical >= MIN_TEXTURE
-            and not sim >= TEXTURE_COLLAPSE * self._texture_typical
-        ):
-            match = self._match(image, pred, force=True)
-            found = np.isfinite(match.positions).all(axis=1)
-            both = found & np.isfinite(prev).all(axis=1)
-            sim = self._texture_of(image, prev[both], match.positions[both])
-        weak, asymmetric = trusted(match, self.reference_strength, self.reference_asymmetry)
-        positions = match.positions.copy()
-        positions[weak | asymmetric] = np.nan
-        valid = np.isfinite(positions).all(axis=1) & self.tracked
-        flags[self.tracked & ~found] |= np.uint8(MarkerFlag.NOT_FOUND)
-        flags[weak] |= np.uint8(MarkerFlag.WEAK)
-        flags[asymmetric] |= np.uint8(MarkerFlag.ASYMMETRIC)
-        reg = match.registration
-        if reg is not None:
-            bits = MarkerFlag.REREGISTERED | (MarkerFlag.AMBIGUOUS if reg.ambiguous else 0)
-            flags |= np.uint8(bits)
-            self.report.reregistered.append((frame, tuple(float(s) for s in reg.shift)))
-        was = self.valid_history[-1]
+        prev, was = self.history[-1], self.valid_history[-1]
+        match, sim = self._checked_match(image, prev)
+        positions, valid = self._trusted(match, flags, frame)
         g = (*self.shape, 2)
-        ref = self.history[0].reshape(g)
         if find_break(
-            ref,
+            self.history[0].reshape(g),
             self.tracked.reshape(self.shape),
             positions.reshape(g),
             valid.reshape(self.shape),
@@ -336,15 +258,62 @@ class Tracker:
         ):
             self.report.break_frame = frame
             self._path = "broken"
-            return self._finish(
-                np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
-            )
+            return self._broken(flags)
         odd = outlier_nodes(
             prev.reshape(g), positions.reshape(g), (was & valid).reshape(self.shape), self.pitch_px
         ).ravel()
         positions[odd] = np.nan
         valid &= ~odd
         flags[odd] |= np.uint8(MarkerFlag.INCONSISTENT)
+        self._record_gaps(valid, was, frame, flags)
+        self._follow(image, match, positions - prev, sim)
+        self.last_seen[valid] = frame
+        return self._finish(positions, match.strength, flags, valid)
+
+    def _checked_match(self, image: np.ndarray, prev: np.ndarray) -> tuple[FrameMatch, float]:
+        """The frame's match from the prediction, and its texture similarity to the last."""
+        pred = self.predict()
+        pred[~self.tracked] = np.nan
+        match = self._match(image, pred)
+        sim = self._similarity(image, prev, match)
+        # The dots matched but the paper between them did not: the grid was matched whole
+        # pitches off (a jump), so it is re-registered.
+        if (
+            match.registration is None
+            and self._texture_typical >= MIN_TEXTURE
+            and not sim >= TEXTURE_COLLAPSE * self._texture_typical
+        ):
+            match = self._match(image, pred, force=True)
+            sim = self._similarity(image, prev, match)
+        return match, sim
+
+    def _similarity(self, image: np.ndarray, prev: np.ndarray, match: FrameMatch) -> float:
+        both = np.isfinite(match.positions).all(axis=1) & np.isfinite(prev).all(axis=1)
+        return self._texture_of(image, prev[both], match.positions[both])
+
+    def _trusted(
+        self, match: FrameMatch, flags: np.ndarray, frame: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and validity of the trusted markers; their flags set in ``flags``."""
+        weak, asymmetric = trusted(match, self.reference_strength, self.reference_asymmetry)
+        positions = match.positions.copy()
+        positions[weak | asymmetric] = np.nan
+        valid = np.isfinite(positions).all(axis=1) & self.tracked
+        found = np.isfinite(match.positions).all(axis=1)
+        flags[self.tracked & ~found] |= np.uint8(MarkerFlag.NOT_FOUND)
+        flags[weak] |= np.uint8(MarkerFlag.WEAK)
+        flags[asymmetric] |= np.uint8(MarkerFlag.ASYMMETRIC)
+        reg = match.registration
+        if reg is not None:
+            bits = MarkerFlag.REREGISTERED | (MarkerFlag.AMBIGUOUS if reg.ambiguous else 0)
+            flags |= np.uint8(bits)
+            self.report.reregistered.append((frame, tuple(float(s) for s in reg.shift)))
+        return positions, valid
+
+    def _record_gaps(
+        self, valid: np.ndarray, was: np.ndarray, frame: int, flags: np.ndarray
+    ) -> None:
+        """Close the gaps of markers found again (flagged RECOVERED), open those just lost."""
         back = valid & (self.last_seen < frame - 1) & self.tracked
         flags[back] |= np.uint8(MarkerFlag.RECOVERED)
         for node in np.flatnonzero(back):
@@ -354,9 +323,11 @@ class Tracker:
             )
         for node in np.flatnonzero(self.tracked & ~valid & was):
             self._open_gap[int(node)] = frame
-        # Velocity from frame to frame, frozen across a jump so that it does not repeat.
-        if reg is None:
-            step = positions - prev
+
+    def _follow(self, image: np.ndarray, match: FrameMatch, step: np.ndarray, sim: float) -> None:
+        """Velocity, texture level and texture image for the next frame's prediction."""
+        # Velocity frozen across a jump, so that it does not repeat.
+        if match.registration is None:
             self.velocity = np.where(np.isfinite(step), step, self.velocity)
         # The running texture level follows every frame, re-registered ones too, so a
         # lasting change of light or focus does not re-register every later frame.
@@ -365,8 +336,12 @@ class Tracker:
             self._texture_typical = sim if not np.isfinite(t) else 0.5 * (t + sim)
         if self._texture_values is not None:
             self._remember_image(image, match)
-        self.last_seen[valid] = frame
-        return self._finish(positions, match.strength, flags, valid)
+
+    def _broken(self, flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k = len(self.tracked)
+        return self._finish(
+            np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
+        )
 
     def _finish(
         self,
