@@ -228,3 +228,15 @@ def test_bayer2x2_route_refuses_non_bayer_sensors(tmp_path):
         _bayer.bin_bayer(fake, tmp_path / "xtrans.raf")
     with pytest.raises(FrameError, match="raw_route='mosaic' needs a 2x2 RGB Bayer sensor"):
         _bayer.mosaic_grey(fake, tmp_path / "xtrans.raf")
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (5, 7), (600, 9), (257, 4), (258, 5)])
+def test_route_check_difference_is_the_whole_inner_maximum(shape):
+    """The blockwise comparison sees every inner pixel and ignores the outermost ones."""
+    rng = np.random.default_rng(11)
+    a, b = rng.random(shape, dtype=np.float32), rng.random(shape, dtype=np.float32)
+    want = float(np.abs(a[1:-1, 1:-1] - b[1:-1, 1:-1]).max())
+    for rows in (1, 7, 256):
+        assert frames._inner_difference(a, b, rows) == want
+    a[0, :] = a[-1, :] = a[:, 0] = a[:, -1] = 10.0  # the border may differ freely
+    assert frames._inner_difference(a, b) == want

@@ -157,11 +157,20 @@ def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, n
         return "linear", read_frame(path)
     linear, mosaic = _read_raw_both(path)
     _refuse_constant(linear, path)
-    inner = (slice(1, -1), slice(1, -1))
-    if mosaic is not None and mosaic.shape == linear.shape and mosaic[inner].size:
-        if float(np.abs(mosaic[inner] - linear[inner]).max()) <= MOSAIC_TOLERANCE:
+    if mosaic is not None and mosaic.shape == linear.shape and min(linear.shape) > 2:
+        if _inner_difference(mosaic, linear) <= MOSAIC_TOLERANCE:
             return "mosaic", mosaic
     return "linear", linear
+
+
+def _inner_difference(a: np.ndarray, b: np.ndarray, rows: int = 256) -> float:
+    """Largest ``|a - b|`` inside the outermost rows and columns, in cache-sized blocks
+    (the whole-frame temporaries of a 26 MP frame took 0.2 s)."""
+    worst = 0.0
+    for r in range(1, a.shape[0] - 1, rows):
+        block = slice(r, min(r + rows, a.shape[0] - 1)), slice(1, -1)
+        worst = max(worst, float(np.abs(a[block] - b[block]).max()))
+    return worst
 
 
 def _one_kind(paths: list[Path], where: str) -> list[Path]:
