@@ -261,6 +261,22 @@ def test_a_changed_frame_gives_a_warning(sequence, tmp_path):
     assert not results_current(path)
 
 
+def test_run_names_a_changed_frame_on_stderr_and_runs(sequence, tmp_path, capsys):
+    path = _make(sequence, tmp_path)
+    frame = tmp_path / "frames" / "IMG_2.tif"
+    data = bytearray(frame.read_bytes())
+    data[-1] ^= 1  # same size, other content (the user re-exported it, say)
+    frame.write_bytes(bytes(data))
+    assert main(["run", str(path), "--quiet"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(err) == 1 and err[0].startswith("paperstrain run: warning: ") and "IMG_2.tif" in err[0]
+    )
+    # The project still records the old frame: until it is saved again its results are
+    # not current, so batch reruns it and warns again rather than trusting either.
+    assert not results_current(path)
+
+
 # --- The loader against anything: it loads a valid Project or raises ProjectError. ---
 
 JSON = json_values(max_list=4, max_leaves=12)
