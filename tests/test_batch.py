@@ -141,6 +141,17 @@ def test_batch_options_are_checked(sequence, tmp_path, capsys):
     assert not results_dir(path).exists()
 
 
+def test_batch_refuses_two_projects_writing_one_results_folder(sequence, tmp_path, capsys):
+    """Both projects are p.json: under one --out-root their results would overwrite."""
+    paths = _projects(sequence, tmp_path, 2, n_frames=5)
+    out_root = tmp_path / "all"
+    assert main(["batch", *map(str, paths), "--out-root", str(out_root), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "would write the same results folder" in err
+    assert str(paths[0]) in err and str(paths[1]) in err
+    assert not out_root.exists() and not any(results_dir(p).exists() for p in paths)
+
+
 def _count_done(paths: list[Path]) -> int:
     return sum((results_dir(p) / "done.json").is_file() for p in paths)
 
