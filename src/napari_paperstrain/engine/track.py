@@ -17,9 +17,12 @@ quarter pitch: frames of a tensile test were skipped and part of the grid took i
 neighbours' dots), the whole grid is re-registered first (:mod:`.registration`), then
 matched node by node.
 
-:func:`track_frame` is one step from the positions of the last two frames;
-:class:`~.tracker.Tracker` runs the steps over a sequence with a memory (gaps, texture,
-the break) and flags (:class:`~.tracker.MarkerFlag`).
+:class:`~.tracker.Tracker`, which ``analyze`` runs, calls :func:`match_frame` and
+:func:`trusted` each frame with its own prediction (a lost marker follows its neighbours'
+motion since it was last seen) and a memory (gaps, texture, the break) and flags
+(:class:`~.tracker.MarkerFlag`). :func:`track_frame` is the same step from the last two
+frames alone (:func:`predict_positions`): the plain two-frame method, which the tests and
+``benchmarks/bench_fullsize.py`` use as the reference for the full search.
 """
 
 from __future__ import annotations
