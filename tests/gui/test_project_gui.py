@@ -20,6 +20,7 @@ from _project_widget import open_widget, save
 from _frames import write_tiffs
 from _results import assert_same_results
 from napari_paperstrain._reader import FRAME_PATHS_KEY
+from napari_paperstrain._widgets import project as project_widget
 from napari_paperstrain._widgets._state import (
     GRID_LAYER,
     ROI_LAYER,
@@ -180,7 +181,7 @@ def test_gui_project_reruns_headless_and_reopens_exactly(
 
 
 def test_a_project_without_results_moves_and_bad_ones_are_reported(
-    make_napari_viewer, short_demo, frames, qtbot, tmp_path
+    make_napari_viewer, short_demo, frames, qtbot, tmp_path, monkeypatch
 ):
     # Frames that are not files (an array) cannot be saved as a project.
     array = open_widget(make_napari_viewer)
@@ -211,6 +212,17 @@ def test_a_project_without_results_moves_and_bad_ones_are_reported(
     np.testing.assert_array_equal(
         again.viewer.layers[GRID_LAYER].data, gui.viewer.layers[GRID_LAYER].data
     )
+
+    # A changed frame (same size, other content): the project opens, with one warning.
+    warned: list[str] = []
+    monkeypatch.setattr(project_widget, "show_warning", warned.append)
+    changed = moved / "frames" / "IMG_02.tif"
+    data = bytearray(changed.read_bytes())
+    data[-1] ^= 1
+    changed.write_bytes(bytes(data))
+    _open(open_widget(make_napari_viewer), moved / "test.json", qtbot)
+    assert len(warned) == 1 and len(warned[0].splitlines()) == 1
+    assert "IMG_02.tif" in warned[0] and "changed" in warned[0]
 
     # A missing frame: one line naming it, and nothing added to the viewer.
     (moved / "frames" / "IMG_03.tif").unlink()
