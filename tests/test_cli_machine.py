@@ -193,6 +193,18 @@ def test_bad_plate_and_log_flags_are_one_line_errors(rig_run, tmp_path, capsys, 
     assert len(err.splitlines()) == 1
 
 
+def test_a_plate_region_without_a_board_is_named_in_the_error(rig_run, tmp_path, capsys):
+    seq, frames, log, _ = rig_run
+    (r0, c0), (r1, c1) = seq.corners.min(axis=0), seq.corners.max(axis=0)
+    on_the_dots = f"{r0:.0f},{c0:.0f},{(r0 + r1) / 2:.0f},{(c0 + c1) / 2:.0f}"
+    out = tmp_path / "out"
+    assert main(_args(seq, frames, log, out, "--moving-plate", on_the_dots)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith("paperstrain analyze: error: moving plate: no "), err
+    assert "chessboard found in the plate region" in err and not out.exists()
+
+
 def test_log_without_moving_plate_or_shift_is_refused(rig_run, tmp_path, capsys):
     seq, frames, log, _ = rig_run
     roi = ",".join(f"{v:.2f}" for v in seq.corners.ravel())

@@ -36,7 +36,7 @@ from .engine.local_strain import NodeChoice
 from .engine.machine import read_machine_log
 from .engine.pipeline import Analysis
 from .engine.plates import PlateTracker
-from .engine.rig import RigResult, run_rig, sequence_times
+from .engine.rig import RigResult, named_regions, run_rig, sequence_times
 
 __all__ = [
     "MachineOptionError",
@@ -355,8 +355,10 @@ def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | N
     """
     if options is None or not options.applies():
         return None
-    regions = [r for r in (options.fixed_region, options.moving_region) if r is not None]
-    return PlateTracker(regions, options.pattern, n_frames) if regions else None
+    regions = named_regions(options.fixed_region, options.moving_region)
+    if not regions:
+        return None
+    return PlateTracker(list(regions.values()), options.pattern, n_frames, list(regions))
 
 
 def apply_machine(

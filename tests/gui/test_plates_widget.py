@@ -63,6 +63,17 @@ def test_plate_rectangles_corners_and_compensation(make_napari_viewer, qtbot):
     np.testing.assert_allclose(widget.rig.jaw_mm, seq.jaw_mm, atol=2e-4)
     assert "camera motion removed" in widget.status.text()
 
+    # A fixed region moved onto the dot grid, where no board is: Apply fails in one line
+    # naming the plate, and the results on screen stay.
+    (r0, c0), (r1, c1) = seq.corners.min(axis=0), seq.corners.max(axis=0)
+    viewer.layers[FIXED_LAYER].data = [_rect((r0, c0, 0.5 * (r0 + r1), 0.5 * (c0 + c1)))]
+    assert widget.apply() is not None
+    qtbot.waitUntil(lambda: widget.worker is None, timeout=60000)
+    status = widget.status.text()
+    assert status.startswith("Plates failed: ") and len(status.splitlines()) == 1
+    assert "fixed" in status.lower(), status
+    assert state.analysis is compensated
+
 
 def test_apply_before_tracking_is_refused(make_napari_viewer, qtbot):
     viewer = make_napari_viewer()

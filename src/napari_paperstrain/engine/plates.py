@@ -126,12 +126,19 @@ class PlateTracker:
     pattern : (int, int), optional
         The boards' inner corners; the largest board in each region when omitted.
     n_frames : int
+    names : sequence of str, optional
+        What to call each plate in an error (default "plate 1", "plate 2", ...).
     """
 
     def __init__(
-        self, regions: Sequence, pattern: tuple[int, int] | None = None, n_frames: int = 1
+        self,
+        regions: Sequence,
+        pattern: tuple[int, int] | None = None,
+        n_frames: int = 1,
+        names: Sequence[str] | None = None,
     ) -> None:
         self.regions, self.pattern, self.n_frames = list(regions), pattern, int(n_frames)
+        self.names = list(names or (f"plate {i + 1}" for i in range(len(self.regions))))
         self._followers: list[_Follower] = []
         self._next = 0
 
@@ -141,9 +148,12 @@ class PlateTracker:
             raise ValueError(f"plates fed frame {f}, expected {self._next} of {self.n_frames}")
         if f == 0:
             # Frame 0 is searched whole; the later frames are only read around the corners.
-            self._followers = [
-                _Follower(image, region, self.pattern, self.n_frames) for region in self.regions
-            ]
+            self._followers = []
+            for name, region in zip(self.names, self.regions, strict=True):
+                try:
+                    self._followers.append(_Follower(image, region, self.pattern, self.n_frames))
+                except PlateError as exc:
+                    raise PlateError(f"{name}: {exc}") from None
         else:
             for follower in self._followers:
                 follower.step(f, image)
@@ -160,7 +170,10 @@ class PlateTracker:
 
 
 def track_plates(
-    frames: Sequence[np.ndarray], regions: Sequence, pattern: tuple[int, int] | None = None
+    frames: Sequence[np.ndarray],
+    regions: Sequence,
+    pattern: tuple[int, int] | None = None,
+    names: Sequence[str] | None = None,
 ) -> list[PlateTrack]:
     """Follow several plates' inner corners through ``frames``, reading each frame once.
 
@@ -176,7 +189,7 @@ def track_plates(
     list of PlateTrack
         One per region, in order.
     """
-    tracker = PlateTracker(regions, pattern, len(frames))
+    tracker = PlateTracker(regions, pattern, len(frames), names)
     for f in range(len(frames)):
         tracker.step(f, np.asarray(frames[f]))  # one decode for all plates
     return tracker.tracks()

@@ -38,6 +38,7 @@ __all__ = [
     "camera_drift",
     "compensate_analysis",
     "jaw_travel_mm",
+    "named_regions",
     "run_rig",
     "sequence_times",
     "with_machine_log",
@@ -196,6 +197,12 @@ def _metadata(log: MachineLog | None, key: str, given: float | None) -> float | 
     return float(value) if isinstance(value, int | float) and value > 0 else None
 
 
+def named_regions(fixed_region: ArrayLike | None, moving_region: ArrayLike | None) -> dict:
+    """The plate regions given, fixed first, keyed by the name their errors carry."""
+    pairs = (("fixed plate", fixed_region), ("moving plate", moving_region))
+    return {name: region for name, region in pairs if region is not None}
+
+
 def run_rig(
     frames: Sequence[np.ndarray],
     analysis: Analysis,
@@ -252,9 +259,10 @@ def run_rig(
     RigResult
     """
     fixed = camera = moving = jaw = None
-    regions = [r for r in (fixed_region, moving_region) if r is not None]
+    regions = named_regions(fixed_region, moving_region)
     if tracks is None:
-        tracks = track_plates(frames, regions, pattern) if regions else ()
+        names = list(regions)
+        tracks = track_plates(frames, list(regions.values()), pattern, names) if names else ()
     elif len(tracks) != len(regions):
         raise RigError(f"{len(tracks)} plate tracks given for {len(regions)} plate regions")
     tracks = iter(tracks)
