@@ -29,20 +29,10 @@ from napari_paperstrain.engine.tracker_fast import local_texture_similarity
 
 
 def _tracker(first, frame0, pitch_mm, missing=None):
-    a = first.assignment
-    valid = a.valid.copy()
+    valid = first.assignment.valid.copy()
     if missing is not None:
         valid[missing] = False  # as if the first frame had not found it
-    return Tracker(
-        a.positions,
-        valid,
-        first.strength,
-        first.threshold,
-        first.res_px_per_mm,
-        first.dot_mm,
-        pitch_mm,
-        frame0,
-    )
+    return Tracker.from_first_frame(first, pitch_mm, frame0, valid)
 
 
 def _run(frames, first, pitch_mm, missing=None) -> dict[str, float | str]:

@@ -33,16 +33,7 @@ def track_frames(
     """
     first = setup_first_frame(frames[0], corners, params)
     a = first.assignment
-    tracker = Tracker(
-        a.positions,
-        a.valid,
-        first.strength,
-        first.threshold,
-        first.res_px_per_mm,
-        first.dot_mm,
-        params.pitch_mm,
-        frames[0],
-    )
+    tracker = Tracker.from_first_frame(first, params.pitch_mm, frames[0])
     steps = [tracker.step(frame) for frame in frames[1:]]
     positions = np.stack([a.positions] + [s[0] for s in steps])
     valid = np.stack([a.valid] + [s[1] for s in steps])

@@ -256,17 +256,7 @@ def iter_analyze(
     strength[0] = first.strength
     yield 1, n
     # The first frame's dot shapes and paper texture are the tracker's references.
-    a = first.assignment
-    tracker = Tracker(
-        a.positions,
-        a.valid,
-        first.strength,
-        first.threshold,
-        first.res_px_per_mm,
-        first.dot_mm,
-        params.pitch_mm,
-        image0,
-    )
+    tracker = Tracker.from_first_frame(first, params.pitch_mm, image0)
     del image0  # keep one frame in memory at a time
     # The next frame is decoded in a thread while this one is analysed.
     for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):

@@ -25,6 +25,8 @@ falls back to the full search of :func:`~.track.match_frame` when a seen node fa
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .dots import dot_kernel
@@ -34,6 +36,9 @@ from .track import FrameMatch, _maxima_near, match_frame, trusted
 from .track_report import MarkerFlag, TrackReport
 from .tracker_fast import fast_match, local_texture_similarity
 from .tracker_fast import fill_smooth as _fill_smooth
+
+if TYPE_CHECKING:
+    from .pipeline import FirstFrame
 
 __all__ = ["MarkerFlag", "TrackReport", "Tracker"]
 
@@ -75,9 +80,7 @@ class Tracker:
     >>> seq = synth_events.tear_sequence(tear_frame=6)
     >>> params = Parameters(res_px_per_mm=22.0, dot_mm=0.25)
     >>> first = setup_first_frame(seq.frames[0], seq.corners, params)
-    >>> a = first.assignment
-    >>> tracker = Tracker(a.positions, a.valid, first.strength, first.threshold,
-    ...                   first.res_px_per_mm, first.dot_mm, params.pitch_mm, seq.frames[0])
+    >>> tracker = Tracker.from_first_frame(first, params.pitch_mm, seq.frames[0])
     >>> steps = [tracker.step(frame) for frame in seq.frames[1:]]
     >>> tracker.close().break_frame
     6
@@ -133,6 +136,31 @@ class Tracker:
             self.reference_asymmetry = dot_asymmetry(image, pos, radius, self.reference_strength)
 
     # ------------------------------------------------------------------ prediction
+    @classmethod
+    def from_first_frame(
+        cls,
+        first: FirstFrame,
+        pitch_mm: float,
+        image: np.ndarray | None = None,
+        valid: np.ndarray | None = None,
+    ) -> Tracker:
+        """A tracker of the markers :func:`~.pipeline.setup_first_frame` found.
+
+        ``image`` is frame 0 (its dot shapes and paper texture are the references);
+        ``valid`` tracks only some of the first frame's markers (default: all it found).
+        """
+        a = first.assignment
+        return cls(
+            a.positions,
+            a.valid if valid is None else valid,
+            first.strength,
+            first.threshold,
+            first.res_px_per_mm,
+            first.dot_mm,
+            pitch_mm,
+            image,
+        )
+
     def predict(self) -> np.ndarray:
         """Predicted (K, 2) positions in the next frame (NaN for untracked nodes)."""
         prev = self.history[-1]
