@@ -285,7 +285,41 @@ def analyze(
     corrections: Corrections | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Analysis:
-    """Analyse a whole sequence; ``progress(done, total)`` is called after each frame."""
+    """Analyse a whole sequence: the method from the first frame's pixels to strain.
+
+    Parameters
+    ----------
+    frames, corners, params, corrections
+        As :func:`iter_analyze`.
+    progress : callable, optional
+        ``progress(done, total)`` after each frame.
+
+    Returns
+    -------
+    Analysis
+        Positions (px) and validity per frame and node, the strains
+        (:class:`~.strain.StrainResult`: displacements, local and mean strains), Poisson's
+        ratio per frame and its linear fit against the mean strain, the jaw slip and the
+        strain profiles.
+
+    Raises
+    ------
+    ValueError
+        No frames, an ROI off the image or not on dots, too few dots for the strain base,
+        a frame of another size (one line each, naming the problem).
+
+    Examples
+    --------
+    >>> from napari_paperstrain.engine import synth
+    >>> seq = synth.demo_sequence(n_frames=6)  # 0 to 4 % strain, Poisson's ratio 0.25
+    >>> a = analyze(seq.frames, seq.corners, Parameters(pitch_mm=seq.pitch_mm))
+    >>> a.valid.shape  # frames, grid rows, grid columns
+    (6, 15, 12)
+    >>> bool(abs(a.strain.mean_y[-1] - seq.true_strain_y[-1]) < 20e-6)
+    True
+    >>> round(float(a.poisson[-1]), 2)
+    0.25
+    """
     gen = iter_analyze(frames, corners, params, corrections)
     while True:
         try:
