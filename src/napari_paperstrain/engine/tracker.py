@@ -274,7 +274,7 @@ class Tracker:
         image = np.asarray(image)
         prev, was = self.history[-1], self.valid_history[-1]
         match, sim = self._checked_match(image, prev)
-        positions, valid = self._trusted(match, flags, frame)
+        positions, valid = self._trusted_markers(match, flags, frame)
         g = (*self.shape, 2)
         if find_break(
             self.history[0].reshape(g),
@@ -319,7 +319,7 @@ class Tracker:
         both = np.isfinite(match.positions).all(axis=1) & np.isfinite(prev).all(axis=1)
         return self._texture_of(image, prev[both], match.positions[both])
 
-    def _trusted(
+    def _trusted_markers(
         self, match: FrameMatch, flags: np.ndarray, frame: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Positions and validity of the trusted markers; their flags set in ``flags``."""
