@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._errors import FileError
+
 _TIME = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0}
 _FORCE = {"N": 1.0, "kN": 1e3, "mN": 1e-3, "MN": 1e6, "daN": 10.0, "lbf": 4.4482216152605}
 _LENGTH = {"mm": 1.0, "m": 1e3, "cm": 10.0, "µm": 1e-3, "μm": 1e-3, "um": 1e-3, "in": 25.4}
@@ -67,20 +69,11 @@ _MOJIBAKE = re.compile("[ÃÂ][\u0080-\u00bf]")
 _DIGIT = re.compile("[0-9]")
 
 
-class MachineError(ValueError):
+class MachineError(FileError):
     """A machine export cannot be read; the message is one line: file, problem, remedy.
 
-    Parameters
-    ----------
-    message : str
-        Collapsed to one line.
-    path : str or os.PathLike, optional
-        The offending file, kept as ``.path`` (a Path, or None).
+    ``.path`` is the offending file (a Path, or None).
     """
-
-    def __init__(self, message: str, path: str | os.PathLike[str] | None = None) -> None:
-        super().__init__(" ".join(str(message).split()))
-        self.path = None if path is None else Path(path)
 
 
 @dataclass(frozen=True, eq=False)
