@@ -44,7 +44,7 @@ from napari_paperstrain.engine.dots import (
     find_maxima,
     refine_subpixel,
 )
-from napari_paperstrain.engine.fast_track import track_predicted
+from napari_paperstrain.engine.fast_track import refine_confirmed
 from napari_paperstrain.engine.frames import FrameSequence, read_frame
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import (
@@ -52,7 +52,8 @@ from napari_paperstrain.engine.pipeline import (
     iter_analyze,
     setup_first_frame,
 )
-from napari_paperstrain.engine.track import TrackState, predict_positions, track_frame
+from napari_paperstrain.engine.track import match_frame
+from napari_paperstrain.engine.tracker import Tracker
 
 # The pipeline's per-frame tracking, as iter_analyze runs it.
 STEP = "Tracker.step, all markers (fast)"
@@ -107,25 +108,22 @@ def engine_steps(frames, corners, truth, res, dot_mm) -> dict:
     valid[0] = first.assignment.valid
     strength = np.zeros(valid.shape)
     strength[0] = first.strength
-    state = TrackState(positions[0], None, first.strength, first.threshold)
+    tracker = Tracker.from_first_frame(first, params.pitch_mm, frames[0])
+    reference = (first.strength.ravel(), first.threshold)
     steps: dict[str, list[float]] = {}
-    fallbacks = 0
     for i in range(1, n):
         frame = frames[i]
-        t, pred = _clock(predict_positions, state)
+        t, pred = _clock(tracker.predict)
         steps.setdefault("predict", []).append(t)
-        t, (pos, _, _) = _clock(refine_subpixel, frame, pred.reshape(-1, 2), radius, pitch)
+        t, (pos, _, _) = _clock(refine_subpixel, frame, pred, radius, pitch)
         steps.setdefault("sub-pixel (from prediction)", []).append(t)
         t, _ = _clock(filter_at, frame, np.round(np.nan_to_num(pos)).astype(int), kernel)
         steps.setdefault("filter at the nodes", []).append(t)
-        t, tracked = _clock(track_predicted, frame, state, res, dot_mm, params.pitch_mm)
-        if tracked is None:
-            fallbacks += 1
-        else:
-            steps.setdefault("track (all of the above)", []).append(t)
+        t, _ = _clock(refine_confirmed, frame, pred, *reference, res, dot_mm, params.pitch_mm)
+        steps.setdefault("refine_confirmed (all of the above)", []).append(t)
         # The full search, as every frame needed before: filter the ROI, maxima, refine.
-        box = (np.floor(pred.reshape(-1, 2).min(0)) - kernel.shape[0] - pitch).astype(int)
-        hi = (np.ceil(pred.reshape(-1, 2).max(0)) + kernel.shape[0] + pitch).astype(int)
+        box = (np.floor(pred.min(0)) - kernel.shape[0] - pitch).astype(int)
+        hi = (np.ceil(pred.max(0)) + kernel.shape[0] + pitch).astype(int)
         crop = frame[max(box[0], 0) : hi[0], max(box[1], 0) : hi[1]]
         t, response = _clock(filter_dots, crop, kernel)
         steps.setdefault("search: filter ROI (FFT)", []).append(t)
@@ -133,11 +131,21 @@ def engine_steps(frames, corners, truth, res, dot_mm) -> dict:
         steps.setdefault("search: maxima", []).append(t)
         t, _ = _clock(refine_subpixel, crop, maxima, radius, pitch)
         steps.setdefault("search: sub-pixel (from maxima)", []).append(t)
-        t, full = _clock(track_frame, frame, state, res, dot_mm, params.pitch_mm)
-        steps.setdefault("search: track_frame total", []).append(t)
-        pos, ok, st = tracked if tracked is not None else full
-        positions[i], valid[i], strength[i] = pos, ok, st
-        state = TrackState(pos, state.previous, first.strength, first.threshold)
+        t, _ = _clock(
+            match_frame,
+            frame,
+            pred,
+            res,
+            dot_mm,
+            params.pitch_mm,
+            first.threshold,
+            None,
+            False,
+            tracker.shape,
+        )
+        steps.setdefault("search: match_frame total", []).append(t)
+        positions[i], valid[i], strength[i] = tracker.step(frame)
+    fallbacks = tracker.report.paths.count("search")
     t_strain, _ = _clock(analyze_tracks, positions, valid, strength, first, params)
     # Best of the tracked frames, like the decode's best of three: on a shared machine the
     # other users only ever add time.

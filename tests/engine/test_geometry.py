@@ -27,7 +27,7 @@ from napari_paperstrain.engine.pipeline import analyze, setup_first_frame
 from napari_paperstrain.engine.strain import StrainResult, scale_from_grid
 from napari_paperstrain.engine.synth import Motion, PaperSpec
 from napari_paperstrain.engine.synth_camera import Camera, make_camera_sequence
-from napari_paperstrain.engine.track import TrackState, track_frame
+from napari_paperstrain.engine.tracker import Tracker
 
 SPEC = PaperSpec(texture=0.0, noise_sigma=0.002, seed=3)  # 12 x 16 dots, 24 px/mm
 CAMERAS = {
@@ -60,18 +60,14 @@ def _motions(kind: str, n: int = 4) -> list[Motion]:
 
 
 def _track(frames, first: np.ndarray) -> np.ndarray:
-    """Later frames tracked from a given first-frame grid (pipeline.iter_analyze's loop)."""
+    """Later frames tracked from a given first-frame grid (pipeline.iter_analyze's Tracker)."""
     res, dot = SPEC.res_px_per_mm, SPEC.dot_mm
     ok = np.isfinite(first).all(-1)
     strength = np.full(ok.shape, np.nan)
     strength[ok] = refine_subpixel(frames[0], first[ok], 0.5 * dot * res, res)[2]
     threshold = detect_dots(frames[0], res, dot).threshold
-    out, state = [first], TrackState(first, None, strength, threshold)
-    for frame in frames[1:]:
-        pos = track_frame(frame, state, res, dot, SPEC.pitch_mm)[0]
-        out.append(pos)
-        state = TrackState(pos, state.previous, strength, threshold)
-    return np.stack(out)
+    tracker = Tracker(first, ok, strength, threshold, res, dot, SPEC.pitch_mm, frames[0])
+    return np.stack([first] + [tracker.step(frame)[0] for frame in frames[1:]])
 
 
 @cache

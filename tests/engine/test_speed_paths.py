@@ -14,11 +14,12 @@ from PIL import Image
 
 from napari_paperstrain.engine import _decode, synth
 from napari_paperstrain.engine.dots import dot_kernel, filter_at, filter_dots, refine_subpixel
-from napari_paperstrain.engine.fast_track import track_predicted
+from napari_paperstrain.engine.fast_track import refine_confirmed
 from napari_paperstrain.engine.frames import FrameError, FrameSequence, prefetch
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import setup_first_frame
-from napari_paperstrain.engine.track import TrackState, track_frame
+from napari_paperstrain.engine.track import match_frame
+from napari_paperstrain.engine.tracker import Tracker
 
 
 def test_filter_at_matches_the_filtered_image_inside_and_at_the_border():
@@ -64,40 +65,44 @@ def test_prefetch_keeps_order_and_raises_at_the_bad_frame(tmp_path):
     stream.close()  # a consumer that stops early leaves no thread behind
 
 
-def _smooth_sequence(n_frames: int = 4):
+def _tracked(n_frames: int = 4):
+    """A smooth tensile sequence, its Tracker after frame 0 and the scale arguments."""
     spec = synth.PaperSpec(shape=(300, 380), res_px_per_mm=24.0, n_rows=9, n_cols=12, seed=2)
     spec = replace(spec, texture=0.015, noise_sigma=0.002)
-    return synth.make_sequence(spec, synth.motion_series("tensile", n_frames, 0.01))
-
-
-def test_prediction_path_equals_the_full_search_on_a_smooth_sequence():
-    seq = _smooth_sequence()
+    seq = synth.make_sequence(spec, synth.motion_series("tensile", n_frames, 0.01))
     params = Parameters(res_px_per_mm=seq.res_px_per_mm, dot_mm=seq.dot_mm)
     first = setup_first_frame(seq.frames[0], seq.corners, params)
-    state = TrackState(first.assignment.positions, None, first.strength, first.threshold)
+    tracker = Tracker.from_first_frame(first, params.pitch_mm, seq.frames[0])
+    return seq, first, tracker, (seq.res_px_per_mm, seq.dot_mm, seq.pitch_mm)
+
+
+def test_refining_from_the_prediction_equals_the_full_search_on_a_smooth_sequence():
+    seq, first, tracker, scale = _tracked()
     for frame in seq.frames[1:]:
-        scale = (seq.res_px_per_mm, seq.dot_mm, seq.pitch_mm)
-        fast = track_predicted(frame, state, *scale)
-        full = track_frame(frame, state, *scale)
-        assert fast is not None and fast[1].all() and full[1].all()
-        np.testing.assert_allclose(fast[0], full[0], atol=1e-5)
-        np.testing.assert_allclose(fast[2], full[2], rtol=1e-3)
-        state = TrackState(fast[0], state.previous, first.strength, first.threshold)
+        pred = tracker.predict()
+        pos, ok, strength = refine_confirmed(
+            frame, pred, first.strength.ravel(), first.threshold, *scale
+        )
+        full = match_frame(frame, pred, *scale, first.threshold, grid_shape=tracker.shape)
+        assert ok.all() and np.isfinite(full.positions).all() and full.registration is None
+        np.testing.assert_allclose(pos, full.positions, atol=1e-5)
+        np.testing.assert_allclose(strength, full.strength, rtol=1e-3)
+        tracker.step(frame)
+    assert tracker.report.paths[1:] == ["fast"] * (len(seq.frames) - 1)
 
 
-def test_prediction_path_defers_jumps_and_hidden_dots_to_the_full_search():
-    seq = _smooth_sequence(2)
-    params = Parameters(res_px_per_mm=seq.res_px_per_mm, dot_mm=seq.dot_mm)
-    first = setup_first_frame(seq.frames[0], seq.corners, params)
-    state = TrackState(first.assignment.positions, None, first.strength, first.threshold)
-    scale = (seq.res_px_per_mm, seq.dot_mm, seq.pitch_mm)
+def test_refining_from_the_prediction_leaves_jumps_and_hidden_dots_to_a_search():
+    seq, first, tracker, scale = _tracked()
+    pred = tracker.predict()
+    reference = (first.strength.ravel(), first.threshold)
     jumped = np.roll(seq.frames[1], (0, int(0.3 * seq.spec.pitch_px)), axis=(0, 1))
-    assert track_predicted(jumped, state, *scale) is None
+    assert not refine_confirmed(jumped, pred, *reference, *scale)[1].any()
     hidden = seq.frames[1].copy()
     y, x = np.round(seq.true_positions[1, 4, 5]).astype(int)
     r = int(np.ceil(seq.spec.dot_radius_px)) + 2
     hidden[y - r : y + r + 1, x - r : x + r + 1] = seq.spec.paper_level  # dust over one dot
-    assert track_predicted(hidden, state, *scale) is None
+    ok = refine_confirmed(hidden, pred, *reference, *scale)[1].reshape(tracker.shape)
+    assert not ok[4, 5] and ok.sum() == ok.size - 1
 
 
 def test_refinement_reaches_the_same_centre_from_any_start_in_the_basin():

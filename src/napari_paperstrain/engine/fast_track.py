@@ -1,12 +1,12 @@
 """Tracking without a full search: refine every node from its prediction, then confirm it.
 
 In a tensile test the grid moves smoothly, so a node's constant-velocity prediction
-(:func:`.track.predict_positions`) lies within a few hundredths of a pixel of its dot,
+(:meth:`.tracker.Tracker.predict`) lies within a few hundredths of a pixel of its dot,
 well inside the basin of the sub-pixel refinement. Filtering the whole ROI and finding
-every local maximum (the search of :func:`.track.track_frame`, ~15 Mpx at full size)
+every local maximum (the search of :func:`.track.match_frame`, ~15 Mpx at full size)
 then only re-finds what the prediction already knows. Here each node is refined from its
-prediction directly, and the frame is accepted only if every node is confirmed by the
-tests the full search would apply:
+prediction directly, and confirmed only if it passes the tests the full search would
+apply:
 
 * refinement converged, at most a quarter of a dot radius from the prediction (so it
   is the dot the nearest-maximum rule would pick: dots are a pitch apart);
@@ -15,11 +15,11 @@ tests the full search would apply:
   sequence's threshold, as the local maximum of the full search must;
 * its strength relative to the first frame passes the same test as in the full search.
 
-Otherwise (a node lost, a jump, a dot hidden by dust) the caller runs the full search
-with its recovery logic. :func:`refine_confirmed` gives the verdict node by node, so that
-:class:`~.tracker.Tracker` can take the fast path over the nodes it saw in the previous
-frame while it searches windows around the ones it lost (:mod:`.tracker_fast`). The
-centres accepted here are the refinement's fixed points, which do not depend on where
+A node not confirmed (lost, jumped, hidden by dust) is left to a search:
+:func:`refine_confirmed` gives the verdict node by node, so that :class:`~.tracker.Tracker`
+takes the fast path over the nodes it saw in the previous frame, searches windows around
+the few it lost and runs the full search when many fail (:mod:`.tracker_fast`).
+The centres accepted here are the refinement's fixed points, which do not depend on where
 Newton's method started: the positions the full search returns, to the ~1e-5 px that
 the refinement's stopping rule leaves.
 """
@@ -29,9 +29,9 @@ from __future__ import annotations
 import numpy as np
 
 from .dots import dot_kernel, filter_at, refine_subpixel
-from .track import MIN_RELATIVE_STRENGTH, TrackState, predict_positions
+from .track import MIN_RELATIVE_STRENGTH
 
-__all__ = ["refine_confirmed", "track_predicted"]
+__all__ = ["refine_confirmed"]
 
 # Largest accepted move from the prediction, in dot radii.
 MAX_MOVE_RADII = 0.25
@@ -87,43 +87,3 @@ def refine_confirmed(
         # dims every dot alike).
         ok &= ratio >= MIN_RELATIVE_STRENGTH * np.median(ratio[ok])
     return pos, ok, strength
-
-
-def track_predicted(
-    image: np.ndarray,
-    state: TrackState,
-    res_px_per_mm: float,
-    dot_mm: float,
-    pitch_mm: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Every node of a new frame refined from its prediction, or None if one fails.
-
-    Parameters
-    ----------
-    image : ndarray of shape (M, N)
-        The new grey frame.
-    state : TrackState
-        Positions of the previous frames, reference strengths and the threshold.
-    res_px_per_mm, dot_mm, pitch_mm : float
-        RES, dot diameter and pitch, as for the first frame.
-
-    Returns
-    -------
-    (positions, valid, strength) or None
-        As :func:`.track.track_frame`, with every node valid; None when any node is
-        not confirmed, so that the full search decides.
-    """
-    if not np.isfinite(state.threshold) or getattr(state, "reference_asymmetry", None) is not None:
-        # No threshold yet, or a dot-shape check asked for: the full search applies them.
-        return None
-    pred = predict_positions(state)
-    flat = pred.reshape(-1, 2)
-    if not np.isfinite(flat).all():
-        return None
-    pos, ok, strength = refine_confirmed(
-        image, flat, state.reference_strength, state.threshold, res_px_per_mm, dot_mm, pitch_mm
-    )
-    if not ok.all():
-        return None
-    shape = pred.shape[:2]
-    return pos.reshape(pred.shape), np.ones(shape, bool), strength.reshape(shape)

@@ -1,15 +1,15 @@
 """Tracking: match each grid node of a new frame near its predicted position (section 2.2).
 
 "In subsequent images the local maxima are matched to the already found grid in the
-previous image." A node's prediction is its previous position plus its previous motion
-(constant velocity), so steady stretching does not eat into the half-pitch matching
-radius; a node lost in the previous frame is predicted from a smooth fit of its
-neighbours instead of its own stale position. Each node takes the nearest local maximum
-closer than half a pitch to its prediction, and is then refined to sub-pixel. A node
-with no maximum there, whose refinement fails, whose dot is much weaker than in the
-first frame (dust, a tear) or, given the first frame's dot shapes, no longer symmetric
-(a fibre across it) is flagged invalid for that frame: its position is NaN, never
-silently moved to a neighbour.
+previous image." A node's prediction (:meth:`~.tracker.Tracker.predict`) is its previous
+position plus its previous motion (constant velocity), so steady stretching does not eat
+into the half-pitch matching radius; a lost node is predicted where it was last seen
+plus the displacement its neighbours made since, not at its stale position. Each node
+takes the nearest local maximum closer than half a pitch to its prediction, and is then
+refined to sub-pixel. A node with no maximum there, whose refinement fails, whose dot is
+much weaker than in the first frame (dust, a tear) or, given the first frame's dot
+shapes, no longer symmetric (a fibre across it) is flagged invalid for that frame: its
+position is NaN, never silently moved to a neighbour.
 
 When the predictions miss (most nodes unmatched; all offset the same way by more than
 a fifth of a pitch: the camera was bumped; or neighbours offset differently by a
@@ -18,11 +18,8 @@ neighbours' dots), the whole grid is re-registered first (:mod:`.registration`),
 matched node by node.
 
 :class:`~.tracker.Tracker`, which ``analyze`` runs, calls :func:`match_frame` and
-:func:`trusted` each frame with its own prediction (a lost marker follows its neighbours'
-motion since it was last seen) and a memory (gaps, texture, the break) and flags
-(:class:`~.tracker.MarkerFlag`). :func:`track_frame` is the same step from the last two
-frames alone (:func:`predict_positions`): the plain two-frame method, which the tests and
-``benchmarks/bench_fullsize.py`` use as the reference for the full search.
+:func:`trusted` each frame, with a memory (gaps, texture, the break) and flags
+(:class:`~.track_report.MarkerFlag`).
 """
 
 from __future__ import annotations
@@ -33,11 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dots import default_threshold, dot_kernel, filter_dots, find_maxima, refine_subpixel
-from .grid import _nearest_unique, _quadratic_design
+from .grid import _nearest_unique
 from .quality import dot_asymmetry, link_excess
 from .registration import Registration, apply_affine, register_pattern
 
-__all__ = ["FrameMatch", "TrackState", "match_frame", "predict_positions", "track_frame"]
+__all__ = ["FrameMatch", "match_frame", "trusted"]
 
 # A dot whose correlation strength, relative to its first-frame value, falls below this
 # fraction of the frame's typical ratio is not trusted: dust or a tear hides part of it.
@@ -52,21 +49,6 @@ MIN_MATCHED_FRACTION = 0.8
 MAX_COHERENT_OFFSET = 0.2
 #: Largest frame-to-frame jump searched by re-registration, pitches.
 MAX_JUMP_PITCHES = 6.0
-
-
-@dataclass
-class TrackState:
-    """What tracking carries from one frame to the next.
-
-    ``reference_asymmetry`` (the first frame's :func:`~.quality.dot_asymmetry`) turns on
-    the shape check; without it only the strength is checked.
-    """
-
-    previous: np.ndarray
-    before_previous: np.ndarray | None
-    reference_strength: np.ndarray
-    threshold: float
-    reference_asymmetry: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -93,34 +75,6 @@ class FrameMatch:
     registration: Registration | None
     maxima: np.ndarray
     threshold: float
-
-
-def predict_positions(state: TrackState) -> np.ndarray:
-    """Predicted (R, C, 2) positions of every node in the next frame.
-
-    Valid nodes move on with their last velocity; lost nodes take the value of a
-    quadratic fit (in grid indices) of the valid predictions, i.e. their neighbours'
-    motion.
-    """
-    prev = state.previous
-    pred = prev.copy()
-    if state.before_previous is not None:
-        velocity = prev - state.before_previous
-        ok = np.isfinite(velocity).all(axis=-1)
-        pred[ok] += velocity[ok]
-    n_rows, n_cols = prev.shape[:2]
-    good = np.isfinite(pred).all(axis=-1)
-    if not good.all():
-        rr, cc = np.mgrid[0:n_rows, 0:n_cols]
-        design = _quadratic_design(
-            rr.ravel() / max(n_rows - 1, 1), cc.ravel() / max(n_cols - 1, 1)
-        )
-        flat = pred.reshape(-1, 2)
-        use = good.ravel()
-        if use.sum() >= design.shape[1]:
-            coef, *_ = np.linalg.lstsq(design[use], flat[use], rcond=None)
-            flat[~use] = design[~use] @ coef
-    return pred
 
 
 def _maxima_near(
@@ -289,46 +243,3 @@ def trusted(
         growth = match.asymmetry - np.asarray(reference_asymmetry).reshape(-1)
         asymmetric = found & ~weak & (growth > MAX_ASYMMETRY_GROWTH)
     return weak, asymmetric
-
-
-def track_frame(
-    image: np.ndarray,
-    state: TrackState,
-    res_px_per_mm: float,
-    dot_mm: float,
-    pitch_mm: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Find every node of the grid in a new frame.
-
-    Parameters
-    ----------
-    image : ndarray of shape (M, N)
-        The new grey frame.
-    state : TrackState
-        Positions of the previous frames, reference strengths and the threshold.
-    res_px_per_mm, dot_mm, pitch_mm : float
-        RES, dot diameter and pitch, as for the first frame.
-
-    Returns
-    -------
-    positions : ndarray of shape (R, C, 2)
-        NaN where the node was not found or not trusted.
-    valid : ndarray of shape (R, C), bool
-    strength : ndarray of shape (R, C)
-    """
-    pred = predict_positions(state)
-    shape = pred.shape[:2]
-    match = match_frame(
-        image,
-        pred.reshape(-1, 2),
-        res_px_per_mm,
-        dot_mm,
-        pitch_mm,
-        state.threshold,
-        grid_shape=shape,
-    )
-    weak, asymmetric = trusted(match, state.reference_strength, state.reference_asymmetry)
-    out = match.positions.copy()
-    out[weak | asymmetric] = np.nan
-    valid = np.isfinite(out).all(axis=1)
-    return out.reshape(pred.shape), valid.reshape(shape), match.strength.reshape(shape)

@@ -1,7 +1,7 @@
 """Tracking a whole sequence with a memory: gaps, jumps, fibres and the break.
 
-:func:`~.track.track_frame` sees only the last two frames. :class:`Tracker` keeps what a
-real test needs on top of it:
+Matching one frame to a prediction is :func:`~.track.match_frame`. :class:`Tracker`
+predicts each frame and keeps what a real test needs on top of it:
 
 * a marker lost for some frames (dust, a fibre, a reflection) is predicted, while it is
   lost, from its last position plus the displacement its neighbours made since then,

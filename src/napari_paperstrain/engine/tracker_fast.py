@@ -2,8 +2,8 @@
 
 A real test loses markers: a dot hidden in the first frame is never tracked, and a dot
 covered for good (a fibre, a fold) stays lost. Requiring every node to be confirmed
-(:func:`~.fast_track.track_predicted`) would then send every later frame to the full
-search, ~8 times slower at 26 MP. :func:`fast_match` instead
+would then send every later frame to the full search, ~8 times slower at 26 MP.
+:func:`fast_match` instead
 
 * refines from their predictions only the nodes seen in the previous frame
   (:func:`~.fast_track.refine_confirmed`); if more than a few of them are not
