@@ -75,7 +75,16 @@ class TuneWidget(QWidget):
         self._queued: PreviewRequest | None = None  # the next request, while one runs
         self._serial = 0  # of the latest request; older results are dropped
         self._frames = FrameCache()
+        self._make_controls()
+        self._lay_out()
+        self._timer = QTimer(self)
+        self._timer.setSingleShot(True)
+        self._timer.setInterval(_DEBOUNCE_MS)
+        self._timer.timeout.connect(self.update_preview)
+        self._connect()
+        self.schedule_preview()  # the ROI may be known already (sample data, reopened widget)
 
+    def _make_controls(self) -> None:
         self.res = _spin(0.0, 5000.0, 3, 0.1, auto=True)
         self.pitch = _spin(0.05, 100.0, 3, 0.1, auto=False)
         self.pitch.setValue(1.0)
@@ -94,6 +103,7 @@ class TuneWidget(QWidget):
         self.status = QLabel("Set the ROI to preview the dots.")
         self.status.setWordWrap(True)
 
+    def _lay_out(self) -> None:
         thr_row = QHBoxLayout()
         thr_row.addWidget(self.slider, 1)
         thr_row.addWidget(self.threshold)
@@ -107,21 +117,18 @@ class TuneWidget(QWidget):
         form.addRow(self.estimate_button)
         form.addRow(self.status)
 
-        self._timer = QTimer(self)
-        self._timer.setSingleShot(True)
-        self._timer.setInterval(_DEBOUNCE_MS)
-        self._timer.timeout.connect(self.update_preview)
+    def _connect(self) -> None:
+        """Any control, the ROI, the image, a correction or the frame shown: a new preview."""
         for box in (self.res, self.pitch, self.dot, self.threshold, self.fraction):
             box.valueChanged.connect(self.schedule_preview)
         self.base_m.valueChanged.connect(self.schedule_preview)
         self.threshold.valueChanged.connect(self._threshold_to_slider)
         self.slider.valueChanged.connect(self._slider_to_threshold)
         self.estimate_button.clicked.connect(self.estimate)
-        state.corners_changed.connect(self.schedule_preview)
-        state.image_changed.connect(self._on_image_changed)
-        state.corrections_changed.connect(self.schedule_preview)
-        viewer.dims.events.current_step.connect(self.schedule_preview)
-        self.schedule_preview()  # the ROI may be known already (sample data, reopened widget)
+        self.state.corners_changed.connect(self.schedule_preview)
+        self.state.image_changed.connect(self._on_image_changed)
+        self.state.corrections_changed.connect(self.schedule_preview)
+        self.viewer.dims.events.current_step.connect(self.schedule_preview)
 
     # -- parameters ----------------------------------------------------------------
     def parameters(self) -> Parameters:

@@ -181,38 +181,52 @@ def _read_pillow(path: Path, png_bits: int | None = None) -> np.ndarray:
 
 
 def _read_tiff(path: Path) -> np.ndarray:
-    ph = tifffile.PHOTOMETRIC
     try:
         with tifffile.TiffFile(path) as tif:
             page = tif.pages.first
-            bits, samples, photometric = page.bitspersample, page.samplesperpixel, page.photometric
-            if tif.is_dng or photometric in (ph.CFA, ph.LINEAR_RAW):  # page 0: a thumbnail
-                raise _fail(path, "holds camera RAW data; give it its RAW extension (.dng, ...)")
-            jpeg_ycbcr = photometric == ph.YCBCR and page.compression == 7  # decoded to RGB
-            if not isinstance(bits, int) or not (photometric in _TIFF_PHOTOMETRICS or jpeg_ycbcr):
-                msg = f"photometric {_name(photometric)}, {bits} bits per sample is not supported"
-                raise _fail(path, f"TIFF {msg}; save the frames as grey or RGB TIFF")
+            _check_tiff(path, tif, page)
             if page.compression not in _TIFF_NATIVE and not _HAVE_IMAGECODECS:
+                bits, samples = page.bitspersample, page.samplesperpixel
                 if bits > 8 and samples > 1:  # Pillow would silently truncate to 8 bits
                     msg = f"{bits}-bit colour {_name(page.compression)} TIFF needs imagecodecs"
                     raise _fail(path, f"{msg}; pip install imagecodecs or save uncompressed")
                 return _read_pillow(path)
             if int(np.prod(page.shape)) > _MAX_PIXELS:
                 raise _fail(path, f"claims {page.shape} pixels; the file is probably corrupt")
-            arr = page.asarray()
-            if arr.ndim == 3 and page.axes.startswith("S"):  # planar RGB: samples first
-                arr = np.moveaxis(arr, 0, -1)
-            if photometric == ph.PALETTE:
-                rgb = np.take(page.colormap, arr, axis=1, mode="clip")
-                return _to_grey(np.moveaxis(rgb, 0, -1), path)
-            if photometric == ph.MINISWHITE:  # stored 0 is white
-                arr = (1.0 if arr.dtype.kind in "bf" else 2**bits - 1) - arr
+            arr, bits = _tiff_pixels(page)
     except FrameError:
         raise
     except _TIFF_ERRORS as exc:
         msg = f"not a readable TIFF ({_why(exc, 'tifffile')}); check or re-save the file"
         raise _fail(path, msg) from exc
-    return _to_grey(arr, path, bits if arr.dtype.kind == "u" else None)
+    return _to_grey(arr, path, bits)
+
+
+def _check_tiff(path: Path, tif: tifffile.TiffFile, page: tifffile.TiffPage) -> None:
+    """Refuse, in one line, a TIFF whose first page is not grey or colour pixels."""
+    ph = tifffile.PHOTOMETRIC
+    bits, photometric = page.bitspersample, page.photometric
+    if tif.is_dng or photometric in (ph.CFA, ph.LINEAR_RAW):  # page 0: a thumbnail
+        raise _fail(path, "holds camera RAW data; give it its RAW extension (.dng, ...)")
+    jpeg_ycbcr = photometric == ph.YCBCR and page.compression == 7  # decoded to RGB
+    if not isinstance(bits, int) or not (photometric in _TIFF_PHOTOMETRICS or jpeg_ycbcr):
+        msg = f"photometric {_name(photometric)}, {bits} bits per sample is not supported"
+        raise _fail(path, f"TIFF {msg}; save the frames as grey or RGB TIFF")
+
+
+def _tiff_pixels(page: tifffile.TiffPage) -> tuple[np.ndarray, int | None]:
+    """The page's pixels (M, N) or (M, N, 3), and their significant bits (None: full)."""
+    ph = tifffile.PHOTOMETRIC
+    bits, photometric = page.bitspersample, page.photometric
+    arr = page.asarray()
+    if arr.ndim == 3 and page.axes.startswith("S"):  # planar RGB: samples first
+        arr = np.moveaxis(arr, 0, -1)
+    if photometric == ph.PALETTE:
+        rgb = np.take(page.colormap, arr, axis=1, mode="clip")
+        return np.moveaxis(rgb, 0, -1), None
+    if photometric == ph.MINISWHITE:  # stored 0 is white
+        arr = (1.0 if arr.dtype.kind in "bf" else 2**bits - 1) - arr
+    return arr, bits if arr.dtype.kind == "u" else None
 
 
 def _read_image(path: Path) -> np.ndarray:

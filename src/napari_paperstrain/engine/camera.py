@@ -20,6 +20,7 @@ first-frame part, before tracking (the GUI's live report).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -160,20 +161,12 @@ def calibration_grid(image: np.ndarray, pattern: str = "auto") -> tuple[np.ndarr
     if pattern not in CALIBRATION_PATTERNS:
         raise ValueError(f"unknown calibration pattern {pattern!r}; use {CALIBRATION_PATTERNS}")
     image = np.asarray(image, dtype=float)
-    corners = dots = None
+    corners = None
     if pattern != "dots":
-        try:
-            corners = find_chessboard_corners(image)
-        except PlateError:
-            if pattern == "chessboard":
-                raise
+        corners = _search(find_chessboard_corners, image, PlateError, pattern == "chessboard")
     if pattern == "chessboard":
         return corners, "chessboard"
-    try:
-        dots = find_grid(image).positions
-    except ValueError:
-        if pattern == "dots":
-            raise
+    dots = _search(lambda im: find_grid(im).positions, image, ValueError, pattern == "dots")
     if corners is not None and corners[..., 0].size >= _MIN_CORNERS:
         area = grid_coverage(corners, image.shape)
         if dots is None or area >= 0.5 * grid_coverage(dots, image.shape):
@@ -181,6 +174,21 @@ def calibration_grid(image: np.ndarray, pattern: str = "auto") -> tuple[np.ndarr
     if dots is None:
         raise ValueError("neither a chessboard nor a dot grid was found in the image")
     return dots, "dots"
+
+
+def _search(
+    find: Callable[[np.ndarray], np.ndarray],
+    image: np.ndarray,
+    not_found: type[Exception],
+    required: bool,
+) -> np.ndarray | None:
+    """``find(image)``, or None when it raises ``not_found`` and the target is optional."""
+    try:
+        return find(image)
+    except not_found:
+        if required:
+            raise
+        return None
 
 
 def grid_coverage(grid_positions: np.ndarray, image_shape: tuple) -> float:

@@ -167,6 +167,32 @@ def register_pattern(
     if len(nodes) == 0 or len(maxima) == 0:
         return none
     tree = cKDTree(maxima)
+    seeds = _vote_shifts(tree, maxima, nodes, pitch_px, max_shift_px)
+    if len(seeds) == 0:
+        return none
+    radius = 0.25 * pitch_px
+    grown = [_grow(tree, maxima, nodes, _translation(seed), radius) for seed in seeds]
+    affines = [affine for affine, _ in grown]
+    scores = np.array([score for _, score in grown])
+    moved = [apply_affine(a, nodes) for a in affines]
+    shifts = np.array([(m - nodes).mean(axis=0) for m in moved])
+    tied = np.flatnonzero(scores >= TIE_FRACTION * scores.max())
+    # Merge duplicates (several seeds grow into the same motion).
+    keep: list[int] = []
+    for i in tied[np.argsort(np.hypot(*shifts[tied].T))]:
+        if all(np.abs(moved[i] - moved[j]).max() > radius for j in keep):
+            keep.append(int(i))
+    best, ambiguous = _choose(keep, scores, affines, texture)
+    return Registration(affines[best], shifts[best], int(scores[best]), ambiguous)
+
+
+def _vote_shifts(
+    tree: cKDTree, maxima: np.ndarray, nodes: np.ndarray, pitch_px: float, max_shift_px: float
+) -> np.ndarray:
+    """Candidate shifts (S, 2) of the grid, most voted first: the seeds of the motions.
+
+    Every node votes for the offsets to all maxima within ``max_shift_px``.
+    """
     # A few hundred evenly spread nodes are plenty of voters.
     voters = nodes[:: max(1, len(nodes) // 300)]
     near = tree.query_ball_point(voters, max_shift_px)
@@ -174,7 +200,7 @@ def register_pattern(
         [maxima[j] - v for v, j in zip(voters, near, strict=True) if len(j)] or [np.zeros((0, 2))]
     )
     if len(offsets) == 0:
-        return none
+        return offsets
     # Vote in cells of a quarter pitch; a peak may straddle cells, so the votes are
     # pooled over 2 x 2 cells and every local maximum with a fifth of the best votes
     # seeds a candidate (a jump with strain spreads its votes over several cells).
@@ -191,45 +217,38 @@ def register_pattern(
         (pooled == maximum_filter(pooled, size=3)) & (pooled >= 0.2 * pooled.max())
     )
     # Most votes first; among equal votes (a periodic grid) the smallest shifts first.
+    # The seed is the corner shared by the pooled cells.
     seeds = (peaks + origin) * cell
     order = np.lexsort((np.hypot(*seeds.T), -pooled[tuple(peaks.T)]))
-    seeds = seeds[order[:MAX_SEEDS]]
-    radius = 0.25 * pitch_px
-    affines, scores = [], []
-    for seed in seeds:
-        # The seed is the corner shared by the pooled cells.
-        affine, score = _grow(tree, maxima, nodes, _translation(seed), radius)
-        affines.append(affine)
-        scores.append(score)
-    scores = np.array(scores)
-    moved = [apply_affine(a, nodes) for a in affines]
-    shifts = np.array([(m - nodes).mean(axis=0) for m in moved])
-    tied = np.flatnonzero(scores >= TIE_FRACTION * scores.max())
-    # Merge duplicates (several seeds grow into the same motion).
-    keep: list[int] = []
-    for i in tied[np.argsort(np.hypot(*shifts[tied].T))]:
-        if all(np.abs(moved[i] - moved[j]).max() > radius for j in keep):
-            keep.append(int(i))
+    return seeds[order[:MAX_SEEDS]]
 
-    def result(i: int, ambiguous: bool = False) -> Registration:
-        return Registration(affines[i], shifts[i], int(scores[i]), ambiguous)
 
+def _choose(
+    keep: list[int],
+    scores: np.ndarray,
+    affines: list[np.ndarray],
+    texture: Callable[[np.ndarray], float] | None,
+) -> tuple[int, bool]:
+    """Which of the distinct motions ``keep`` (smallest shift first) wins, and if in doubt.
+
+    Several motions fit the dots: a strictly better dot score wins first (the grid's
+    edge or a missing dot), then the paper's texture, then the smallest shift (flagged
+    ambiguous).
+    """
     if len(keep) == 1:
-        return result(keep[0])
-    # Several motions fit the dots: a strictly better dot score wins first (the grid's
-    # edge or a missing dot), then the paper's texture, then the smallest shift.
+        return keep[0], False
     top_score = max(scores[i] for i in keep)
     strict = [i for i in keep if scores[i] == top_score]
     if len(strict) == 1 and top_score > min(scores[i] for i in keep):
-        return result(strict[0])
+        return strict[0], False
     if texture is not None:
         # NaN (the candidate moves the paper out of view) ranks last.
         sim = np.array([texture(affines[i]) for i in keep])
         sim = np.where(np.isfinite(sim), sim, -np.inf)
         order = np.argsort(sim)[::-1]
         if np.isfinite(sim[order[0]]) and sim[order[0]] - sim[order[1]] > TEXTURE_MARGIN:
-            return result(keep[order[0]])
-    return result(keep[0], ambiguous=True)
+            return keep[order[0]], False
+    return keep[0], True
 
 
 def texture_points(
