@@ -10,6 +10,7 @@ inside the temporary folder, records what the results were computed from.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -130,19 +131,35 @@ def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
 
 
 def write_done(folder: Path, record: dict, files: Iterable[Path]) -> None:
-    """Write ``done.json``: ``record`` plus the size of each result file."""
-    sizes = {Path(p).name: Path(p).stat().st_size for p in files}
-    text = json.dumps({**record, "files": sizes}, indent=2)
+    """Write ``done.json``: ``record`` plus the size and SHA-256 of each result file."""
+    files = [Path(p) for p in files]
+    sizes = {p.name: p.stat().st_size for p in files}
+    digests = {p.name: _sha256(p) for p in files}
+    text = json.dumps({**record, "files": sizes, "sha256": digests}, indent=2)
     atomic_write(folder / DONE_FILE, text.encode())
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def read_done(folder: Path) -> dict | None:
     """``done.json`` of a complete results folder, or None if absent, unreadable or the
-    files it lists are missing or of another size."""
+    files it lists are missing, of another size or, when it records their SHA-256 (older
+    folders record sizes only), of other content."""
+    folder = Path(folder)
     try:
-        done = json.loads((Path(folder) / DONE_FILE).read_text())
+        done = json.loads((folder / DONE_FILE).read_text())
         sizes = done["files"]
-        if not all((Path(folder) / n).stat().st_size == s for n, s in sizes.items()):
+        if not all((folder / n).stat().st_size == s for n, s in sizes.items()):
+            return None
+        # A file damaged in place (a disk error, an editor saving over it) keeps its size.
+        digests = done.get("sha256", {})
+        if not all(_sha256(folder / n) == h for n, h in digests.items()):
             return None
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None

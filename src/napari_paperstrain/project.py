@@ -50,6 +50,7 @@ from ._results_dir import (
     DONE_FILE,
     check_replaceable,
     default_mode,
+    one_line,
     read_done,
     replace_dir,
     write_done,
@@ -372,9 +373,18 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
 def _read_strength(path: Path, shape: tuple[int, ...]) -> np.ndarray:
     # markers.csv writes repr() floats, so float() gives back the very same numbers.
     strength = np.full(shape, np.nan)
-    with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            if row["strength"]:
-                index = int(row["frame"]), int(row["grid_row"]), int(row["grid_col"])
-                strength[index] = float(row["strength"])
+    reader = None
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            for row in reader:
+                if row["strength"]:
+                    index = int(row["frame"]), int(row["grid_row"]), int(row["grid_col"])
+                    strength[index] = float(row["strength"])
+    except (OSError, csv.Error, KeyError, TypeError, ValueError, IndexError) as exc:
+        where = f" at line {reader.line_num}" if reader is not None else ""
+        raise ProjectError(
+            f"results file {path} cannot be read{where} ({type(exc).__name__}: "
+            f"{one_line(exc)}); run the project again"
+        ) from None
     return strength
