@@ -59,6 +59,17 @@ def test_analyze_writes_the_contract_files(tiff_sequence, tmp_path, capsys):
     assert "results in" in capsys.readouterr().out
 
 
+def test_a_poisson_fit_on_one_frame_is_a_warning(tiff_sequence, tmp_path, capsys):
+    seq, folder = tiff_sequence
+    args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet", "--min-strain-fraction", "0.99"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    warning = [line for line in err if "Poisson fit" in line]
+    assert len(warning) == 1
+    assert warning[0].startswith("paperstrain analyze: warning: the Poisson fit rests on 1 frame")
+    assert "at frame 7)" in warning[0]
+
+
 def test_cli_and_engine_agree(tiff_sequence, tmp_path):
     seq, folder = tiff_sequence
     out = tmp_path / "out"

@@ -151,7 +151,9 @@ def test_lens_calibrated_on_a_chessboard_photo(tmp_path, capsys):
     summary = _run(args, tmp_path / "out")
     out, err = capsys.readouterr()
     assert "lens calibrated on IMG_1.tif (chessboard, 15 x 21 inner corners): k1 -0.0100" in out
-    assert "warning" not in err
+    # No geometry warning; the two frames are too few for a Poisson fit, which is said.
+    warnings = [line for line in err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "the Poisson fit needs 3 or more" in warnings[0]
     assert summary["parameters_given"]["lens_coefficients"][0] == pytest.approx(-0.01, abs=2e-4)
     sx, sy = _strains(tmp_path / "out")
     error = max(np.abs(sx - seq.true_strain_x).max(), np.abs(sy - seq.true_strain_y).max())

@@ -105,7 +105,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
         analysis = run_project(args.project, args.out, progress)
-    _print_summary(analysis, Path(args.out) if args.out else results_dir(args.project))
+    _print_summary(analysis, Path(args.out) if args.out else results_dir(args.project), "run")
     return 0
 
 

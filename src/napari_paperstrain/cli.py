@@ -30,6 +30,7 @@ from .engine.local_strain import local_curves
 from .engine.numbering import numbering_gaps
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, iter_analyze
+from .engine.poisson import fit_warning
 from .engine.results import break_frame, write_results
 
 __all__ = ["main"]
@@ -71,8 +72,11 @@ def _run_with_progress(
             bar.update(done - bar.n)
 
 
-def _print_summary(a: Analysis, out: Path | None) -> None:
+def _print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> None:
     fit = a.fit
+    note = fit_warning(a.strain.mean_y, fit, a.params.min_strain_fraction)
+    if note is not None:
+        print(f"paperstrain {command}: warning: {note}", file=sys.stderr)
     print(
         f"frames {a.n_frames}, grid {a.grid_shape[0]} x {a.grid_shape[1]} dots, "
         f"{int(a.valid[0].sum())} found in frame 0, {int(a.valid[-1].sum())} valid in the last"
@@ -169,7 +173,7 @@ def cmd_demo(args) -> int:
     a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet)
     out = Path(args.out)
     write_results(a, out, [f"demo_{i:03d}" for i in range(len(seq.frames))])
-    _print_summary(a, out)
+    _print_summary(a, out, "demo")
     err_y = np.abs(a.strain.mean_y - seq.true_strain_y).max()
     err_x = np.abs(a.strain.mean_x - seq.true_strain_x).max()
     big = np.abs(seq.true_strain_y) >= 0.01

@@ -2,8 +2,9 @@
 
 A generated tensile test (1 % strain, Poisson's ratio 0.3) between a fixed and a moving
 plate, photographed by a camera that drifts 2.9 px and turns 0.8 degrees over five frames.
-Strains along the image axes (eq. 8) see a turn as a strain of ``cos(angle) - 1``, about
--100 microstrain here, so compensation must remove it; a shift alone would not show up.
+The strains, from the lengths of the bases, do not see the camera's turn or drift (eq. 8's
+image-axis parts would see the turn as ``cos(angle) - 1``, about -100 microstrain here);
+the displacements and the jaw slip do, so compensation must remove it from them.
 Frames are noise-free: with sensor noise the tracker's own error on so small a grid would
 exceed the 20 microstrain tolerance and hide what is tested.
 """
@@ -50,9 +51,13 @@ def test_compensated_strains_are_true_and_uncompensated_are_not(seq, raw, motion
     ey, ex = _errors(rig.analysis, seq)
     assert ey < STRAIN_TOL and ex < STRAIN_TOL
     raw_ey, raw_ex = _errors(raw, seq)
-    # Without compensation: about -(0.8 deg)^2 / 2 = -97 microstrain in both directions.
-    assert raw_ey > 4 * STRAIN_TOL and raw_ex > 4 * STRAIN_TOL
-    np.testing.assert_allclose(raw.strain.mean_y[-1] - seq.true_strain_y[-1], -97e-6, atol=10e-6)
+    assert raw_ey < STRAIN_TOL and raw_ex < STRAIN_TOL  # a turn leaves the lengths alone
+    # The bottom row sits half a pitch above the fixed clamp: the paper below it stretching
+    # lifts it by 0.01 x 0.5 mm (image rows grow downwards), while the camera drift moves
+    # it 2.9 px = 0.16 mm in the image.
+    true_slip = -seq.true_strain_y * 0.5 * seq.spec.pitch_mm
+    assert np.abs(rig.analysis.slip_mm - true_slip).max() < 1e-4  # measured 2.6e-5
+    assert np.abs(raw.slip_mm - true_slip).max() > 0.05
 
 
 def test_camera_drift_and_jaw_travel_are_recovered(seq, raw):

@@ -4,8 +4,9 @@ The grid (9 x 11 nodes, 1 mm pitch) deforms by a displacement field whose local 
 are known in closed form at every node: ``u_y = a (A Y + B Y^2 + E X Y)`` and
 ``u_x = a (Cx X + D X Y)`` (mm, from node (0, 0)), with ``a`` rising linearly in image
 time. Central differences over the strain base are exact for these polynomials, so
-eqs. 6 to 8 and the tensor must give ``eyy = a (A + 2 B Y + E X)``,
-``exx = a (Cx + D Y)`` and ``exy = a (E Y + D X) / 2`` to rounding. The machine log's
+the tensor must give ``eyy = a (A + 2 B Y + E X)``, ``exx = a (Cx + D Y)`` and
+``exy = a (E Y + D X) / 2`` to rounding, and eqs. 6 to 8 the change in length of the
+bases, ``eps_x = |(1 + exx, a E Y)| - 1`` and ``eps_y = |(1 + eyy, a D X)| - 1``. The machine log's
 force is ``K a`` at machine time = image time + DT, sampled every 10 ms.
 """
 
@@ -37,7 +38,16 @@ TOL = 1e-12  # strain: rounding of px -> mm and of the differences
 def _truth(a: np.ndarray, y: float, x: float) -> dict[str, np.ndarray]:
     eyy = a * (A + 2 * B * y + E * x)
     exx = a * (CX + D * y)
-    return {"eyy": eyy, "exx": exx, "exy": 0.5 * a * (E * y + D * x), "eps_y": eyy, "eps_x": exx}
+    # eps_x, eps_y: the bases' change in length, which their turn (E y, D x) lengthens
+    # at second order.
+    eps_x, eps_y = np.hypot(1 + exx, a * E * y) - 1, np.hypot(1 + eyy, a * D * x) - 1
+    return {
+        "eyy": eyy,
+        "exx": exx,
+        "exy": 0.5 * a * (E * y + D * x),
+        "eps_y": eps_y,
+        "eps_x": eps_x,
+    }
 
 
 @pytest.fixture(scope="module")

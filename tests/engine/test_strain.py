@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from napari_paperstrain.engine.poisson import fit_poisson, jaw_slip, poisson_ratio
+from napari_paperstrain.engine.poisson import fit_poisson, fit_warning, jaw_slip, poisson_ratio
 from napari_paperstrain.engine.strain import (
     local_strains,
     scale_from_grid,
@@ -33,6 +33,56 @@ def test_uniaxial_stretch_gives_exact_local_strains():
     np.testing.assert_allclose(t["exx"][inner], -0.009, atol=1e-12)
     np.testing.assert_allclose(t["exy"][inner], 0.0, atol=1e-12)
     np.testing.assert_allclose(t["e1"][inner], 0.03, atol=1e-12)
+
+
+def _rotation(deg):
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+
+
+def _eq8(pos, m=2):
+    """Eq. 8 as the paper writes it: the image x (y) part of the base only."""
+    d = pos - pos[0]
+    ex = (d[:, :, 2 * m :, 1] - d[:, :, : -2 * m, 1]) / (
+        pos[0, :, 2 * m :, 1] - pos[0, :, : -2 * m, 1]
+    )
+    ey = (d[:, 2 * m :, :, 0] - d[:, : -2 * m, :, 0]) / (
+        pos[0, 2 * m :, :, 0] - pos[0, : -2 * m, :, 0]
+    )
+    return ex, ey
+
+
+def test_a_grid_tilted_in_the_image_turning_in_the_test_keeps_its_strains():
+    # The grid at 2 deg in the image; the sample turns 0.5 deg while it is stretched 1 %
+    # along the grid's columns with nu = 0.3: the rotation must not enter the strains.
+    g = _move(_grid(11, 9), _rotation(2.0))
+    stretch = _rotation(2.0) @ np.diag([1.01, 1 - 0.3 * 0.01]) @ _rotation(-2.0)
+    pos = np.stack([g, _move(g, _rotation(0.5) @ stretch, (0.3, -0.2))])
+    ex, ey = local_strains(pos, m=2)
+    sx, sy = np.nanmean(ex[1]), np.nanmean(ey[1])
+    assert abs(sy - 0.01) < 1e-12 and abs(sx + 0.003) < 1e-12
+    assert abs(-sx / sy - 0.3) < 1e-10
+    # Eq. 8's image-axis parts: off by about 0.5 deg x tan(2 deg) in each strain.
+    paper_x, paper_y = (np.nanmean(e[1]) for e in _eq8(pos))
+    assert abs(-paper_x / paper_y - 0.3) > 0.04
+
+
+def test_rigid_rotation_gives_no_local_strain_and_eq8_on_an_aligned_grid():
+    g = _grid()
+    turned = np.stack([g, _move(g, _rotation(2.0), (1.0, 2.0))])
+    ex, ey = local_strains(turned, m=2)
+    assert np.nanmax(np.abs([ex[1], ey[1]])) < 1e-12
+    # Eq. 8's x part leaves cos(2 deg) - 1 = -6.1e-4 in both.
+    assert np.nanmax(_eq8(turned)[0][1]) < -6e-4
+    # Grid aligned, stretched along its axes: the length is eq. 8's x (y) part.
+    rng = np.random.default_rng(5)
+    stretched = np.stack([g, _move(g, np.diag([1.02, 0.994]), (0.4, 0.1))])
+    stretched[1] += rng.normal(0, 1e-4, stretched[1].shape) * [0, 1]  # along x only
+    ex, ey = local_strains(stretched, m=2)
+    paper_x, paper_y = _eq8(stretched)
+    np.testing.assert_allclose(ex[1][:, 2:-2], paper_x[1], atol=1e-12)
+    # Across the base the noise enters the length at second order only: (1e-4)**2 / 4.
+    np.testing.assert_allclose(ey[1][2:-2], paper_y[1], rtol=0, atol=1e-8)
 
 
 def test_rigid_rotation_gives_no_strain_tensor():
@@ -68,9 +118,40 @@ def test_poisson_ratio_fit_recovers_a_linear_law():
     assert abs(fit.intercept - 0.3) < 1e-12 and abs(fit.slope + 2.0) < 1e-9
 
 
-def test_jaw_slip_is_the_mean_of_the_bottom_row():
-    disp = np.zeros((3, 4, 5, 2))
-    disp[2, -1, :, 0] = [0.1, 0.1, 0.2, 0.2, 9.0]
-    valid = np.ones((3, 4, 5), bool)
-    valid[2, -1, -1] = False
-    np.testing.assert_allclose(jaw_slip(disp, valid), [0, 0, 0.15])
+def test_jaw_slip_is_the_mean_of_the_bottom_row_and_ignores_a_loss_while_turning():
+    disp = np.zeros((4, 4, 5, 2))
+    disp[2, -1, :, 0] = [0.1, 0.1, 0.2, 0.2, 0.1]
+    # Frame 3: the row slid 0.05 mm and turned (1e-3 mm per column); two markers lost.
+    disp[3, -1, :, 0] = 0.05 + 1e-3 * (np.arange(5) - 2.0)
+    disp[3, -1, [3, 4], 0] = 9.0  # what a lost marker may hold: never read
+    valid = np.ones((4, 4, 5), bool)
+    valid[1, -1, :] = False  # the whole row lost: no slip
+    valid[3, -1, [3, 4]] = False
+    slip = jaw_slip(disp, valid)
+    assert slip[0] == 0 and np.isnan(slip[1])
+    np.testing.assert_allclose(slip[2:], [0.14, 0.05], rtol=0, atol=1e-15)
+    # The plain mean of the valid markers would read 0.049 in frame 3.
+    assert abs(np.mean(disp[3, -1, :3, 0]) - 0.049) < 1e-12
+
+
+def test_a_fit_resting_on_few_frames_is_named_with_the_frame_that_set_the_peak():
+    sy = np.linspace(0, 0.02, 30)
+    nu = np.full(30, 0.3)
+    nu[0] = np.nan
+    fit = fit_poisson(sy, nu, 0.3)
+    assert abs(fit.intercept - 0.3) < 1e-12 and fit_warning(sy, fit, 0.3) is None
+    glitch = sy.copy()
+    glitch[17] = 0.08  # one frame far above the others
+    fit = fit_poisson(glitch, nu, 0.3)
+    assert np.isnan(fit.intercept) and list(fit.frames) == [17]
+    note = fit_warning(glitch, fit, 0.3)
+    assert note.startswith("the Poisson fit rests on 1 frame: only they reach 0.3 x")
+    assert "(0.08, at frame 17)" in note
+    flat = np.zeros(5)
+    assert fit_warning(flat, fit_poisson(flat, np.full(5, np.nan)), 0.3) == (
+        "no frame has a mean strain Sy: the Poisson fit needs 3 or more"
+    )
+    two = np.array([0.0, 0.01])
+    assert fit_warning(two, fit_poisson(two, np.array([np.nan, 0.3])), 0.3).startswith(
+        "only 1 frame has a mean strain Sy"
+    )

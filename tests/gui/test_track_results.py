@@ -163,3 +163,16 @@ def test_tracking_error_is_one_readable_line(tracking_widget, qtbot):
     assert text.startswith("Tracking failed: ROI ") and "is not on a dot" in text
     assert "\n" not in text
     assert tracking_widget.state.analysis is None
+
+
+def test_a_poisson_fit_on_one_frame_warns_in_napari(tracking_widget, qtbot, monkeypatch):
+    from napari_paperstrain._widgets import track as track_module
+
+    warned = []
+    monkeypatch.setattr(track_module, "show_warning", warned.append)
+    tracking_widget.tune.fraction.setValue(0.99)  # only the last frame reaches it
+    a = _track(tracking_widget, qtbot)
+    assert len(a.fit.frames) == 1
+    assert len(warned) == 1
+    assert warned[0].startswith("paperstrain: the Poisson fit rests on 1 frame")
+    assert f"at frame {a.n_frames - 1})" in warned[0]

@@ -20,11 +20,12 @@ import numpy as np
 import pandas as pd
 from napari.qt.threading import GeneratorWorker, thread_worker
 from napari.utils import progress
-from napari.utils.notifications import show_error, show_info
+from napari.utils.notifications import show_error, show_info, show_warning
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
 
 from .._cli_machine import RigOptions
 from ..engine.pipeline import Analysis, iter_analyze
+from ..engine.poisson import fit_warning
 from ..engine.results import marker_flags
 from ..engine.tracker import MarkerFlag
 from ._plate_pass import PlatePass
@@ -233,6 +234,10 @@ class TrackWidget(QWidget):
             f"({self.last_run_seconds:.1f} s); nu0 = {analysis.fit.intercept:.4f}"
         )
         show_info(f"paperstrain: tracking done, nu0 = {analysis.fit.intercept:.4f}")
+        a = analysis
+        note = fit_warning(a.strain.mean_y, a.fit, a.params.min_strain_fraction)
+        if note is not None:
+            show_warning(f"paperstrain: {note}")
 
     def _on_errored(self, exc: Exception) -> None:
         message = " ".join(str(exc).split()) or type(exc).__name__

@@ -12,7 +12,9 @@ A node is ``(row, col)`` of the grid, 0-based, as ``grid_row`` and ``grid_col`` 
 ``markers.csv``. A curve follows one node, the mean over a small region of nodes, the
 node nearest the grid's centre or the node with the largest final strain
 (:class:`NodeChoice`). A value is NaN in a frame where the strain at the node is not
-defined: within ``m`` pitches of the grid's edge, or a dot of its base lost.
+defined: within ``m`` pitches of the grid's edge (for ``eps_x`` the left and right
+edges, for ``eps_y`` the top and bottom ones, for the tensor all four), or a dot of its
+base lost.
 """
 
 from __future__ import annotations

@@ -18,7 +18,9 @@ class Parameters:
     Attributes
     ----------
     res_px_per_mm : float or None
-        RES, px/mm (eq. 1). Estimated from the grid when None.
+        Pixels per mm of the sample, px/mm: the paper's RES (eq. 1, the sensor's
+        resolution) and its scale S (eq. 4) in one number, the pitch in pixels over the
+        pitch in mm. Estimated from the grid when None (one value for x and y).
     pitch_mm : float
         Distance between printed dots, mm.
     dot_mm : float or None

@@ -9,7 +9,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PoissonFit", "fit_poisson", "jaw_slip", "poisson_ratio", "strain_profiles"]
+__all__ = [
+    "PoissonFit",
+    "fit_poisson",
+    "fit_warning",
+    "jaw_slip",
+    "poisson_ratio",
+    "strain_profiles",
+]
 
 
 def poisson_ratio(mean_x: np.ndarray, mean_y: np.ndarray) -> np.ndarray:
@@ -80,15 +87,66 @@ def fit_poisson(
     return PoissonFit(float(intercept), float(slope), frames, float(r2), stderr)
 
 
-def jaw_slip(displacement_mm: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Mean y displacement (mm) of the bottom row of dots in each frame.
+#: A fit on fewer frames than this has no standard error and is worth a look.
+MIN_FIT_FRAMES = 3
 
-    Recorded near the fixed jaw, it measures the sample sliding out of the jaw
-    (end of section 2.3). The bottom row is the last grid row (largest image row).
+
+def fit_warning(mean_y: np.ndarray, fit: PoissonFit, min_strain_fraction: float) -> str | None:
+    """Why the Poisson fit is missing or rests on very few frames; None when it is sound.
+
+    The frames fitted are those reaching ``min_strain_fraction`` of the largest ``|Sy|``,
+    so one frame far above the others (a glitch, a crack opening before the break is
+    seen) leaves almost nothing to fit: the warning names it.
+    """
+    if len(fit.frames) >= MIN_FIT_FRAMES:
+        return None
+    sy = np.abs(np.asarray(mean_y, float))
+    strained = int((np.isfinite(sy) & (sy > 0)).sum())
+    if strained < MIN_FIT_FRAMES:
+        have = {0: "no frame has", 1: "only 1 frame has"}.get(
+            strained, f"only {strained} frames have"
+        )
+        return f"{have} a mean strain Sy: the Poisson fit needs {MIN_FIT_FRAMES} or more"
+    peak = int(np.nanargmax(sy))
+    n = len(fit.frames)
+    frames = "1 frame" if n == 1 else f"{n} frames"
+    return (
+        f"the Poisson fit rests on {frames}: only they reach {min_strain_fraction:g} x the "
+        f"largest |Sy| ({sy[peak]:.4g}, at frame {peak}); if that frame is an outlier, "
+        "check it, or lower the fit's minimum strain fraction"
+    )
+
+
+def jaw_slip(displacement_mm: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """y displacement (mm) of the bottom row of dots in each frame, at the row's middle.
+
+    Recorded near the fixed jaw, it measures the sample sliding out of the jaw: "the
+    average value of the y coordinate increase of the bottom row of dots" (end of
+    section 2.3). The bottom row is the last grid row (largest image row); y grows down
+    the image, so a row lifted towards a moving jaw above it reads negative. It is the
+    row's displacement, so it also holds the stretch of the paper between the jaw and
+    the row.
+
+    With every marker of the row valid this is the mean of their displacements. A
+    straight line is fitted to the valid markers' displacements against their column
+    and taken at the mean column of the row's tracked markers, so that a marker lost
+    while the row turns does not move the value (the plain mean of a 30-dot row that
+    turns 0.3 deg jumps by 15 um when half of it is lost).
     """
     my = np.where(valid[:, -1], displacement_mm[:, -1, :, 0], np.nan)
-    counts = np.isfinite(my).sum(axis=1)
-    return np.where(counts > 0, np.nansum(my, axis=1) / np.maximum(counts, 1), np.nan)
+    ok = np.isfinite(my)
+    cols = np.arange(my.shape[1], dtype=float)
+    tracked = valid[0, -1]
+    middle = cols[tracked].mean() if tracked.any() else np.nan
+    n = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        col_mean = np.where(ok, cols, 0.0).sum(axis=1) / n
+        y_mean = np.nansum(my, axis=1) / n
+        dc = np.where(ok, cols - col_mean[:, None], 0.0)
+        var = (dc**2).sum(axis=1)
+        cov = (dc * np.nan_to_num(my - y_mean[:, None])).sum(axis=1)
+        slope = np.where(var > 0, cov / np.where(var > 0, var, 1.0), 0.0)  # one marker: flat
+        return np.where(n > 0, y_mean + slope * (middle - col_mean), np.nan)
 
 
 def strain_profiles(field: np.ndarray, positions_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

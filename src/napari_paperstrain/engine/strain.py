@@ -76,16 +76,27 @@ def local_strains(positions_mm: np.ndarray, m: int = 2) -> tuple[np.ndarray, np.
     Returns
     -------
     eps_x, eps_y : ndarray of shape (F, R, C)
-        ``eps_x = (mx(k+m) - mx(k-m)) / Bx`` along the rows of dots and
-        ``eps_y = (my(l+m) - my(l-m)) / By`` along the columns; NaN at the edges
-        (within ``m`` of the border) and where a dot of the pair is lost.
+        The relative change in length of the base joining the dots ``m`` before and
+        ``m`` after each node, along its row of dots (``eps_x``) and along its column
+        (``eps_y``); NaN at the edges (within ``m`` of the border) and where a dot of
+        the pair is lost.
+
+    Notes
+    -----
+    On a grid aligned with the image, stretched without turning, this is eq. 8 exactly:
+    ``eps_x = (mx(k+m) - mx(k-m)) / Bx``. Eq. 8 takes the image x (or y) part of the
+    base only, so on a grid at an angle t in the image a rotation r of the sample
+    during the test would add about ``r tan t`` to every strain (0.5 deg on a 2 deg
+    grid: nu 0.35 for 0.30), and any rotation leaves ``-r**2 / 2`` (-6e-4 at 2 deg, the
+    rotation the paper reports in real tests). The base's length is free of both.
     """
-    disp = displacements(positions_mm)
-    dx = _base_difference(disp[..., 1], m, axis=2)
-    dy = _base_difference(disp[..., 0], m, axis=1)
-    bx = _base_difference(positions_mm[0, ..., 1], m, axis=1)
-    by = _base_difference(positions_mm[0, ..., 0], m, axis=0)
-    return dx / bx, dy / by
+    return _stretch(positions_mm, m, axis=2), _stretch(positions_mm, m, axis=1)
+
+
+def _stretch(positions_mm: np.ndarray, m: int, axis: int) -> np.ndarray:
+    """``|base(n)| / |base(first frame)| - 1`` of the bases along grid ``axis`` (1: rows)."""
+    length = np.linalg.norm(_base_difference(np.asarray(positions_mm, float), m, axis), axis=-1)
+    return length / length[0] - 1.0
 
 
 def strain_tensor(positions_mm: np.ndarray, m: int = 2) -> dict[str, np.ndarray]:
@@ -94,7 +105,9 @@ def strain_tensor(positions_mm: np.ndarray, m: int = 2) -> dict[str, np.ndarray]
     Beyond the paper, whose eq. 6 gives normal strains only. At each node the gradient
     ``G = [du_k du_l] [dX_k dX_l]^-1`` is solved from the displacement differences along
     the grid's two directions (base ``2 m``) and the same differences of the first-frame
-    positions, so a rotated or sheared grid is handled exactly.
+    positions, so a grid at any angle or shear in the first frame is handled exactly. A
+    turn r of the sample during the test leaves the small-strain tensor's ``-r**2 / 2`` in
+    ``exx`` and ``eyy`` (-6e-4 at 2 deg), which :func:`local_strains` does not have.
 
     Returns
     -------
