@@ -71,7 +71,8 @@ def test_truncated_or_corrupt_raw(shared_data, tmp_path, capsys, damage):
         data[start:] = rng.integers(0, 256, len(data) - start, dtype=np.uint8).tobytes()
     path = tmp_path / f"{damage}.KDC"
     path.write_bytes(bytes(data))
-    args = ["analyze", str(path), "--roi", "10,10,10,90,90,90,90,10", "--out", str(tmp_path)]
+    out = str(tmp_path / "out")
+    args = ["analyze", str(path), "--roi", "10,10,10,90,90,90,90,10", "--out", out]
     _fails(args, capsys, path.name, "cannot be decoded", "re-copy it from the card")
 
 
@@ -215,20 +216,36 @@ def test_a_clean_test_reports_no_break(demo, tmp_path, capsys):
 # ------------------------------------------------------------------------------ saving
 
 
+@pytest.mark.parametrize("failing", ["first", "middle", "last"])
 def test_disk_full_while_writing_results_keeps_the_previous_ones(
-    demo, tmp_path, capsys, monkeypatch
+    demo, tmp_path, capsys, monkeypatch, failing
 ):
     seq, folder = demo
     out = tmp_path / "o"
     args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(out)]
     assert cli.main([*args, "--quiet"]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = os.fsync
+    calls = []
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append(fd), real(fd)))
+    assert cli.main([*args, "--quiet", "--pitch-mm", "1.01"]) == 0  # every file differs
+    n = len(calls)
+    assert n > 4
+    assert cli.main([*args, "--quiet"]) == 0  # the first results again
+    # The disk fills at the first file, halfway, or at the sync of the finished folder
+    # (the last before it is renamed into place; the very last syncs the parent).
+    fail_at = {"first": 1, "middle": n // 2, "last": n - 1}[failing]
+    calls.clear()
 
     def full(fd):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        calls.append(fd)
+        if len(calls) == fail_at:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
 
     monkeypatch.setattr(os, "fsync", full)
     capsys.readouterr()
-    _fails([*args, "--base-m", "3"], capsys, "No space left on device")
+    _fails([*args, "--pitch-mm", "1.01"], capsys, "No space left on device")
     # Every file is the previous run's, whole; no temporary file is left behind.
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

@@ -130,16 +130,24 @@ def run_one(project: str, out_dir: str) -> dict:
 
 
 def _targets(projects: list[str], out_root: str | None) -> dict[Path, Path]:
-    paths = list(dict.fromkeys(Path(p).absolute() for p in projects))
+    # One project reached by two paths (a symlink, ../) is run once: two runs at once
+    # into one folder would remove each other's temporary files.
+    paths: list[Path] = []
+    files: set[str] = set()
+    for p in projects:
+        if (real := os.path.realpath(p)) not in files:
+            files.add(real)
+            paths.append(Path(p).absolute())
     targets = {
         p: Path(out_root).absolute() / results_dir(p).name if out_root else results_dir(p)
         for p in paths
     }
-    seen: dict[Path, Path] = {}
-    for p, t in targets.items():
+    seen: dict[str, Path] = {}
+    for p, target in targets.items():
+        t = os.path.realpath(target)  # the same folder through a link is the same folder
         if t in seen:
             raise ValueError(
-                f"projects {seen[t]} and {p} would write the same results folder {t}; "
+                f"projects {seen[t]} and {p} would write the same results folder {target}; "
                 "rename one, or drop --out-root"
             )
         seen[t] = p

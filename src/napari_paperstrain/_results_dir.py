@@ -26,6 +26,7 @@ from .engine.results import atomic_write
 __all__ = [
     "DONE_FILE",
     "check_replaceable",
+    "check_target",
     "default_mode",
     "one_line",
     "read_done",
@@ -94,6 +95,26 @@ def check_replaceable(target: Path) -> None:
         raise ValueError(
             f"results folder {target} holds other files ({others[0]}, ...), which replacing "
             "it would delete; choose another output folder"
+        )
+
+
+def check_target(target: Path) -> None:
+    """Raise ValueError unless :func:`replace_dir` can write ``target``: checked up front,
+    so that a bad output folder fails before minutes of tracking, not after.
+
+    ``target`` must be replaceable (:func:`check_replaceable`), and its nearest existing
+    ancestor a folder this process can write into.
+    """
+    target = Path(os.path.abspath(target))
+    check_replaceable(target)
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"results folder {target}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"results folder {target}: {parent} is not writable; choose another output folder"
         )
 
 

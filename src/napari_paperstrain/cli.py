@@ -24,6 +24,7 @@ from ._cli_machine import (
     write_machine_results,
 )
 from ._cli_project import add_project_commands
+from ._results_dir import check_target, replace_dir
 from .engine._decode import STDERR_LOCK
 from .engine.frames import FrameError, open_sequence
 from .engine.local_strain import local_curves
@@ -141,6 +142,11 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
+    out = Path(args.out)
+    try:
+        check_target(out)  # so does an output folder that cannot be written
+    except ValueError as exc:
+        raise UsageError(f"--out: {exc}") from None
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
     plates = plate_tracker(options, len(frames))  # followed as the frames are read
@@ -150,11 +156,17 @@ def cmd_analyze(args) -> int:
     analysis, rig = apply_machine(options, frames, analysis, plates)
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
-    write_results(analysis, args.out, [p.name for p in frames.paths])
-    write_machine_results(rig, args.out, local_nodes=nodes)
-    _print_summary(analysis, Path(args.out))
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
-    report_geometry(analysis, args.out, record)
+
+    def fill(folder: Path) -> None:
+        write_results(analysis, folder, [p.name for p in frames.paths])
+        write_machine_results(rig, folder, local_nodes=nodes)
+        report_geometry(analysis, folder, record)
+
+    # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
+    # mix of two runs, and no file of an earlier run with other options stays behind.
+    replace_dir(out, fill)
+    _print_summary(analysis, out)
     return 0
 
 

@@ -48,7 +48,7 @@ from ._project_schema import (
 )
 from ._results_dir import (
     DONE_FILE,
-    check_replaceable,
+    check_target,
     default_mode,
     one_line,
     read_done,
@@ -254,7 +254,7 @@ def run_project(
     Analysis
     """
     target = Path(out_dir) if out_dir is not None else results_dir(path)
-    check_replaceable(target)  # before the work, not after it
+    check_target(target)  # before the work, not after it
     project = load_project(path)
     frames = open_sequence(project.frame_paths())  # lazy: one frame in memory at a time
     corners = np.array(project.roi_corners)

@@ -112,7 +112,9 @@ def _csv_bytes(header: Sequence[str], rows: Iterable[Sequence]) -> bytes:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
     writer.writerows(rows)
-    return buf.getvalue().encode()
+    # A frame name the file system gave as bytes that are not UTF-8 (an old card, a
+    # Windows share) is written back as those very bytes.
+    return buf.getvalue().encode("utf-8", "surrogateescape")
 
 
 def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray) -> Iterator[tuple]:

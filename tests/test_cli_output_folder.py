@@ -1,0 +1,125 @@
+"""``paperstrain analyze --out``: written as a whole, checked before the tracking.
+
+The results folder is written into a temporary folder beside it and renamed into place,
+as ``run`` does, so a second analysis with other options leaves none of the first one's
+files behind, and a folder holding anything but result files (the user's notes, the
+frames) is refused, before any frame is tracked.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from _frames import write_tiffs
+from napari_paperstrain import cli
+from napari_paperstrain.engine import synth
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    seq = synth.demo_sequence(n_frames=3)
+    return seq, write_tiffs(seq.frames, tmp_path_factory.mktemp("frames"))
+
+
+def _args(frames, out) -> list[str]:
+    seq, folder = frames
+    roi = ",".join(f"{v:.2f}" for v in np.asarray(seq.corners).ravel())
+    return ["analyze", str(folder), "--roi", roi, "--out", str(out), "--quiet"]
+
+
+def _tracked(monkeypatch) -> list[int]:
+    """Count the frames the CLI tracks, to show a refusal came before the tracking."""
+    calls: list[int] = []
+    real = cli._run_with_progress
+
+    def counting(frames, *args, **kwargs):
+        calls.append(len(frames))
+        return real(frames, *args, **kwargs)
+
+    monkeypatch.setattr(cli, "_run_with_progress", counting)
+    return calls
+
+
+def test_a_second_analysis_leaves_no_file_of_the_first(rig_lab, tmp_path):
+    seq, lab = rig_lab
+    out = tmp_path / "out"
+    roi = ",".join(f"{v:.2f}" for v in seq.corners.ravel())
+    base = ["analyze", str(lab / "frames"), "--roi", roi, "--out", str(out), "--quiet"]
+    base += ["--res", str(seq.spec.res_px_per_mm), "--dot-mm", str(seq.spec.dot_mm)]
+    box = [",".join(f"{v:.1f}" for v in r) for r in (seq.fixed_region, seq.moving_region)]
+    rig = ["--fixed-plate", box[0], "--moving-plate", box[1], "--plate-pattern", "3,7"]
+    rig += ["--machine-log", str(lab / "machine.csv"), "--frame-interval", "1"]
+    assert cli.main([*base, *rig]) == 0
+    assert (out / "tensile.json").exists() and (out / "force_strain.png").exists()
+    assert cli.main(base) == 0  # without the plates and the log: their files must go
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["fields.npz", "markers.csv", "strain.csv", "summary.json"]
+    assert "quality" in json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("kind", ["notes", "frames"])
+def test_a_folder_holding_other_files_is_refused_before_tracking(
+    frames, tmp_path, capsys, monkeypatch, kind
+):
+    _, folder = frames
+    if kind == "notes":
+        out = tmp_path / "mine"
+        out.mkdir()
+        (out / "notes.txt").write_text("sample 3, 23 C, 50 % RH")
+        (out / "summary.json").write_text("{}")  # a file of the user's, of a result's name
+        other = "notes.txt"
+    else:
+        out, other = folder, "IMG_"  # the frames' own folder
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    tracked = _tracked(monkeypatch)
+    assert cli.main(_args(frames, out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith(f"paperstrain analyze: error: --out: results folder {out} holds")
+    assert other in err and err.endswith("choose another output folder")
+    assert tracked == []
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.parametrize("where", ["file", "below a file"])
+def test_an_output_path_that_cannot_be_a_folder_is_refused_before_tracking(
+    frames, tmp_path, capsys, monkeypatch, where
+):
+    afile = tmp_path / "afile"
+    afile.write_text("not a folder")
+    out = afile if where == "file" else afile / "results"
+    tracked = _tracked(monkeypatch)
+    assert cli.main(_args(frames, out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and tracked == []
+    expected = "exists and is not a folder" if where == "file" else f"{afile} is a file"
+    assert expected in err
+    assert afile.read_text() == "not a folder"
+
+
+def test_frames_with_names_that_are_not_utf8_are_written_back_byte_for_byte(frames, tmp_path):
+    seq, folder = frames
+    latin = tmp_path / "latin"
+    latin.mkdir()
+    for i, src in enumerate(sorted(folder.iterdir())):
+        # An old card or a Windows share: "IMG_é_1.tif" in Latin-1 bytes.
+        name = os.fsdecode(b"IMG_\xe9_%d.tif" % (i + 1))
+        (latin / name).write_bytes(src.read_bytes())
+    out = tmp_path / "out"
+    assert cli.main(_args((seq, latin), out)) == 0
+    markers = (out / "markers.csv").read_bytes()
+    assert b",IMG_\xe9_1.tif," in markers
+
+
+def test_one_project_reached_through_a_symlink_is_run_once(tmp_path):
+    from napari_paperstrain._cli_project import _targets
+
+    (tmp_path / "proj").mkdir()
+    (tmp_path / "proj" / "p.json").write_text("{}")
+    (tmp_path / "link").symlink_to(tmp_path / "proj")
+    given = [str(tmp_path / "proj" / "p.json"), str(tmp_path / "link" / "p.json")]
+    assert list(_targets(given, None)) == [tmp_path / "proj" / "p.json"]
