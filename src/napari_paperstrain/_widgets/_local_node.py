@@ -23,7 +23,7 @@ from ..engine.local_strain import (
     max_strain_node,
     strain_fields,
 )
-from ._state import ROLE_KEY
+from ._state import ROLE_KEY, layer_key
 
 if TYPE_CHECKING:
     import napari
@@ -156,9 +156,9 @@ class LocalNodeControls(QWidget):
 
     def _hook(self, layer: Layer) -> None:
         # By role, not name: the user may rename the layer.
-        if layer.metadata.get(ROLE_KEY) != "markers" or id(layer) in self._hooked:
+        if layer.metadata.get(ROLE_KEY) != "markers" or layer_key(layer) in self._hooked:
             return
-        self._hooked.add(id(layer))
+        self._hooked.add(layer_key(layer))
         layer.selected_data.events.items_changed.connect(partial(self._on_selected, layer))
 
     def _on_selected(self, layer: Layer, *_) -> None:

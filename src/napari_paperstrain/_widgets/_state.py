@@ -19,7 +19,7 @@ from ..engine.params import Parameters
 
 if TYPE_CHECKING:
     import napari
-    from napari.layers import Image
+    from napari.layers import Image, Layer
 
     from .._cli_machine import RigOptions
     from ..engine.pipeline import Analysis, FirstFrame
@@ -36,7 +36,9 @@ __all__ = [
     "AnalysisState",
     "LayerFrames",
     "RunInputs",
+    "layer_key",
     "roi_layer_kwargs",
+    "same_layer",
     "upsert_layer",
 ]
 
@@ -102,20 +104,35 @@ class LayerFrames(Sequence):
         return np.asarray(frame, dtype=np.float32)
 
 
+def layer_key(layer: Layer | None) -> object | None:
+    """A layer's identity: its ``unique_id`` (None for no layer).
+
+    Not ``id()`` or ``is``: napari hands a widget opened from the Plugins menu a viewer
+    whose every layer lookup returns a new proxy of the layer, so the same layer would
+    never match itself.
+    """
+    return None if layer is None else layer.unique_id
+
+
+def same_layer(a: Layer | None, b: Layer | None) -> bool:
+    """Whether ``a`` and ``b`` are the same layer (or both None), proxied or not."""
+    return layer_key(a) == layer_key(b)
+
+
 @dataclass(frozen=True)
 class RunInputs:
     """What a tracking run is computed from, to tell whether its results are still current.
 
     Attributes
     ----------
-    image_id : int
-        ``id()`` of the image layer tracked.
+    image_id : object
+        :func:`layer_key` of the image layer tracked.
     corners : tuple of (row, col), or None
     params : Parameters
     corrections : Corrections
     """
 
-    image_id: int
+    image_id: object
     corners: tuple[tuple[float, float], ...] | None
     params: Parameters
     corrections: Corrections
@@ -170,7 +187,7 @@ class AnalysisState:
     def inputs(self) -> RunInputs:
         """The image, corners, parameters and corrections as they are now."""
         corners = None if self.corners is None else tuple(map(tuple, self.corners.tolist()))
-        return RunInputs(id(self.image_layer), corners, self.params, self.corrections)
+        return RunInputs(layer_key(self.image_layer), corners, self.params, self.corrections)
 
     def begin_run(self, inputs: RunInputs | None = None) -> None:
         """Note the inputs of the analysis to come: the next :meth:`set_analysis` gets them.
@@ -206,7 +223,7 @@ class AnalysisState:
         return int(np.clip(step[len(step) - 3], 0, n - 1))
 
     def set_image(self, layer: Image | None) -> None:
-        if layer is not self.image_layer:
+        if not same_layer(layer, self.image_layer):
             self.image_layer = layer
             self.image_changed.emit(layer)
 

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from napari.layers import Image
 
 from .._project_view import LayerLook, ViewRecord
-from ._state import ROLE_KEY
+from ._state import ROLE_KEY, same_layer
 
 if TYPE_CHECKING:
     import napari
@@ -24,7 +24,7 @@ __all__ = ["apply_view", "capture_view"]
 
 
 def _ours(layer: Layer, frames: Layer | None) -> bool:
-    return layer is frames or ROLE_KEY in layer.metadata
+    return same_layer(layer, frames) or ROLE_KEY in layer.metadata
 
 
 def capture_view(

@@ -24,7 +24,7 @@ from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
 from ..engine.grid import Corrections, GridAssignment
-from ._state import GRID_LAYER, ROLE_KEY, AnalysisState, upsert_layer
+from ._state import GRID_LAYER, ROLE_KEY, AnalysisState, same_layer, upsert_layer
 
 if TYPE_CHECKING:
     import napari
@@ -222,7 +222,7 @@ class CorrectWidget(QWidget):
             )
         finally:
             self._drawing = False
-        if layer is not self._layer:
+        if not same_layer(layer, self._layer):
             if self._layer is not None:
                 self._layer.events.data.disconnect(self._on_edit)
             layer.events.data.connect(self._on_edit)

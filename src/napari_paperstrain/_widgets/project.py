@@ -34,7 +34,7 @@ from .._results_dir import one_line
 from ..engine.params import Parameters
 from ..project import Project, rig_options
 from ._project_io import read_project, write_project
-from ._state import ROLE_KEY, AnalysisState
+from ._state import ROLE_KEY, AnalysisState, same_layer
 from ._view import apply_view, capture_view
 
 if TYPE_CHECKING:
@@ -238,7 +238,7 @@ class ProjectWidget(QWidget):
         """
         layer = self._frames_layer(project.frame_paths())
         self._select_image(layer)
-        if self.state.image_layer is not layer:
+        if not same_layer(self.state.image_layer, layer):
             raise ValueError(f"layer {layer.name!r} could not be chosen as the frames")
         self.state.set_corrections(project.corrections())
         self._show_parameters(project.parameters())

@@ -17,6 +17,7 @@ from ._state import (
     AnalysisState,
     axis_labels,
     roi_layer_kwargs,
+    same_layer,
 )
 from .propose import add_propose_button
 
@@ -95,7 +96,7 @@ class RoiWidget(QWidget):
     def _on_image_chosen(self, index: int | None = None) -> None:
         name = self.image_combo.currentText()
         layer = self.viewer.layers[name] if name in self.viewer.layers else None
-        if layer is not self.state.image_layer:
+        if not same_layer(layer, self.state.image_layer):
             self.state.set_image(layer)
             # napari opens a stack on its middle frame, but the ROI belongs to frame 0.
             self._show_frame0()
@@ -108,7 +109,7 @@ class RoiWidget(QWidget):
 
     # -- corners --------------------------------------------------------------------
     def _watch_roi_layer(self, layer: Points | None, draw: bool = True) -> None:
-        if layer is self._roi_layer:
+        if same_layer(layer, self._roi_layer):
             return
         if self._roi_layer is not None:
             self._roi_layer.events.data.disconnect(self._on_corners_edited)
