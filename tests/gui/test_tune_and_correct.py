@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from napari.layers.base import ActionType
 
-from napari_paperstrain._widgets._state import GRID_LAYER, MAXIMA_LAYER
+from napari_paperstrain._widgets._state import GRID_LAYER, MAXIMA_LAYER, ROI_LAYER
 from napari_paperstrain._widgets.correct import edits_to_corrections
 from napari_paperstrain.engine.dots import detect_dots
 from napari_paperstrain.engine.grid import Corrections, GridAssignment
@@ -147,4 +147,57 @@ def test_deleting_a_grid_point_becomes_a_kept_correction(analysis_widget, qtbot)
         analysis_widget.state.first.assignment.positions[5, 6],
         first.assignment.positions[5, 6],
         atol=0.05,
+    )
+
+
+def _delete_node(widget, node) -> None:
+    grid = widget.viewer.layers[GRID_LAYER]
+    widget.correct.start_editing()
+    feats = grid.features
+    k = int(np.flatnonzero((feats["grid_row"] == node[0]) & (feats["grid_col"] == node[1]))[0])
+    grid.selected_data = {k}
+    grid.remove_selected()
+
+
+def test_corrections_are_dropped_when_the_roi_moves_to_other_dots(
+    analysis_widget, qtbot, monkeypatch
+):
+    from napari_paperstrain._widgets import correct as correct_module
+
+    warned = []
+    monkeypatch.setattr(correct_module, "show_warning", warned.append)
+    first = _estimated(analysis_widget, qtbot)
+    state = analysis_widget.state
+    _delete_node(analysis_widget, (5, 6))
+    assert state.corrections.deleted == ((5, 6),)
+    roi = analysis_widget.viewer.layers[ROI_LAYER]
+    # A corner nudged on its own dot: the same grid, the correction stays.
+    nudged = roi.data.copy()
+    nudged[0, -2:] += 1.0
+    roi.data = nudged
+    assert state.corrections.deleted == ((5, 6),) and warned == []
+    # The ROI moved in by one dot: node (5, 6) is another dot now.
+    pitch = first.res_px_per_mm * state.params.pitch_mm
+    centre = roi.data[:, -2:].mean(axis=0)
+    moved = roi.data.copy()
+    moved[:, -2:] += np.sign(centre - moved[:, -2:]) * pitch
+    roi.data = moved
+    assert state.corrections.is_empty()
+    assert len(warned) == 1
+    assert warned[0] == (
+        "paperstrain: the ROI corners moved to other dots: dropped the 1 manual correction "
+        "made on the old grid (corrections name grid nodes, which now lie on other dots); "
+        "correct the new grid again"
+    )
+    assert analysis_widget.correct.status.text() == warned[0]
+    # Another sequence chosen as the frames: the corrections of this one go too.
+    shape = first.assignment.valid.shape
+    qtbot.waitUntil(lambda: state.first.assignment.valid.shape != shape, timeout=10000)
+    qtbot.waitUntil(lambda: len(analysis_widget.viewer.layers[GRID_LAYER].data) > 0, timeout=10000)
+    _delete_node(analysis_widget, (2, 3))
+    assert not state.corrections.is_empty()
+    other = analysis_widget.viewer.add_image(np.zeros((3, 64, 64), np.float32), name="B")
+    state.set_image(other)
+    assert state.corrections.is_empty() and warned[-1].startswith(
+        "paperstrain: the frames changed: dropped the 1 manual correction"
     )

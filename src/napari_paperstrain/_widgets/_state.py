@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from psygnal import Signal
 
-from ..engine.grid import Corrections
+from ..engine.grid import Corrections, order_corners
 from ..engine.params import Parameters
 
 if TYPE_CHECKING:
@@ -104,6 +104,12 @@ class LayerFrames(Sequence):
         return np.asarray(frame, dtype=np.float32)
 
 
+def _same_dots(a: np.ndarray, b: np.ndarray, tolerance_px: float) -> bool:
+    """Whether two sets of four ROI corners click the same dots (in any order)."""
+    a, b = order_corners(np.asarray(a, float)), order_corners(np.asarray(b, float))
+    return bool(np.all(np.hypot(*(a - b).T) < tolerance_px))
+
+
 def layer_key(layer: Layer | None) -> object | None:
     """A layer's identity: its ``unique_id`` (None for no layer).
 
@@ -151,6 +157,8 @@ class AnalysisState:
     params_changed = Signal(object)
     first_changed = Signal(object)
     corrections_changed = Signal(object)
+    #: Why the manual corrections were dropped (one line): the grid they name is gone.
+    corrections_dropped = Signal(str)
     analysis_changed = Signal(object)
 
     def __init__(self, viewer: napari.viewer.Viewer) -> None:
@@ -160,6 +168,8 @@ class AnalysisState:
         self.params = Parameters()
         self.first: FirstFrame | None = None
         self.corrections = Corrections()
+        #: The image (layer_key) and ROI corners the corrections were made on.
+        self._corrections_grid: tuple[object, np.ndarray | None] | None = None
         self.analysis: Analysis | None = None
         #: The inputs of :attr:`analysis` (None without one): a project saves its results
         #: only while they still are the inputs on screen.
@@ -225,10 +235,12 @@ class AnalysisState:
     def set_image(self, layer: Image | None) -> None:
         if not same_layer(layer, self.image_layer):
             self.image_layer = layer
+            self._drop_stale_corrections()
             self.image_changed.emit(layer)
 
     def set_corners(self, corners: np.ndarray | None) -> None:
         self.corners = corners
+        self._drop_stale_corrections()
         self.corners_changed.emit(corners)
 
     def set_params(self, params: Parameters) -> None:
@@ -240,10 +252,45 @@ class AnalysisState:
         self.first = first
         self.first_changed.emit(first)
 
-    def set_corrections(self, corrections: Corrections) -> None:
+    def set_corrections(self, corrections: Corrections, corners: np.ndarray | None = None) -> None:
+        """The manual corrections, made on the grid of ``corners`` (default: the ROI now)."""
+        basis = self.corners if corners is None else np.asarray(corners, float)
+        self._corrections_grid = (layer_key(self.image_layer), basis)
         if corrections != self.corrections:
             self.corrections = corrections
             self.corrections_changed.emit(corrections)
+
+    def _drop_stale_corrections(self) -> None:
+        """Drop the corrections once their grid is gone: other frames, or an ROI on other dots.
+
+        They name grid nodes by (row, col): on another grid they would delete or move
+        other dots, silently.
+        """
+        if self.corrections.is_empty() or self._corrections_grid is None:
+            return
+        image, basis = self._corrections_grid
+        if image != layer_key(self.image_layer):
+            reason = "the frames changed"
+        elif self.corners is None or basis is None:
+            return  # the ROI is being picked again: judged once it has four corners
+        elif not _same_dots(basis, self.corners, self._half_pitch_px()):
+            reason = "the ROI corners moved to other dots"
+        else:
+            return
+        c = self.corrections
+        n = len(c.deleted) + len(c.forced)
+        what = "1 manual correction" if n == 1 else f"{n} manual corrections"
+        self.corrections, self._corrections_grid = Corrections(), None
+        self.corrections_changed.emit(self.corrections)
+        self.corrections_dropped.emit(
+            f"{reason}: dropped the {what} made on the old grid (corrections name grid "
+            "nodes, which now lie on other dots); correct the new grid again"
+        )
+
+    def _half_pitch_px(self) -> float:
+        if self.first is None:
+            return 1.0  # no grid seen yet: any real move is another grid
+        return 0.5 * self.first.res_px_per_mm * self.params.pitch_mm
 
     def set_analysis(self, analysis: Analysis | None) -> None:
         """A tracked analysis (or None), with no plates applied."""

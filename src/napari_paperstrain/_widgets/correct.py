@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from napari.layers import Points
 from napari.layers.base import ActionType
-from napari.utils.notifications import show_error
+from napari.utils.notifications import show_error, show_warning
 from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
@@ -144,6 +144,7 @@ class CorrectWidget(QWidget):
         self.reset_button.clicked.connect(lambda: self.state.set_corrections(Corrections()))
         state.first_changed.connect(self.draw)
         state.corrections_changed.connect(self._show_count)
+        state.corrections_dropped.connect(self._dropped)
 
     def grid_layer(self) -> Points | None:
         """The editable grid layer, once a preview has drawn it."""
@@ -275,3 +276,8 @@ class CorrectWidget(QWidget):
                 f"Corrections: {len(corrections.deleted)} node(s) deleted, "
                 f"{len(corrections.forced)} placed by hand (kept for every re-run)."
             )
+
+    def _dropped(self, reason: str) -> None:
+        message = f"paperstrain: {reason}"
+        self.status.setText(message)
+        show_warning(message)

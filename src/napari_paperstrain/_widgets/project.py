@@ -240,7 +240,7 @@ class ProjectWidget(QWidget):
         self._select_image(layer)
         if not same_layer(self.state.image_layer, layer):
             raise ValueError(f"layer {layer.name!r} could not be chosen as the frames")
-        self.state.set_corrections(project.corrections())
+        self.state.set_corrections(project.corrections(), np.array(project.roi_corners))
         self._show_parameters(project.parameters())
         plates = rig_options(project)
         self._show_plates(plates)
