@@ -218,13 +218,33 @@ def _region(flag: str, text: str | None):
     return tuple(v) if len(v) == 4 else tuple(zip(v[0::2], v[1::2], strict=True))
 
 
+def _whole_numbers(
+    flag: str, text: str, counts: tuple[int, ...], example: str, least: int
+) -> list[int]:
+    """Comma-separated integers >= ``least``, parsed as integers: a float parse would take
+    "inf" or "nan", which no node or board count can be, and "1e3", which is no integer."""
+    cells = [v.strip() for v in text.replace(";", ",").split(",") if v.strip()]
+    if len(cells) not in counts:
+        want = " or ".join(str(c) for c in counts)
+        raise MachineOptionError(
+            f"{flag} {text!r}: give {want} comma-separated whole numbers, e.g. {flag} {example}"
+        )
+    try:
+        values = [int(v) for v in cells]
+    except ValueError:
+        values = []
+    if len(values) != len(cells) or any(v < least for v in values):
+        raise MachineOptionError(
+            f"{flag} {text!r}: give whole numbers >= {least}, e.g. {flag} {example}"
+        )
+    return values
+
+
 def _pattern(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
-    v = _numbers("--plate-pattern", text, (2,), "7,9")
-    if any(x < 2 or x != int(x) for x in v):
-        raise MachineOptionError(f"--plate-pattern {text!r}: give two whole numbers >= 2")
-    return int(v[0]), int(v[1])
+    rows, cols = _whole_numbers("--plate-pattern", text, (2,), "7,9", 2)
+    return rows, cols
 
 
 def _log_columns(text: str | None) -> dict[str, str | int]:
@@ -243,9 +263,7 @@ def _node(text: str) -> NodeChoice:
     word = text.strip().lower()
     if word in ("centre", "center", "max"):
         return NodeChoice("max" if word == "max" else "centre")
-    v = _numbers("--local-node", text, (2, 4), "3,4")
-    if any(x < 0 or x != int(x) for x in v):
-        raise MachineOptionError(f"--local-node {text!r}: give whole numbers >= 0 (0-based)")
+    v = _whole_numbers("--local-node", text, (2, 4), "3,4 (0-based)", 0)
     return NodeChoice.node(*v) if len(v) == 2 else NodeChoice.region(*v)
 
 

@@ -109,7 +109,7 @@ def test_zwick_txt_layout_with_doubly_encoded_names():
 def test_plain_csv_with_user_named_columns(tmp_path):
     text = "t_ms,F_kN,cross_um,T\n0,0.1,0,20\n500,0.2,250,20\n1000,0.3,500,21\n"
     path = write(tmp_path, text)
-    with pytest.raises(MachineError, match=r"no time column .* name it with time="):
+    with pytest.raises(MachineError, match=r"no time column .* --log-columns .* time="):
         read_machine_log(path)
     log = read_machine_log(
         path,

@@ -33,7 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import Corrections, GridAssignment, _nearest_unique, grid_shape, order_corners
+from .grid import (
+    Corrections,
+    GridAssignment,
+    _nearest_unique,
+    apply_corrections,
+    grid_shape,
+    order_corners,
+)
 from .homography import (
     TERMS,
     GridHomography,
@@ -197,16 +204,7 @@ def assign_projective(
     owner = _nearest_unique(nodes, pos, 0.5 * pitch_px)
     grid = np.full((n_rows * n_cols, 2), np.nan)
     grid[owner >= 0] = pos[owner[owner >= 0]]
-    grid = grid.reshape(n_rows, n_cols, 2)
-    corrections = corrections or Corrections()
-    for r, c in corrections.deleted:
-        if 0 <= r < n_rows and 0 <= c < n_cols:
-            grid[r, c] = np.nan
-    forced = [(y, x) for _, _, y, x in corrections.forced]
-    forced = np.asarray(forced_positions if forced_positions is not None else forced, float)
-    for (r, c, _, _), point in zip(corrections.forced, forced, strict=True):
-        if 0 <= r < n_rows and 0 <= c < n_cols:
-            grid[r, c] = point
+    grid = apply_corrections(grid.reshape(n_rows, n_cols, 2), corrections, forced_positions)
     return GridAssignment(grid, np.isfinite(grid).all(-1), nodes.reshape(n_rows, n_cols, 2))
 
 

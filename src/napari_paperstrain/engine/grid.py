@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 __all__ = [
     "Corrections",
     "GridAssignment",
+    "apply_corrections",
     "assign_grid",
     "grid_nodes",
     "grid_shape",
@@ -77,9 +78,15 @@ def order_corners(corners: np.ndarray) -> np.ndarray:
         If the points do not form a convex quadrilateral of some size.
     """
     pts = np.asarray(corners, dtype=float)
-    if pts.shape != (4, 2) or not np.isfinite(pts).all():
+    if pts.shape != (4, 2):
         raise ValueError(
             f"the ROI needs exactly 4 corner points (row, col); got an array of shape {pts.shape}"
+        )
+    if not np.isfinite(pts).all():
+        y, x = pts[np.flatnonzero(~np.isfinite(pts).all(axis=1))[0]]
+        raise ValueError(
+            f"the ROI corners must be finite numbers, not (row {y:g}, col {x:g}); give the "
+            "pixel row, col of the four corner dots"
         )
     centre = pts.mean(axis=0)
     # With rows pointing down, increasing atan2(row, col) runs clockwise on screen.
@@ -292,6 +299,11 @@ def assign_grid(
     Returns
     -------
     GridAssignment
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 x 2 dots, or a correction outside the grid (:func:`apply_corrections`).
     """
     corrections = corrections or Corrections()
     n_rows, n_cols = grid_shape(corners, pitch_px, positions)
@@ -315,19 +327,54 @@ def assign_grid(
     owner = _nearest_unique(nodes, positions, radius)
     grid = np.full((n_rows * n_cols, 2), np.nan)
     grid[owner >= 0] = positions[owner[owner >= 0]]
-    grid = grid.reshape(n_rows, n_cols, 2)
-    for r, c in corrections.deleted:
-        if 0 <= r < n_rows and 0 <= c < n_cols:
-            grid[r, c] = np.nan
-    if corrections.forced:
-        fp = np.asarray(
-            forced_positions
-            if forced_positions is not None
-            else [(y, x) for _, _, y, x in corrections.forced],
-            dtype=float,
-        )
-        for (r, c, _, _), p in zip(corrections.forced, fp, strict=True):
-            if 0 <= r < n_rows and 0 <= c < n_cols:
-                grid[r, c] = p
+    grid = apply_corrections(grid.reshape(n_rows, n_cols, 2), corrections, forced_positions)
     valid = np.isfinite(grid).all(axis=-1)
     return GridAssignment(grid, valid, nodes.reshape(n_rows, n_cols, 2))
+
+
+def apply_corrections(
+    grid: np.ndarray,
+    corrections: Corrections | None,
+    forced_positions: np.ndarray | None = None,
+) -> np.ndarray:
+    """Empty the deleted nodes of ``grid`` and put the forced ones in place, in place.
+
+    Parameters
+    ----------
+    grid : ndarray of shape (R, C, 2)
+        Dot centre per node (NaN: none), changed in place.
+    corrections : Corrections or None
+    forced_positions : ndarray of shape (len(corrections.forced), 2), optional
+        The refined positions of the forced nodes; their clicks when omitted.
+
+    Returns
+    -------
+    ndarray of shape (R, C, 2)
+        ``grid``.
+
+    Raises
+    ------
+    ValueError
+        A deleted or forced node outside the grid: the corrections were made on another
+        grid (another ROI or pitch), and applying the others would mark the wrong dots.
+    """
+    corrections = corrections or Corrections()
+    n_rows, n_cols = grid.shape[:2]
+    nodes = [("deleted", r, c) for r, c in corrections.deleted]
+    nodes += [("forced", r, c) for r, c, _, _ in corrections.forced]
+    for kind, r, c in nodes:
+        if not (0 <= r < n_rows and 0 <= c < n_cols):
+            raise ValueError(
+                f"{kind} node (grid_row {r}, grid_col {c}) is outside the grid of {n_rows} x "
+                f"{n_cols} nodes (grid_row 0 to {n_rows - 1}, grid_col 0 to {n_cols - 1}): "
+                "the corrections were made on another grid; remove it from the corrections "
+                "or reset them"
+            )
+    for r, c in corrections.deleted:
+        grid[r, c] = np.nan
+    if corrections.forced:
+        clicks = [(y, x) for _, _, y, x in corrections.forced]
+        points = np.asarray(forced_positions if forced_positions is not None else clicks, float)
+        for (r, c, _, _), point in zip(corrections.forced, points, strict=True):
+            grid[r, c] = point
+    return grid

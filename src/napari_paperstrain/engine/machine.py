@@ -13,9 +13,11 @@ length, test speed, pre-load and date are recognised in German and English (``me
 
 Time, force and crosshead are found by German and English name synonyms (set-point channels
 excluded) or named with ``time=``, ``force=``, ``crosshead=`` (column name or 0-based field
-index), then converted to s, N and mm by their units; a column without a unit is taken as in
-s, N or mm (else give ``units=``). Other columns stay unconverted in ``channels``. Anything
-wrong raises :class:`MachineError` with a one-line message.
+index; ``--log-columns`` on the command line), then converted to s, N and mm by their
+units; a column without a unit is taken as in s, N or mm (else give ``units=``, which has
+no command-line flag: there the file's own units are used). Other columns stay
+unconverted in ``channels``. Anything wrong raises :class:`MachineError` with a one-line
+message.
 """
 
 from __future__ import annotations
@@ -320,14 +322,26 @@ def read_machine_log(
     out: dict[str, np.ndarray] = {}
     for role, (si, known) in _ROLE_UNITS.items():
         i = _pick(role, names, set(chosen.values()), want[role])
+        # The remedies name the command line's way first (its flag, a project's field of
+        # the same name), then the keyword of this function.
         if i is None:
             what = f"column {want[role]!r}" if want[role] is not None else f"{role} column"
-            msg = f"{path.name}: no {what} (columns: {listing}); name it with {role}=..."
+            msg = (
+                f"{path.name}: no {what} (columns: {listing}); name the time, force and "
+                "crosshead columns by name or 0-based index with --log-columns "
+                f"TIME,FORCE,CROSSHEAD (a project's rig.log_columns; Python: {role}=...)"
+            )
             raise MachineError(msg, path)
         unit = (units or {}).get(role, col_units[i]) or si
         if (factor := _factor(unit, known)) is None:
-            msg = f"{role} column {names[i]!r} is in {unit!r}, not {', '.join(known)}"
-            raise MachineError(f"{path.name}: {msg}; give units={{{role!r}: ...}}", path)
+            # No flag gives units: the command line reads them from the file alone.
+            msg = (
+                f"{path.name}: {role} column {names[i]!r} is in {unit!r}, not one of "
+                f"{', '.join(known)}, and the command line cannot convert it: put the right "
+                f"one of these units in the file's header, or convert the column to {si} "
+                f"(Python: units={{{role!r}: ...}})"
+            )
+            raise MachineError(msg, path)
         chosen[role], out[role] = i, table[:, i] * factor
     header, metadata = _header(header_lines, d)
     kept = [(i, n) for i, n in enumerate(names) if n is not None]

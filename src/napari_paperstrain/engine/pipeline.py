@@ -73,14 +73,39 @@ def _check_corners_inside(corners: np.ndarray, shape: tuple[int, int]) -> None:
         )
 
 
+def _check_forced_inside(corrections: Corrections, shape: tuple[int, ...]) -> None:
+    """Refuse a forced position that is not a finite point of the first frame.
+
+    Refinement cannot converge there, and the click would be kept as a valid marker off
+    the image (or overflow the pixel indexing, for a huge one).
+    """
+    rows, cols = shape[0], shape[1]
+    for r, c, y, x in corrections.forced:
+        if not (0 <= y <= rows - 1 and 0 <= x <= cols - 1):  # NaN fails too
+            raise ValueError(
+                f"forced node (grid_row {r}, grid_col {c}) at (row {y:.6g}, col {x:.6g}) is "
+                f"not inside the {rows}x{cols} px first frame; place it on its dot (row 0 to "
+                f"{rows - 1}, col 0 to {cols - 1}) or remove it from the corrections"
+            )
+
+
 def setup_first_frame(
     image: np.ndarray,
     corners: np.ndarray,
     params: Parameters = Parameters(),
     corrections: Corrections | None = None,
 ) -> FirstFrame:
-    """Steps 2 to 6 on the first frame: RES, dot size, detection and grid assignment."""
+    """Steps 2 to 6 on the first frame: RES, dot size, detection and grid assignment.
+
+    Raises
+    ------
+    ValueError
+        An ROI off the image or not on dots, too few dots for the strain base, or a
+        correction off the image or outside the grid (one line each).
+    """
     _check_corners_inside(corners, image.shape)
+    corrections = corrections or Corrections()
+    _check_forced_inside(corrections, image.shape)  # before any work on the frame
     ordered = order_corners(corners)
     span = np.linalg.norm(ordered - ordered.mean(axis=0), axis=1).max()
     mask = None
@@ -98,7 +123,6 @@ def setup_first_frame(
     hi = ordered.max(axis=0) + pitch_px
     det = detect_dots(image, res, dot_mm, params.pitch_mm, params.threshold, (*lo, *hi))
     snapped = snap_corners(ordered, det.positions, pitch_px)
-    corrections = corrections or Corrections()
     forced = None
     if corrections.forced:
         starts = np.array([(y, x) for _, _, y, x in corrections.forced])
@@ -244,6 +268,13 @@ def iter_analyze(
         raise ValueError("the sequence holds no frames")
     image0 = np.asarray(frames[0])
     first = setup_first_frame(image0, corners, params, corrections)
+    if not first.assignment.valid.any():
+        # Nothing to track, and the tracker's search window would span no marker.
+        raise ValueError(
+            "no grid node is left to track: every node was deleted or has no dot; keep "
+            "some nodes (remove deletions from the corrections, or reset them) or check "
+            "the ROI and the threshold"
+        )
     if on_frame is not None:
         on_frame(0, image0)
     shape0 = image0.shape
@@ -306,7 +337,8 @@ def analyze(
     ------
     ValueError
         No frames, an ROI off the image or not on dots, too few dots for the strain base,
-        a frame of another size (one line each, naming the problem).
+        a correction off the image or outside the grid, no node left to track, a frame of
+        another size (one line each, naming the problem).
 
     Examples
     --------

@@ -316,7 +316,8 @@ def refine_subpixel(
     offsets = _footprint(tpl)
     k = int(np.abs(offsets).max())
     m, n = img.shape
-    ok = np.isfinite(c).all(axis=1)
+    # Off-image starts are out before rounding: a huge one would overflow the int indices.
+    ok = (c[:, 0] >= 0) & (c[:, 0] <= m - 1) & (c[:, 1] >= 0) & (c[:, 1] <= n - 1)
     strength = np.zeros(len(c))
     converged = np.zeros(len(c), dtype=bool)
     active = ok.copy()
