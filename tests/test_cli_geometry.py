@@ -196,15 +196,18 @@ def test_webcam_photo_with_automatic_setup_and_lens(tmp_path):
     ("extra", "message"),
     [
         (["--lens-distortion"], "needs geometry 'projective'"),
-        (["--blank"], "no --roi given and the grid could not be found"),
+        (["--no-grid"], "no --roi given and the grid could not be found"),
+        (["--blank"], "IMG_1.tif: decodes to a constant image"),  # a frame error, not the ROI's
         (["--geometry", "projective", "--lens-from", "{blank}"], "--lens-from"),
     ],
 )
 def test_bad_geometry_input_gives_one_line(demo, tmp_path, capsys, extra, message):
     _, folder = demo
     blank = _write([np.full((120, 160), 0.8)], tmp_path / "blank")
-    if extra == ["--blank"]:
-        folder, extra = blank, []
+    noise = np.add.outer(np.linspace(0.7, 0.9, 120), np.zeros(160))  # shaded paper, no dots
+    if extra in (["--blank"], ["--no-grid"]):
+        folder = blank if extra == ["--blank"] else _write([noise], tmp_path / "shaded")
+        extra = []
     extra = [a.format(blank=blank / "IMG_1.tif") for a in extra]
     assert main(["analyze", str(folder), *extra, "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()

@@ -123,3 +123,43 @@ def test_one_project_reached_through_a_symlink_is_run_once(tmp_path):
     (tmp_path / "link").symlink_to(tmp_path / "proj")
     given = [str(tmp_path / "proj" / "p.json"), str(tmp_path / "link" / "p.json")]
     assert list(_targets(given, None)) == [tmp_path / "proj" / "p.json"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--machine-log", "absent.csv"], "absent.csv: cannot read"),
+        (["--frame-interval", "0"], "frame interval 0.0 s is not positive"),
+    ],
+)
+def test_a_bad_machine_log_or_interval_is_refused_before_tracking(
+    frames, tmp_path, capsys, monkeypatch, extra, message
+):
+    tracked = _tracked(monkeypatch)
+    args = [*_args(frames, tmp_path / "o"), "--time-shift", "0", *extra]
+    if "--machine-log" not in extra:
+        args += ["--machine-log", str(tmp_path / "log.csv")]
+        (tmp_path / "log.csv").write_text("Time [s],Force [N],Crosshead [mm]\n0,0,0\n1,1,1\n")
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+    assert tracked == [] and not (tmp_path / "o").exists()
+
+
+def test_an_unreadable_first_frame_without_roi_names_the_file_not_the_roi(tmp_path, capsys):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (folder / "IMG_1.tif").write_text("not an image")
+    (folder / "IMG_2.tif").write_text("not an image")
+    assert cli.main(["analyze", str(folder), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("paperstrain analyze: error: IMG_1.tif: not a readable image")
+    assert "--roi" not in err
+
+
+@pytest.mark.parametrize("value", ["0", "1", "-3", "six"])
+def test_verify_needs_two_frames_or_more(value, capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["verify", "--frames", value])
+    assert stop.value.code == 2
+    assert "give a whole number of frames, 2 or more" in capsys.readouterr().err

@@ -25,7 +25,7 @@ from typing import TextIO
 import numpy as np
 
 from .engine.camera import calibration_grid, geometry_report, grid_coverage
-from .engine.frames import read_frame
+from .engine.frames import FrameError, read_frame
 from .engine.geometry import estimate_distortion, fit_homography
 from .engine.homography import TERMS
 from .engine.lattice import find_grid
@@ -139,6 +139,8 @@ def choose_corners(
         return np.asarray(corners, float), {"roi_source": "given"}
     try:
         found = find_grid(np.asarray(frames[0]))
+    except FrameError:
+        raise  # frame 0 cannot be read: --roi would not help
     except ValueError as exc:
         raise ValueError(
             f"no --roi given and the grid could not be found automatically ({exc}); give "

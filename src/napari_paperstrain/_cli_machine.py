@@ -365,6 +365,21 @@ def apply_rig(
     return rig.analysis, rig
 
 
+def check_rig_inputs(options: RigOptions | None, n_frames: int) -> None:
+    """Read the machine log and check the frame interval before the tracking.
+
+    So that a missing log, a bad column or a bad interval fails in seconds rather than
+    after the whole sequence was tracked (:func:`apply_rig` reads them again then). EXIF
+    capture times are left to :func:`apply_rig`: reading them means opening every frame.
+    """
+    if options is None or not options.applies():
+        return
+    if options.log_path is not None:
+        read_machine_log(options.log_path, columns=options.log_columns)
+    if options.frame_interval_s is not None:
+        sequence_times([""] * n_frames, options.frame_interval_s)
+
+
 def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | None:
     """The plates of ``options`` to follow while the sequence is analysed, or None.
 

@@ -18,6 +18,7 @@ from ._cli_geometry import add_geometry_arguments, calibrated_lens, choose_corne
 from ._cli_machine import (
     add_machine_arguments,
     apply_machine,
+    check_rig_inputs,
     local_nodes,
     plate_tracker,
     rig_options,
@@ -149,6 +150,7 @@ def cmd_analyze(args) -> int:
         raise UsageError(f"--out: {exc}") from None
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
+    check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
     plates = plate_tracker(options, len(frames))  # followed as the frames are read
     on_frame = None if plates is None else plates.step
     analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet, on_frame)
@@ -297,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_demo)
     v = sub.add_parser("verify", help="reproduce Table 1 of the paper on generated sequences")
     v.add_argument("--out", default=None, metavar="DIR")
-    v.add_argument("--frames", type=int, default=6, help="frames per sequence (6)")
+    v.add_argument("--frames", type=_at_least_two, default=6, help="frames per sequence (6)")
     v.add_argument(
         "--image",
         default=None,
@@ -311,6 +313,16 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_verify)
     add_project_commands(sub)
     return p
+
+
+def _at_least_two(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of frames, 2 or more")
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:

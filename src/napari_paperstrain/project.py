@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._cli_machine import apply_rig, plate_tracker
+from ._cli_machine import apply_rig, check_rig_inputs, plate_tracker
 from ._machine_results import write_machine_results
 from ._project_files import verify_frames
 from ._project_rig import rig_options, rig_record
@@ -259,6 +259,7 @@ def run_project(
     frames = open_sequence(project.frame_paths())  # lazy: one frame in memory at a time
     corners = np.array(project.roi_corners)
     options = rig_options(project)
+    check_rig_inputs(options, len(frames))  # before the work, as the target
     plates = plate_tracker(options, len(frames))  # followed as the frames are read
     on_frame = None if plates is None else plates.step
     gen = iter_analyze(frames, corners, project.parameters(), project.corrections(), on_frame)
