@@ -201,3 +201,29 @@ def test_corrections_are_dropped_when_the_roi_moves_to_other_dots(
     assert state.corrections.is_empty() and warned[-1].startswith(
         "paperstrain: the frames changed: dropped the 1 manual correction"
     )
+
+
+def test_deleting_every_grid_point_and_resetting(analysis_widget, qtbot):
+    from napari.utils.notifications import notification_manager
+
+    first = _estimated(analysis_widget, qtbot)
+    notes = []
+    notification_manager.notification_ready.connect(notes.append)
+    try:
+        grid = analysis_widget.viewer.layers[GRID_LAYER]
+        analysis_widget.correct.start_editing()
+        grid.selected_data = set(range(len(grid.data)))
+        grid.remove_selected()
+        state = analysis_widget.state
+        qtbot.waitUntil(lambda: not state.first.assignment.valid.any(), timeout=10000)
+        assert len(grid.data) == 0
+        assert (
+            len(analysis_widget.viewer.layers["Empty nodes (frame 0)"].data)
+            == first.assignment.valid.size
+        )
+        analysis_widget.correct.reset_button.click()
+        qtbot.waitUntil(lambda: state.first.assignment.valid.all(), timeout=10000)
+        assert len(grid.data) == first.assignment.valid.size
+    finally:
+        notification_manager.notification_ready.disconnect(notes.append)
+    assert [n.message for n in notes] == []  # the colour cycle once raised on no points

@@ -180,7 +180,9 @@ class CorrectWidget(QWidget):
             {
                 "grid_row": rc[:, 0],
                 "grid_col": rc[:, 1],
-                "forced": [(int(r), int(c)) in forced for r, c in rc],
+                # bool even when empty: a float column (every node deleted) makes napari's
+                # colour cycle look up NaN.
+                "forced": np.array([(int(r), int(c)) in forced for r, c in rc], bool),
             }
         )
         empty = a.nodes[~a.valid]
