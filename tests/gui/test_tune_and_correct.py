@@ -107,6 +107,7 @@ def test_edits_translate_into_corrections():
     rc = np.argwhere(a.valid)
     pts = a.positions[a.valid].copy()
     rows, cols = rc[:, 0], rc[:, 1]
+    rows0, cols0 = rows.copy(), cols.copy()
     keep = ~((rows == 3) & (cols == 4))  # delete node (3, 4)
     pts[(rows == 0) & (cols == 0)] += (2.0, 1.0)  # drag node (0, 0)
     pts = np.vstack([pts[keep], [[21.0, 39.0], [500.0, 500.0]]])  # add at (1, 2) and far off
@@ -121,6 +122,16 @@ def test_edits_translate_into_corrections():
         a, a.positions[a.valid], *np.argwhere(a.valid).T, Corrections(deleted=((1, 2),)), 20.0
     )
     assert again == Corrections(deleted=((1, 2),))
+    # A point dragged onto its neighbour's dot: refused, the point stays a plain node.
+    onto = a.positions[a.valid].copy()
+    i, j = (np.flatnonzero((rows0 == 2) & (cols0 == c)) for c in (2, 3))
+    onto[i] = onto[j] + 0.5
+    corr, problems = edits_to_corrections(a, onto, rows0, cols0, Corrections(), 20.0)
+    assert corr == Corrections()
+    assert problems == [
+        "grid point (2, 2) was dropped on the dot of grid point (2, 3); drag it onto its "
+        "own dot, or delete it"
+    ]
 
 
 def test_deleting_a_grid_point_becomes_a_kept_correction(analysis_widget, qtbot):

@@ -37,6 +37,22 @@ EMPTY_LAYER = "Empty nodes (frame 0)"
 _MOVE_TOLERANCE_PX = 0.05  # below this a "move" is a click without a drag
 
 
+def _dot_taken(
+    point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
+) -> tuple[int, int] | None:
+    """The other node whose dot ``point`` lies on (within a quarter pitch), or None."""
+    others = assignment.valid.copy()
+    others[node] = False
+    if not others.any():
+        return None
+    dist = np.hypot(*(assignment.positions[others] - point).T)
+    k = int(np.argmin(dist))
+    if dist[k] > 0.25 * pitch_px:
+        return None
+    r, c = np.argwhere(others)[k]
+    return int(r), int(c)
+
+
 def edits_to_corrections(
     assignment: GridAssignment,
     points: np.ndarray,
@@ -64,7 +80,8 @@ def edits_to_corrections(
     -------
     corrections : Corrections
     problems : list of str
-        One line per added point that could not be given a node.
+        One line per added point that could not be given a node, and per point dragged
+        onto another node's dot (left where it was).
     """
     deleted = dict.fromkeys(previous.deleted)
     forced = {(r, c): (y, x) for r, c, y, x in previous.forced}
@@ -72,6 +89,7 @@ def edits_to_corrections(
     n_rows, n_cols = valid.shape
     present: set[tuple[int, int]] = set()
     added = []
+    problems: list[str] = []
     for p, r, c in zip(np.asarray(points, float), rows, cols, strict=True):
         node = (int(r), int(c))
         if not (0 <= node[0] < n_rows and 0 <= node[1] < n_cols) or node in present:
@@ -80,6 +98,14 @@ def edits_to_corrections(
         present.add(node)
         if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
             continue
+        taken = _dot_taken(p, node, assignment, pitch_px)
+        if taken is not None:
+            # Two nodes on one dot: both would track it, and the strain between them is 0.
+            problems.append(
+                f"grid point ({node[0]}, {node[1]}) was dropped on the dot of grid point "
+                f"({taken[0]}, {taken[1]}); drag it onto its own dot, or delete it"
+            )
+            continue
         forced[node] = (float(p[0]), float(p[1]))
         deleted.pop(node, None)
     for node in map(tuple, np.argwhere(valid)):
@@ -87,7 +113,6 @@ def edits_to_corrections(
         if node not in present:
             deleted[node] = None
             forced.pop(node, None)
-    problems = []
     nodes = assignment.nodes.reshape(-1, 2)
     for p in added:
         free = np.array([(r, c) not in present for r, c in np.ndindex(n_rows, n_cols)])
