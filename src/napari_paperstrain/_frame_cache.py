@@ -12,16 +12,23 @@ decoded ahead. One of them is the frame napari shows, which napari holds anyway.
 
 Threads, never processes: LibRaw's OpenMP deadlocks in a forked child, and rawpy releases
 the GIL while it decodes, so the GUI thread keeps running meanwhile.
+
+A frame that cannot be read raises its :class:`~.engine.frames.FrameError`, except within
+:func:`showing_blank` (napari's display, :class:`.._reader.ShownStack`): there it is a
+blank placeholder, as napari cannot show a frame that raises (its layer breaks when it
+is the first frame shown). The engine's reads are never within it, so tracking and the
+preview stop at such a frame with its error instead of analysing a blank.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import functools
 import threading
 import weakref
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +37,7 @@ import numpy as np
 
 from .engine.frames import FrameError, read_frame, sequence_route
 
-__all__ = ["EXTRA_FRAMES", "CacheStats", "PrefetchCache", "cache_of"]
+__all__ = ["EXTRA_FRAMES", "CacheStats", "PrefetchCache", "cache_of", "showing_blank"]
 
 #: Frames held besides frame 0: the last one asked for and the one decoded ahead.
 EXTRA_FRAMES = 2
@@ -38,6 +45,28 @@ EXTRA_FRAMES = 2
 # Stack name -> its cache, so that a layer's data leads back to its cache (tests and
 # benchmarks read the counts). Weak: the cache lives exactly as long as the dask graph.
 _CACHES: weakref.WeakValueDictionary[str, PrefetchCache] = weakref.WeakValueDictionary()
+
+# Set (to a list collecting what was blanked) only while napari's display materialises a
+# slice. A context variable, not a flag: dask runs the blocks in its pool threads with the
+# caller's context, so a worker tracking at the same time still gets its errors.
+_BLANKED: contextvars.ContextVar[list[tuple[int, FrameError]] | None] = contextvars.ContextVar(
+    "paperstrain_blanked", default=None
+)
+
+
+@contextlib.contextmanager
+def showing_blank() -> Iterator[list[tuple[int, FrameError]]]:
+    """Within: a frame that cannot be read is blank (zeros) instead of raising.
+
+    Only for display. Yields a list that receives ``(index, error)`` for each frame
+    blanked for the first time (one warning per file, however often it is shown).
+    """
+    blanked: list[tuple[int, FrameError]] = []
+    token = _BLANKED.set(blanked)
+    try:
+        yield blanked
+    finally:
+        _BLANKED.reset(token)
 
 
 @dataclass(frozen=True)
@@ -106,6 +135,7 @@ class PrefetchCache:
         self._ahead: dict[int, Future] = {}  # frames being decoded in the background
         self._pool: ThreadPoolExecutor | None = None
         self._counts = dict.fromkeys(("on_demand", "ahead", "served_ahead", "served_kept"), 0)
+        self._blanked: set[int] = set()  # frames shown blank already (warned once)
 
     # A dask graph may be pickled or deep-copied (napari duplicating a layer): the frames
     # and the files travel, the lock, the thread and the held frames are made afresh.
@@ -259,8 +289,27 @@ class PrefetchCache:
                 future.exception(timeout)  # the error stays in the future for get()
 
     def block(self, block_id: tuple[int, int, int]) -> np.ndarray:
-        """The dask block function: block (i, 0, 0) is frame i as a (1, M, N) array."""
-        return self.get(block_id[0])[np.newaxis]
+        """The dask block function: block (i, 0, 0) is frame i as a (1, M, N) array.
+
+        Raises
+        ------
+        FrameError
+            Frame i cannot be read, unless within :func:`showing_blank` (zeros then).
+        """
+        index = block_id[0]
+        try:
+            frame = self.get(index)
+        except FrameError as exc:
+            blanked = _BLANKED.get()
+            if blanked is None:
+                raise  # an engine read: it must stop here, never analyse a blank
+            with self._lock:
+                first_time = index not in self._blanked
+                self._blanked.add(index)
+            if first_time:
+                blanked.append((index, exc))
+            frame = np.zeros_like(self.frame0)
+        return frame[np.newaxis]
 
 
 def cache_of(stack: object) -> PrefetchCache | None:

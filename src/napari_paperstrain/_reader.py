@@ -14,6 +14,10 @@ scrolling, and showing a frame again costs one decode (``benchmarks/bench_reader
 Once a frame has been asked for, the next one is decoded in a background thread
 (:mod:`._frame_cache`: at most two frames held besides frame 0), so stepping forward
 through the sequence finds the frame ready instead of freezing the window for a decode.
+
+A frame that cannot be read (a damaged file among good ones) is shown blank, with one
+warning naming the file (:class:`ShownStack`); tracking and the preview still stop at it
+with its error, as ``paperstrain analyze`` does.
 """
 
 from __future__ import annotations
@@ -26,12 +30,13 @@ from typing import Any
 
 import dask.array as da
 import numpy as np
+from napari.utils.notifications import show_warning
 
-from ._frame_cache import PrefetchCache
+from ._frame_cache import PrefetchCache, showing_blank
 from ._widgets._state import axis_labels
 from .engine.frames import IMAGE_EXTENSIONS, RAW_EXTENSIONS, FrameError, list_frames
 
-__all__ = ["FRAME_PATHS_KEY", "lazy_stack", "napari_get_reader", "read_sequence"]
+__all__ = ["FRAME_PATHS_KEY", "ShownStack", "lazy_stack", "napari_get_reader", "read_sequence"]
 
 PathOrPaths = str | os.PathLike | Sequence[str | os.PathLike]
 LayerData = tuple[Any, dict, str]
@@ -68,7 +73,47 @@ def napari_get_reader(path: PathOrPaths) -> Callable[[PathOrPaths], list[LayerDa
     return read_sequence
 
 
-def lazy_stack(paths: Sequence[Path], prefetch: bool = True) -> tuple[da.Array, np.ndarray]:
+class ShownStack(da.Array):
+    """The reader's dask stack: napari shows a frame that cannot be read as a blank.
+
+    napari materialises what it shows with ``np.asarray(data[index])``, on the layer's
+    insertion too: a frame that raises there leaves a layer with nothing behind it (a
+    blank canvas on every frame, and removing it fails). Here ``__array__`` gives zeros
+    of the frame's shape and dtype for such a frame and warns once naming the file.
+    ``compute()``, which the engine's frames (``LayerFrames``) call, still raises the
+    :class:`~.engine.frames.FrameError`: tracking and the preview never analyse a blank.
+    Slicing keeps the class, so ``data[index]`` behaves the same way. The blank relies on
+    dask running the blocks with the caller's context (:func:`._frame_cache.showing_blank`);
+    without it the frame raises, as before, and is never blank for anyone.
+    """
+
+    def __getitem__(self, index: Any) -> ShownStack:
+        part = super().__getitem__(index)
+        return part if isinstance(part, ShownStack) else _shown(part)
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None, **kwargs: Any) -> np.ndarray:
+        with showing_blank() as blanked:
+            array = super().__array__(dtype, copy=copy, **kwargs)
+        for index, exc in blanked:
+            message = " ".join(str(exc).split())
+            # The frame as the slider numbers it (from 0).
+            show_warning(f"{message} (frame {index} is shown blank; tracking stops at it)")
+        return array
+
+    # A copy (napari duplicating the layer: deepcopy) or a pickle shows it blank too.
+    def copy(self) -> ShownStack:
+        return _shown(super().copy())
+
+    def __reduce__(self) -> tuple:
+        _, args = super().__reduce__()
+        return ShownStack, args
+
+
+def _shown(array: da.Array) -> ShownStack:
+    return ShownStack(array.dask, array.name, array.chunks, meta=array)
+
+
+def lazy_stack(paths: Sequence[Path], prefetch: bool = True) -> tuple[ShownStack, np.ndarray]:
     """A dask (F, M, N) float32 stack decoding one file per frame, on demand.
 
     Parameters
@@ -82,9 +127,10 @@ def lazy_stack(paths: Sequence[Path], prefetch: bool = True) -> tuple[da.Array, 
 
     Returns
     -------
-    stack : dask.array.Array
-        One chunk per frame; frame 0 is the already-read array, the others are read
-        when computed (:func:`._frame_cache.cache_of` gives the cache behind it).
+    stack : ShownStack
+        A dask array of one chunk per frame; frame 0 is the already-read array, the
+        others are read when computed (:func:`._frame_cache.cache_of` gives the cache
+        behind it); napari shows one that cannot be read as a blank.
     frame0 : ndarray (M, N)
         The first frame (read to learn the shape).
     """
@@ -100,7 +146,7 @@ def lazy_stack(paths: Sequence[Path], prefetch: bool = True) -> tuple[da.Array, 
         name=name,
     )
     cache.register(name)
-    return stack, cache.frame0
+    return _shown(stack), cache.frame0
 
 
 def read_sequence(path: PathOrPaths, prefetch: bool = True) -> list[LayerData]:

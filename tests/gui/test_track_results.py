@@ -176,3 +176,16 @@ def test_a_poisson_fit_on_one_frame_warns_in_napari(tracking_widget, qtbot, monk
     assert len(warned) == 1
     assert warned[0].startswith("paperstrain: the Poisson fit rests on 1 frame")
     assert f"at frame {a.n_frames - 1})" in warned[0]
+
+
+def test_choosing_other_frames_takes_the_results_off_screen(tracking_widget, qtbot):
+    a = _track(tracking_widget, qtbot)
+    viewer, state = tracking_widget.viewer, tracking_widget.state
+    assert a is not None and TRACKED_LAYER in viewer.layers
+    other = viewer.add_image(np.zeros((3, 64, 64), np.float32), name="another test")
+    state.set_image(other)
+    assert state.analysis is None
+    left = {x.name for x in viewer.layers}
+    assert not left & {TRACKED_LAYER, TRACKS_LAYER, *STRAIN_LAYERS}
+    assert tracking_widget.results.summary.text() == "No results yet: track the frames first."
+    assert not tracking_widget.results.export_button.isEnabled()

@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 __all__ = [
     "GRID_LAYER",
     "MAXIMA_LAYER",
+    "RESULT_ROLES",
     "ROI_LAYER",
     "ROI_SHAPE_LAYER",
     "ROLE_KEY",
@@ -37,6 +38,7 @@ __all__ = [
     "LayerFrames",
     "RunInputs",
     "layer_key",
+    "remove_result_layers",
     "roi_layer_kwargs",
     "same_layer",
     "upsert_layer",
@@ -48,6 +50,8 @@ MAXIMA_LAYER = "Maxima (preview)"
 GRID_LAYER = "Grid (frame 0)"
 TRACKED_LAYER = "Tracked markers"
 TRACKS_LAYER = "Tracks"
+#: Roles of the layers showing an analysis' results (removed when there is none).
+RESULT_ROLES = ("strain", "markers", "tracks")
 #: Layer metadata key marking the layers this plugin made (never analysed as frames).
 ROLE_KEY = "paperstrain_role"
 
@@ -102,6 +106,12 @@ class LayerFrames(Sequence):
         if hasattr(frame, "compute"):
             frame = frame.compute()
         return np.asarray(frame, dtype=np.float32)
+
+
+def remove_result_layers(viewer: napari.viewer.Viewer) -> None:
+    """Remove the layers showing an analysis' results (strain maps, markers, tracks)."""
+    for layer in [x for x in viewer.layers if x.metadata.get(ROLE_KEY) in RESULT_ROLES]:
+        viewer.layers.remove(layer)
 
 
 def _same_dots(a: np.ndarray, b: np.ndarray, tolerance_px: float) -> bool:
@@ -237,6 +247,9 @@ class AnalysisState:
             self.image_layer = layer
             self._drop_stale_corrections()
             self.image_changed.emit(layer)
+            if self.analysis is not None:
+                # Results of other frames would be drawn over these, and exported as theirs.
+                self.set_analysis(None)
 
     def set_corners(self, corners: np.ndarray | None) -> None:
         self.corners = corners

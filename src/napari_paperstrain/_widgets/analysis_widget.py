@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from napari.utils.notifications import show_error
 from qtpy.QtWidgets import QGroupBox, QPushButton, QScrollArea, QVBoxLayout, QWidget
 
 from ._state import AnalysisState
@@ -107,9 +108,18 @@ class PaperStrainWidget(QScrollArea):
         choice = self.machine_plots.local.choice()
         return None if choice is None else choice.first
 
-    def _before_track(self) -> None:
-        self.tune.flush()  # a pending preview: the parameters on screen
+    def _before_track(self) -> bool:
+        """Bring the state to the parameters on screen; False refuses the run (told why)."""
+        try:
+            self.tune.flush()  # a pending preview: the parameters on screen
+        except ValueError as exc:
+            # Tracking now would use the older parameters the state still holds.
+            message = f"cannot track: {exc}"
+            self.track.status.setText(message)
+            show_error(message)
+            return False
         self.state.begin_run()  # what the results will be of, for "Save project"
+        return True
 
     def show_plots(self) -> None:
         """Dock the plots at the bottom of the viewer window (once)."""

@@ -34,7 +34,7 @@ from .._results_dir import one_line
 from ..engine.params import Parameters
 from ..project import Project, rig_options
 from ._project_io import read_project, write_project
-from ._state import ROLE_KEY, AnalysisState, same_layer
+from ._state import AnalysisState, remove_result_layers, same_layer
 from ._view import apply_view, capture_view
 
 if TYPE_CHECKING:
@@ -46,8 +46,6 @@ if TYPE_CHECKING:
 
 __all__ = ["ProjectWidget", "read_project", "write_project"]
 
-#: Layer roles that show an analysis: removed when an opened project has no results.
-_RESULT_ROLES = ("strain", "markers", "tracks")
 _FILTER = "paperstrain project (*.json)"
 
 
@@ -159,7 +157,11 @@ class ProjectWidget(QWidget):
         """
         if self.worker is not None:
             return self.worker
-        self._refresh()  # the parameters on screen, not those of a pending preview
+        try:
+            self._refresh()  # the parameters on screen, not those of a pending preview
+        except ValueError as exc:  # invalid on screen: the state holds older ones
+            self._fail(f"cannot save the project: {exc}")
+            return None
         s = self.state
         try:
             frames = self.frame_paths()
@@ -250,9 +252,7 @@ class ProjectWidget(QWidget):
         self._refresh()  # the preview of frame 0: the grid layers of the corrections
         if analysis is None:
             self.state.set_analysis(None)
-            stale = [x for x in self.viewer.layers if x.metadata.get(ROLE_KEY) in _RESULT_ROLES]
-            for old in stale:
-                self.viewer.layers.remove(old)
+            remove_result_layers(self.viewer)
         else:
             # The analysis was computed from the file's parameters: if the controls show
             # them otherwise (rounded, or "auto" estimated), it is not current any more.

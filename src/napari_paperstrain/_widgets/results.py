@@ -16,7 +16,7 @@ from napari.utils.notifications import show_error, show_info
 from qtpy.QtWidgets import QFileDialog, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
 from .._reader import FRAME_PATHS_KEY
-from ._state import ROLE_KEY, AnalysisState, upsert_layer
+from ._state import ROLE_KEY, AnalysisState, remove_result_layers, upsert_layer
 
 if TYPE_CHECKING:
     import napari
@@ -122,6 +122,9 @@ class ResultsWidget(QWidget):
         self.export_button.setEnabled(has)
         self.figure_button.setEnabled(has and self._save_figure is not None)
         if analysis is None:
+            # No analysis (other frames chosen, a project without results): none shown.
+            remove_result_layers(self.viewer)
+            self.summary.setText("No results yet: track the frames first.")
             return
         stack = self.state.frame_ndim == 3
         try:

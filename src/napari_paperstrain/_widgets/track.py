@@ -124,7 +124,8 @@ class TrackWidget(QWidget):
     viewer : napari.viewer.Viewer
     state : AnalysisState
     before_start : callable, optional
-        Called before a run to bring the state up to date (e.g. a pending preview).
+        Called before a run to bring the state up to date (e.g. a pending preview);
+        returning False refuses the run (it has told the user why).
     plate_options : callable, optional
         The plate settings on screen; plates drawn before a run are followed in it.
     """
@@ -133,7 +134,7 @@ class TrackWidget(QWidget):
         self,
         viewer: napari.viewer.Viewer,
         state: AnalysisState,
-        before_start: Callable[[], None] | None = None,
+        before_start: Callable[[], bool] | None = None,
         plate_options: Callable[[], RigOptions | None] | None = None,
     ) -> None:
         super().__init__()
@@ -175,8 +176,8 @@ class TrackWidget(QWidget):
         """
         if self.worker is not None:
             return self.worker
-        if self._before_start is not None:
-            self._before_start()
+        if self._before_start is not None and not self._before_start():
+            return None  # e.g. invalid parameters on screen: the user has been told
         s = self.state
         if s.image_layer is None or s.corners is None:
             show_error("cannot track: choose the frames and click the 4 ROI corners first")

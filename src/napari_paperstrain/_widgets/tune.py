@@ -31,7 +31,7 @@ from qtpy.QtWidgets import (
 
 from ..engine.params import Parameters
 from ._preview import FrameCache, PreviewRequest, PreviewResult, compute_preview
-from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, upsert_layer
+from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, layer_key, upsert_layer
 
 if TYPE_CHECKING:
     import napari
@@ -136,7 +136,20 @@ class TuneWidget(QWidget):
 
         Fields this widget has no control for (camera geometry, lens) keep the shared
         state's values, so a preview or an opened project does not reset them.
+
+        Raises
+        ------
+        ValueError
+            The values on screen are not valid parameters (one line naming the control).
         """
+        dot, pitch = self.dot.value(), self.pitch.value()
+        if dot and dot >= pitch:
+            # The one rule the spin boxes' ranges cannot hold; the engine's own message
+            # would name its field and command-line flag, not the control on screen.
+            raise ValueError(
+                f"Dot size (mm) {dot:g} is not below Pitch (mm) {pitch:g}; set the printed "
+                "dot diameter, or auto (0) to estimate it"
+            )
         return replace(
             self.state.params,
             res_px_per_mm=self.res.value() or None,
@@ -211,8 +224,26 @@ class TuneWidget(QWidget):
         self._timer.start()
 
     def flush(self) -> None:
-        """Start a pending preview now, so the state holds the parameters on screen."""
-        if self._timer.isActive() or self.state.params != self.parameters():
+        """Make the state hold the parameters on screen now (a pending preview starts).
+
+        Track and Save project call it first, so that they use exactly the values shown,
+        never those of a preview still waiting for the debounce.
+
+        Raises
+        ------
+        ValueError
+            The values on screen are not valid parameters (one line naming the control).
+            The state then still holds older ones: the caller must refuse its action.
+        """
+        try:
+            params = self.parameters()
+        except ValueError as exc:
+            # Said here at once (the debounced preview would say it later); the caller
+            # notifies, naming what it refused, so the user is not told twice.
+            self._timer.stop()
+            self._invalid(str(exc), notify=False)
+            raise
+        if self._timer.isActive() or self.state.params != params:
             self.update_preview()
 
     def _on_image_changed(self, layer) -> None:
@@ -230,7 +261,7 @@ class TuneWidget(QWidget):
         try:
             params = self.parameters()
         except ValueError as exc:
-            self._error(str(exc))
+            self._invalid(str(exc))
             return
         self.state.set_params(params)
         corners = self.state.corners
@@ -239,7 +270,7 @@ class TuneWidget(QWidget):
             self._clear_maxima()
             return
         layer = self.state.image_layer
-        key = (params, corners.tobytes(), self.state.corrections, id(layer))
+        key = (params, corners.tobytes(), self.state.corrections, layer_key(layer))
         self._serial += 1
         request = PreviewRequest(
             serial=self._serial,
@@ -332,6 +363,16 @@ class TuneWidget(QWidget):
         self.n_maxima = 0
         self._first_key = None
         self.state.set_first(None)
+
+    def _invalid(self, message: str, notify: bool = True) -> None:
+        """The controls hold no valid parameters: no preview, as none would be of them."""
+        self._serial += 1  # a preview running now is of other values: drop its result
+        self._clear_maxima()
+        if notify:
+            self._error(message)
+        else:
+            self.status.setText(message)
+            self._last_error = message
 
     def _error(self, message: str) -> None:
         self.status.setText(message)
