@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from _fuzz import damage_at, json_values, load_or_project_error, locations
 from _rig_lab import DT, INTERVAL
-from napari_paperstrain._cli_machine import rig_options as options_of_flags
+from napari_paperstrain._machine_flags import rig_options as options_of_flags
 from napari_paperstrain.cli import build_parser, main
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.results import STRAIN_COLUMNS

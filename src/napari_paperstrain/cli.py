@@ -15,16 +15,9 @@ import numpy as np
 from tqdm import tqdm
 
 from ._cli_geometry import add_geometry_arguments, calibrated_lens, choose_corners, report_geometry
-from ._cli_machine import (
-    add_machine_arguments,
-    apply_machine,
-    check_rig_inputs,
-    local_nodes,
-    plate_tracker,
-    rig_options,
-    write_machine_results,
-)
+from ._cli_machine import apply_machine, check_rig_inputs, plate_tracker, write_machine_results
 from ._cli_project import add_project_commands
+from ._machine_flags import add_machine_arguments, local_nodes, rig_options
 from ._results_dir import check_target, replace_dir
 from .engine._decode import STDERR_LOCK
 from .engine.frames import FrameError, open_sequence
