@@ -163,3 +163,27 @@ def test_verify_needs_two_frames_or_more(value, capsys):
         cli.main(["verify", "--frames", value])
     assert stop.value.code == 2
     assert "give a whole number of frames, 2 or more" in capsys.readouterr().err
+
+
+def test_result_files_get_the_mode_of_any_new_file(frames, tmp_path):
+    out = tmp_path / "out"
+    old = os.umask(0o022)
+    try:
+        assert cli.main(_args(frames, out)) == 0
+    finally:
+        os.umask(old)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in out.iterdir()}
+    assert set(modes.values()) == {0o644}, modes  # readable by the lab, as the frames are
+    assert out.stat().st_mode & 0o777 == 0o755
+
+
+def test_a_res_that_disagrees_with_the_grid_is_a_warning(frames, tmp_path, capsys):
+    seq, _ = frames
+    for res, warned in ((seq.res_px_per_mm, False), (2 * seq.res_px_per_mm, True)):
+        out = tmp_path / f"res{res:g}"
+        assert cli.main([*_args(frames, out), "--res", f"{res:g}"]) == 0
+        lines = [x for x in capsys.readouterr().err.splitlines() if "RES given" in x]
+        assert len(lines) == warned
+        quality = json.loads((out / "summary.json").read_text())["quality"]
+        assert any("RES given" in w for w in quality["warnings"]) == warned
+    assert lines[0].startswith("paperstrain analyze: warning: the RES given, 44 px/mm, is 2.00")

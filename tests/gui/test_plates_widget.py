@@ -57,8 +57,12 @@ def test_plate_rectangles_corners_and_compensation(make_napari_viewer, qtbot):
     qtbot.waitUntil(lambda: widget.worker is None, timeout=10000)
     compensated = blocker.args[0]
     assert compensated is widget.rig.analysis and state.analysis_is_current()
-    # The camera turns 0.8 degrees: about -100 microstrain unless compensated (20 allowed).
-    assert np.abs(raw.strain.mean_y - seq.true_strain_y).max() > 80e-6
+    # The strains (the bases' lengths) do not see the camera's drift and 0.8 degree turn;
+    # the displacements do: the bottom row's slip is off by the drift unless compensated
+    # (that row sits half a pitch above the fixed clamp, so it rises by strain x 0.5 mm).
+    true_slip = -seq.true_strain_y * 0.5 * seq.spec.pitch_mm
+    assert np.abs(raw.slip_mm - true_slip).max() > 0.05
+    assert np.abs(compensated.slip_mm - true_slip).max() < 1e-4
     assert np.abs(compensated.strain.mean_y - seq.true_strain_y).max() < 20e-6
     np.testing.assert_allclose(widget.rig.jaw_mm, seq.jaw_mm, atol=2e-4)
     assert "camera motion removed" in widget.status.text()

@@ -75,8 +75,11 @@ def _track_with_plates(gui: PaperStrainWidget, seq, lab: Path, qtbot) -> None:
     assert state.rig is plates.rig and state.analysis is plates.rig.analysis
     assert state.tracked is tracked and state.analysis_is_current()
     assert abs(state.rig.dt_s - DT) < 0.1  # a tenth of the frame interval
-    # The camera's 0.8 degree turn is removed (about 100 microstrain if not; 20 allowed).
-    assert np.abs(tracked.strain.mean_y - seq.true_strain_y).max() > 80e-6
+    # The camera's drift is removed from the displacements (the bottom row's slip; the
+    # strains, the bases' lengths, never saw it): within 20 microstrain and 0.1 um.
+    true_slip = -seq.true_strain_y * 0.5 * seq.spec.pitch_mm
+    assert np.abs(tracked.slip_mm - true_slip).max() > 0.05
+    assert np.abs(state.analysis.slip_mm - true_slip).max() < 1e-4
     assert np.abs(state.analysis.strain.mean_y - seq.true_strain_y).max() < 20e-6
     # Applying again compensates the tracked markers, not the compensated ones.
     first = state.analysis

@@ -38,7 +38,7 @@ from .geometry import (
 from .homography import _image_frame
 from .lattice import find_grid
 from .params import Parameters
-from .strain import StrainResult
+from .strain import StrainResult, scale_from_grid
 
 if TYPE_CHECKING:  # the pipeline imports this module
     from .pipeline import Analysis
@@ -291,4 +291,32 @@ def geometry_report(analysis: Analysis) -> dict:
     report["strain_change"] = change
     if mapping is not None:
         report["mapping"] = mapping.to_dict()
+    if (note := _scale_mismatch(a)) is not None:
+        report["warnings"].append(note)
     return report
+
+
+#: A given RES this far from the grid's own scale is a wrong RES or a wrong pitch.
+SCALE_MISMATCH = 0.02
+
+
+def _scale_mismatch(a: Analysis) -> str | None:
+    """A warning when the RES given disagrees with the grid's spacing at the given pitch.
+
+    Millimetres and displacements use the RES given (strains do not depend on it), so a
+    RES of another camera set-up, or a grid printed at another pitch, scales them all.
+    """
+    given = a.params.res_px_per_mm
+    if given is None:
+        return None
+    try:
+        grid = scale_from_grid(a.positions[0], a.params.pitch_mm)
+    except ValueError:
+        return None
+    if abs(given / grid - 1.0) <= SCALE_MISMATCH:
+        return None
+    return (
+        f"the RES given, {given:g} px/mm, is {given / grid:.2f} times what the grid's "
+        f"spacing gives at the {a.params.pitch_mm:g} mm pitch ({grid:.3f} px/mm): "
+        "millimetres and displacements use the RES given; check it and the pitch"
+    )
