@@ -238,3 +238,17 @@ def test_deleting_every_grid_point_and_resetting(analysis_widget, qtbot):
     finally:
         notification_manager.notification_ready.disconnect(notes.append)
     assert [n.message for n in notes] == []  # the colour cycle once raised on no points
+
+
+def test_engine_messages_name_the_controls_not_the_flags(analysis_widget, qtbot):
+    from napari_paperstrain._widgets._state import in_gui_terms
+
+    assert in_gui_terms("res_px_per_mm (--res) must be a number; give --res/--dot-mm") == (
+        '"RES (px/mm)" must be a number; give "RES (px/mm)" / "Dot size (mm)"'
+    )
+    assert in_gui_terms("see --machine-log") == "see --machine-log"  # no control for it
+    _estimated(analysis_widget, qtbot)
+    analysis_widget.tune.base_m.setValue(20)  # a base of 40 pitches: longer than the grid
+    status = analysis_widget.tune.status
+    qtbot.waitUntil(lambda: "Base m" in status.text(), timeout=10000)
+    assert '"Base m (pitches)"' in status.text() and "--" not in status.text()

@@ -29,7 +29,14 @@ from ..engine.poisson import fit_warning
 from ..engine.results import marker_flags
 from ..engine.tracker import MarkerFlag
 from ._plate_pass import PlatePass
-from ._state import ROLE_KEY, TRACKED_LAYER, TRACKS_LAYER, AnalysisState, upsert_layer
+from ._state import (
+    ROLE_KEY,
+    TRACKED_LAYER,
+    TRACKS_LAYER,
+    AnalysisState,
+    in_gui_terms,
+    upsert_layer,
+)
 
 if TYPE_CHECKING:
     import napari
@@ -241,12 +248,13 @@ class TrackWidget(QWidget):
             show_warning(f"paperstrain: {note}")
 
     def _on_errored(self, exc: Exception) -> None:
-        message = " ".join(str(exc).split()) or type(exc).__name__
+        message = in_gui_terms(" ".join(str(exc).split()) or type(exc).__name__)
         self.status.setText(f"Tracking failed: {message}")
         show_error(f"Tracking failed: {message}")
 
     def _on_aborted(self) -> None:
-        self.status.setText("Tracking cancelled; the previous results are kept.")
+        kept = "the previous results are kept" if self.state.analysis else "no results yet"
+        self.status.setText(f"Tracking cancelled; {kept}.")
 
     def _on_finished(self) -> None:
         self.worker = None

@@ -31,7 +31,7 @@ from qtpy.QtWidgets import (
 
 from ..engine.params import Parameters
 from ._preview import FrameCache, PreviewRequest, PreviewResult, compute_preview
-from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, layer_key, upsert_layer
+from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, in_gui_terms, layer_key, upsert_layer
 
 if TYPE_CHECKING:
     import napari
@@ -366,6 +366,7 @@ class TuneWidget(QWidget):
 
     def _invalid(self, message: str, notify: bool = True) -> None:
         """The controls hold no valid parameters: no preview, as none would be of them."""
+        message = in_gui_terms(message)
         self._serial += 1  # a preview running now is of other values: drop its result
         self._clear_maxima()
         if notify:
@@ -375,6 +376,7 @@ class TuneWidget(QWidget):
             self._last_error = message
 
     def _error(self, message: str) -> None:
+        message = in_gui_terms(message)
         self.status.setText(message)
         if message != self._last_error:
             # The slider fires many previews: notify each distinct problem once.
