@@ -12,7 +12,7 @@ import tifffile
 from napari_paperstrain._cli_geometry import calibrated_lens
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import synth
-from napari_paperstrain.engine.synth import Motion, PaperSpec
+from napari_paperstrain.engine.synth import Motion, PaperSpec, render_frame
 from napari_paperstrain.engine.synth_camera import Camera, make_camera_sequence
 from napari_paperstrain.engine.synth_chessboard import render_chessboard
 
@@ -212,3 +212,13 @@ def test_bad_geometry_input_gives_one_line(demo, tmp_path, capsys, extra, messag
     assert main(["analyze", str(folder), *extra, "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err
+
+
+def test_a_proposed_grid_too_small_to_measure_on_is_refused(tmp_path, capsys):
+    spec = PaperSpec(n_rows=4, n_cols=6, texture=0.0, noise_sigma=0.002, seed=3)
+    folder = _write([render_frame(spec)], tmp_path / "small")
+    assert main(["analyze", str(folder), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "the grid found automatically is only 4 x 6 dots, too few" in err
+    assert not (tmp_path / "o").exists()

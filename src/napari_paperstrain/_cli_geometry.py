@@ -116,6 +116,11 @@ def calibrated_lens(
     return tuple(float(v) for v in lens.coefficients)
 
 
+#: The smallest grid proposed as the ROI: the default strain base (m = 2) needs more
+#: than 4 rows and columns of dots.
+MIN_PROPOSED_DOTS = 5
+
+
 def choose_corners(
     corners: np.ndarray | None, frames: Sequence[np.ndarray]
 ) -> tuple[np.ndarray, dict]:
@@ -146,6 +151,14 @@ def choose_corners(
             f"no --roi given and the grid could not be found automatically ({exc}); give "
             "--roi Y0,X0,Y1,X1,Y2,X2,Y3,X3"
         ) from None
+    rows, cols = found.positions.shape[:2]
+    if min(rows, cols) < MIN_PROPOSED_DOTS:
+        # Also what a few paper fibres or noise in a lattice-like pattern can give.
+        raise ValueError(
+            f"no --roi given and the grid found automatically is only {rows} x {cols} dots, "
+            f"too few to measure strain on (at least {MIN_PROPOSED_DOTS} x "
+            f"{MIN_PROPOSED_DOTS}); give --roi Y0,X0,Y1,X1,Y2,X2,Y3,X3"
+        )
     record = {
         "roi_source": "proposed",
         "roi_proposed_px": found.corners.tolist(),
