@@ -298,3 +298,24 @@ def test_analyze_reports_an_unusable_log_in_one_line(seq, folder, tmp_path, caps
     err = _cli_error(capsys, argv)
     assert "lb.csv: force column 'force' is in 'lb'" in err and "convert the column" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--width-mm", "0", "'0': give a number above 0"),
+        ("--thickness-mm", "nan", "'nan': give a number above 0"),
+        ("--clamp-length-mm", "-7", "'-7': give a number above 0"),
+        ("--plate-square-mm", "inf", "'inf': give a number above 0"),
+        ("--time-shift", "nan", "'nan': give a number of seconds"),
+        ("--raw-route", "bayer2x2", "invalid choice: 'bayer2x2'"),
+    ],
+)
+def test_a_malformed_flag_is_one_line_before_anything_runs(flag, value, message, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["analyze", "no-such-folder", "--out", "o", flag, value])
+    assert stop.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1  # not argparse's usage block
+    assert lines[0].startswith(f"paperstrain analyze: error: argument {flag}: {message}")
+    assert lines[0].endswith("; see paperstrain analyze --help")

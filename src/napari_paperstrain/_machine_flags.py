@@ -9,7 +9,10 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 from ._cli_machine import MachineOptionError, RigOptions
 from .engine.local_strain import NodeChoice
@@ -18,6 +21,25 @@ __all__ = ["add_machine_arguments", "local_nodes", "rig_options"]
 
 # The flags that make the rig apply at all (the others refine it).
 _USED = ("fixed_plate", "moving_plate", "machine_log", "frame_interval")
+
+
+def _number(accept: Callable[[float], bool], wanted: str) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number that ``accept`` takes, else one line."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (np.isfinite(value) and accept(value)):
+            raise argparse.ArgumentTypeError(f"{text!r}: give {wanted}")
+        return value
+
+    return parse
+
+
+_positive = _number(lambda v: v > 0, "a number above 0")  # a length
+_finite = _number(lambda v: True, "a number of seconds")  # a time shift
 
 
 def add_machine_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +73,7 @@ def add_machine_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--plate-square-mm",
-        type=float,
+        type=_positive,
         metavar="MM",
         help="printed square of the plates: jaw travel scaled on the plate itself "
         "(default: the sample's RES)",
@@ -75,18 +97,18 @@ def add_machine_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--time-shift",
-        type=float,
+        type=_finite,
         metavar="S",
         help="image time + S = machine time, when known (default: found from the moving plate)",
     )
-    g.add_argument("--width-mm", type=float, help="specimen width (default: the log's header)")
+    g.add_argument("--width-mm", type=_positive, help="specimen width (default: the log's header)")
     g.add_argument(
         "--thickness-mm",
-        type=float,
+        type=_positive,
         help="specimen thickness, for stress and modulus (default: the log's header)",
     )
     g.add_argument(
-        "--clamp-length-mm", type=float, help="initial test length (default: the log's header)"
+        "--clamp-length-mm", type=_positive, help="initial test length (default: the log's header)"
     )
     g.add_argument(
         "--local-node",
