@@ -113,6 +113,19 @@ def test_tiff_variants_planar_deflate_palette_miniswhite(tmp_path):
     np.testing.assert_allclose(read_frame(tmp_path / "white.tif"), 1 - grey / 65535, atol=1e-6)
 
 
+def test_a_tiff_stack_is_refused_and_a_thumbnail_page_is_not(tmp_path):
+    stack = _rng().integers(0, 65536, (5, 12, 14), dtype=np.uint16)
+    tifffile.imwrite(tmp_path / "stack.tif", stack)  # 5 pages of one size
+    with pytest.raises(FrameError) as excinfo:
+        read_frame(tmp_path / "stack.tif")
+    assert_one_line(excinfo, "stack.tif")
+    assert "stack.tif: holds 5 images of one size (a stack); save each frame" in str(excinfo.value)
+    with tifffile.TiffWriter(tmp_path / "thumb.tif") as tif:
+        tif.write(stack[0])
+        tif.write(stack[0][::4, ::4])  # a preview page, as some cameras add
+    np.testing.assert_allclose(read_frame(tmp_path / "thumb.tif"), stack[0] / 65535, atol=1e-6)
+
+
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_lzw_tiff_falls_back_to_pillow(tmp_path, dtype):
     if frames._HAVE_IMAGECODECS:

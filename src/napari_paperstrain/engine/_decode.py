@@ -212,6 +212,14 @@ def _check_tiff(path: Path, tif: tifffile.TiffFile, page: tifffile.TiffPage) -> 
     if not isinstance(bits, int) or not (photometric in _TIFF_PHOTOMETRICS or jpeg_ycbcr):
         msg = f"photometric {_name(photometric)}, {bits} bits per sample is not supported"
         raise _fail(path, f"TIFF {msg}; save the frames as grey or RGB TIFF")
+    # A second page of the same size is another frame (a thumbnail is smaller): reading
+    # page 0 alone would analyse one frame of the test and say nothing.
+    if len(tif.pages) > 1 and tif.pages[1].shape == page.shape:
+        raise _fail(
+            path,
+            f"holds {len(tif.pages)} images of one size (a stack); save each frame as its "
+            "own file (ImageJ: Image > Stacks > Stack to Images)",
+        )
 
 
 def _tiff_pixels(page: tifffile.TiffPage) -> tuple[np.ndarray, int | None]:
