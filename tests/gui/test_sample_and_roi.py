@@ -57,6 +57,13 @@ def test_corners_in_any_order_give_the_ordered_quadrilateral(make_napari_viewer,
     assert len(shape.data) == 0
     roi.clear()
     assert len(layer.data) == 0 and widget.state.corners is None
+    assert widget.tune.status.text() == "Set the ROI to preview the dots."
+
+    # A corner off the frame: the label says so, it does not describe a good ROI.
+    off = demo.corners.copy()
+    off[0] = (-80.0, -80.0)
+    layer.data = off
+    assert roi.status.text().startswith("ROI top-left corner (row -80, col -80) is off the")
 
 
 def test_frames_combo_lists_only_frame_stacks(analysis_widget, demo_viewer):

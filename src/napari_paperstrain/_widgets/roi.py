@@ -172,11 +172,9 @@ class RoiWidget(QWidget):
                 self._error(str(exc))
             else:
                 self._last_error = ""
-                size = np.ptp(corners, axis=0)
-                self.status.setText(
-                    f"ROI {size[1]:.0f} x {size[0]:.0f} px; top-left corner at "
-                    f"(row {corners[0, 0]:.0f}, col {corners[0, 1]:.0f})."
-                )
+                # Off the frame: the preview reports it (once); this label must not read
+                # like a good ROI meanwhile.
+                self.status.setText(_outside(corners, self.state) or _described(corners))
         self._draw(corners if draw else None)
         if not _same(corners, self.state.corners):
             self.state.set_corners(corners)
@@ -220,3 +218,27 @@ def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
     if a is None or b is None:
         return a is b
     return a.shape == b.shape and np.array_equal(a, b)
+
+
+def _described(corners: np.ndarray) -> str:
+    size = np.ptp(corners, axis=0)
+    return (
+        f"ROI {size[1]:.0f} x {size[0]:.0f} px; top-left corner at "
+        f"(row {corners[0, 0]:.0f}, col {corners[0, 1]:.0f})."
+    )
+
+
+def _outside(corners: np.ndarray, state: AnalysisState) -> str | None:
+    """ "ROI corner ... is off the frame" for the first corner off the frame, or None."""
+    layer = state.image_layer
+    if layer is None:
+        return None
+    rows, cols = layer.data.shape[-2:]
+    names = ("top-left", "top-right", "bottom-right", "bottom-left")
+    for name, (r, c) in zip(names, corners, strict=True):
+        if not (0 <= r < rows and 0 <= c < cols):
+            return (
+                f"ROI {name} corner (row {r:.0f}, col {c:.0f}) is off the {cols} x {rows} px "
+                "frame: move it onto a dot of the grid"
+            )
+    return None

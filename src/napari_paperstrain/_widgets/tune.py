@@ -268,6 +268,8 @@ class TuneWidget(QWidget):
         if corners is None or self.state.image_layer is None:
             self._serial += 1  # whatever is running now answers an outdated question
             self._clear_maxima()
+            self.status.setText("Set the ROI to preview the dots.")
+            self._last_error = ""
             return
         layer = self.state.image_layer
         key = (params, corners.tobytes(), self.state.corrections, layer_key(layer))
