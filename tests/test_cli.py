@@ -70,6 +70,21 @@ def test_a_poisson_fit_on_one_frame_is_a_warning(tiff_sequence, tmp_path, capsys
     assert "at frame 7)" in warning[0]
 
 
+def test_a_frame_without_markers_is_a_warning(tiff_sequence, tmp_path, capsys):
+    seq, _ = tiff_sequence
+    frames = list(seq.frames)
+    rng = np.random.default_rng(4)  # a flash: only the paper's grain is left in frame 3
+    frames[3] = 0.8 + rng.normal(0, 0.01, frames[3].shape).astype(frames[3].dtype)
+    folder = write_tiffs(frames, tmp_path / "frames")
+    args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "no marker" in line]
+    assert err == [
+        "paperstrain analyze: warning: no marker was tracked in frame 3 of 8: its strains "
+        "are empty; check those frames (focus, light, a jump) or the threshold"
+    ]
+
+
 def test_cli_and_engine_agree(tiff_sequence, tmp_path):
     seq, folder = tiff_sequence
     out = tmp_path / "out"

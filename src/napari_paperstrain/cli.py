@@ -26,8 +26,7 @@ from .engine.local_strain import local_curves
 from .engine.numbering import numbering_gaps
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, iter_analyze
-from .engine.poisson import fit_warning
-from .engine.results import break_frame, write_results
+from .engine.results import analysis_warnings, break_frame, write_results
 
 __all__ = ["main"]
 
@@ -70,8 +69,7 @@ def _run_with_progress(
 
 def _print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> None:
     fit = a.fit
-    note = fit_warning(a.strain.mean_y, fit, a.params.min_strain_fraction)
-    if note is not None:
+    for note in analysis_warnings(a):
         print(f"paperstrain {command}: warning: {note}", file=sys.stderr)
     print(
         f"frames {a.n_frames}, grid {a.grid_shape[0]} x {a.grid_shape[1]} dots, "

@@ -189,3 +189,18 @@ def test_choosing_other_frames_takes_the_results_off_screen(tracking_widget, qtb
     assert not left & {TRACKED_LAYER, TRACKS_LAYER, *STRAIN_LAYERS}
     assert tracking_widget.results.summary.text() == "No results yet: track the frames first."
     assert not tracking_widget.results.export_button.isEnabled()
+
+
+def test_a_frame_that_lost_every_marker_is_a_warning(tracking_widget, qtbot, monkeypatch):
+    from napari_paperstrain._widgets import track as track_module
+
+    warned = []
+    monkeypatch.setattr(track_module, "show_warning", warned.append)
+    stack = tracking_widget.state.image_layer.data
+    stack[3] = 0.8  # a blank frame: a flash, a hand in front of the lens
+    a = _track(tracking_widget, qtbot)
+    assert not a.valid[3].any() and a.valid[4].all()
+    assert warned == [
+        "paperstrain: no marker was tracked in frame 3 of 7: its strains are empty; "
+        "check those frames (focus, light, a jump) or the threshold"
+    ]

@@ -25,8 +25,7 @@ from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBox
 
 from .._cli_machine import RigOptions
 from ..engine.pipeline import Analysis, iter_analyze
-from ..engine.poisson import fit_warning
-from ..engine.results import marker_flags
+from ..engine.results import analysis_warnings, marker_flags
 from ..engine.tracker import MarkerFlag
 from ._plate_pass import PlatePass
 from ._state import (
@@ -242,9 +241,7 @@ class TrackWidget(QWidget):
             f"({self.last_run_seconds:.1f} s); nu0 = {analysis.fit.intercept:.4f}"
         )
         show_info(f"paperstrain: tracking done, nu0 = {analysis.fit.intercept:.4f}")
-        a = analysis
-        note = fit_warning(a.strain.mean_y, a.fit, a.params.min_strain_fraction)
-        if note is not None:
+        for note in analysis_warnings(analysis):
             show_warning(f"paperstrain: {note}")
 
     def _on_errored(self, exc: Exception) -> None:

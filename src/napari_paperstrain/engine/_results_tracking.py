@@ -16,10 +16,18 @@ from pathlib import Path
 import numpy as np
 
 from .pipeline import Analysis
+from .poisson import fit_warning
 from .quality import first_break
 from .tracker import MarkerFlag, TrackReport
 
-__all__ = ["break_frame", "marker_flags", "read_tracking", "tracking_summary"]
+__all__ = [
+    "analysis_warnings",
+    "break_frame",
+    "empty_frames_warning",
+    "marker_flags",
+    "read_tracking",
+    "tracking_summary",
+]
 
 
 def break_frame(a: Analysis) -> int | None:
@@ -182,3 +190,29 @@ def read_tracking(folder: str | Path, shape: tuple[int, ...]) -> TrackReport | N
     except (KeyError, TypeError, IndexError) as exc:
         raise ValueError(f"summary.json has no readable tracking events ({exc!r})") from None
     return TrackReport(flags, moved, gaps, broke)
+
+
+def empty_frames_warning(analysis: Analysis) -> str | None:
+    """ "no marker was tracked in frames ..." when whole frames lost every marker, or None."""
+    empty = np.flatnonzero(~analysis.valid.any(axis=(1, 2)))
+    broke = analysis.tracking.break_frame if analysis.tracking is not None else None
+    if broke is not None:
+        empty = empty[empty < broke]  # after the break no frame has markers, by design
+    if not len(empty):
+        return None
+    shown = ", ".join(map(str, empty[:8])) + (", ..." if len(empty) > 8 else "")
+    frames, their = ("frame", "its") if len(empty) == 1 else ("frames", "their")
+    return (
+        f"no marker was tracked in {frames} {shown} of {analysis.n_frames}: {their} strains "
+        "are empty; check those frames (focus, light, a jump) or the threshold"
+    )
+
+
+def analysis_warnings(analysis: Analysis) -> list[str]:
+    """The one-line warnings an analysis deserves: frames without markers, a thin fit."""
+    a = analysis
+    notes = (
+        empty_frames_warning(a),
+        fit_warning(a.strain.mean_y, a.fit, a.params.min_strain_fraction),
+    )
+    return [note for note in notes if note is not None]

@@ -46,12 +46,19 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ._results_tracking import break_frame, marker_flags, read_tracking, tracking_summary
+from ._results_tracking import (
+    analysis_warnings,
+    break_frame,
+    marker_flags,
+    read_tracking,
+    tracking_summary,
+)
 from .pipeline import Analysis
 
 __all__ = [
     "MARKER_COLUMNS",
     "STRAIN_COLUMNS",
+    "analysis_warnings",
     "atomic_write",
     "break_frame",
     "marker_flags",
