@@ -319,3 +319,19 @@ def test_a_malformed_flag_is_one_line_before_anything_runs(flag, value, message,
     assert len(lines) == 1  # not argparse's usage block
     assert lines[0].startswith(f"paperstrain analyze: error: argument {flag}: {message}")
     assert lines[0].endswith("; see paperstrain analyze --help")
+
+
+@pytest.mark.parametrize(
+    ("deleted", "forced", "both"),
+    [
+        (((1, 2), (1, 2)), (), "deleted twice"),
+        (((1, 2),), ((1, 2, 30.0, 40.0),), "deleted and forced"),
+        ((), ((1, 2, 30.0, 40.0), (1, 2, 31.0, 41.0)), "forced twice"),
+    ],
+)
+def test_a_node_corrected_twice_is_refused(deleted, forced, both):
+    with pytest.raises(ValueError) as excinfo:
+        Corrections(deleted, forced)
+    assert str(excinfo.value) == (
+        f"node (grid_row 1, grid_col 2) is {both} in the corrections; keep one correction per node"
+    )

@@ -28,6 +28,7 @@ from pydantic import (
     PrivateAttr,
     Tag,
     ValidationError,
+    model_validator,
 )
 
 from . import __version__
@@ -114,6 +115,11 @@ class CorrectionsRecord(BaseModel):
     model_config = _STRICT
     deleted: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
     forced: tuple[tuple[NonNegativeInt, NonNegativeInt, float, float], ...] = ()
+
+    @model_validator(mode="after")
+    def _one_per_node(self) -> CorrectionsRecord:
+        Corrections(self.deleted, self.forced)  # raises on a node corrected twice
+        return self
 
     @classmethod
     def of(cls, corrections: Corrections | None) -> CorrectionsRecord:

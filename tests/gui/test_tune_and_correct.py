@@ -132,6 +132,19 @@ def test_edits_translate_into_corrections():
         "grid point (2, 2) was dropped on the dot of grid point (2, 3); drag it onto its "
         "own dot, or delete it"
     ]
+    # A point added near the empty node (1, 2) but on the dot node (1, 3) already has
+    # (the grid is distorted there: that dot lies 7 px from node (1, 2)).
+    positions = a.positions.copy()
+    positions[1, 3] = (20.0, 47.0)
+    bent = GridAssignment(positions, a.valid, a.nodes)
+    added = np.vstack([positions[a.valid], [[20.0, 47.5]]])
+    rows1, cols1 = np.append(rows0, -1), np.append(cols0, -1)
+    corr, problems = edits_to_corrections(bent, added, rows1, cols1, Corrections(), 20.0)
+    assert corr == Corrections()
+    assert problems == [
+        "the added point at (row 20.0, col 47.5) is on the dot of grid point (1, 3); add "
+        "points only on missing dots"
+    ]
 
 
 def test_deleting_a_grid_point_becomes_a_kept_correction(analysis_widget, qtbot):

@@ -125,6 +125,13 @@ def edits_to_corrections(
             )
             continue
         node = (k // n_cols, k % n_cols)
+        taken = _dot_taken(p, node, assignment, pitch_px)
+        if taken is not None:
+            problems.append(
+                f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is on the dot of grid "
+                f"point ({taken[0]}, {taken[1]}); add points only on missing dots"
+            )
+            continue
         present.add(node)
         forced[node] = (float(p[0]), float(p[1]))
         deleted.pop(node, None)

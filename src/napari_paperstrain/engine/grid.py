@@ -54,6 +54,18 @@ class Corrections:
             "forced",
             tuple((int(r), int(c), float(y), float(x)) for r, c, y, x in self.forced),
         )
+        # One correction per node: two would leave which one counts to the order of a list.
+        seen: dict[tuple[int, int], str] = {}
+        entries = [((r, c), "deleted") for r, c in self.deleted]
+        entries += [((r, c), "forced") for r, c, _, _ in self.forced]
+        for node, kind in entries:
+            if node in seen:
+                both = f"{kind} twice" if seen[node] == kind else f"{seen[node]} and {kind}"
+                raise ValueError(
+                    f"node (grid_row {node[0]}, grid_col {node[1]}) is {both} in the "
+                    "corrections; keep one correction per node"
+                )
+            seen[node] = kind
 
     def is_empty(self) -> bool:
         """Whether no node is deleted or forced."""
