@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -33,6 +32,7 @@ import rawpy
 sys.path.insert(0, str(Path(__file__).parent))
 
 import _fullsize_data
+import _fullsize_memory
 import _fullsize_rivals
 import _fullsize_tracker
 
@@ -181,33 +181,6 @@ def end_to_end(paths, route, corners, res, dot_mm) -> float:
     return float(np.median(np.diff(stamps)))
 
 
-def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:
-    """The pipeline over ``n_frames`` DNG reads (back and forth), with its peak RSS."""
-    order = list(range(len(paths))) + list(range(len(paths) - 2, 0, -1))
-    seq = [paths[order[i % len(order)]] for i in range(n_frames)]
-    params = Parameters(res_px_per_mm=res, dot_mm=dot_mm)
-    samples = {}
-    t = time.perf_counter()
-    gen = iter_analyze(FrameSequence(seq, "linear"), corners, params)
-    try:
-        while True:
-            done, _ = next(gen)
-            if done in (1, 10, 50, 100, 200, 300, 400, n_frames):
-                samples[done] = _rss_mb()
-    except StopIteration as stop:
-        analysis = stop.value
-    peak = _peak_mb()
-    wall = (time.perf_counter() - t) / n_frames
-    lost = int((~analysis.valid).sum())
-    return {
-        "frames": n_frames,
-        "peak_mb": peak,
-        "rss_mb": samples,
-        "s_per_frame": wall,
-        "lost": lost,
-    }
-
-
 def mosaic_route(seq, linear: dict, full: dict, linear_read: float, linear_wall: float):
     """The ``"mosaic"`` route beside the linear one: same frames, same tracking, faster read."""
     spec = seq.spec
@@ -238,27 +211,6 @@ def mosaic_route(seq, linear: dict, full: dict, linear_read: float, linear_wall:
     print(f"{'max |mosaic - linear| grey, inside':34s} {diff:18.1e}")
 
 
-def _rss_mb(key: str = "VmRSS") -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith(f"{key}:"):
-                return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _peak_mb() -> float:
-    """This process's peak RSS, MB.
-
-    VmHWM, not ``ru_maxrss``: Linux carries ``ru_maxrss`` across ``exec``, so a child
-    started by this benchmark (whose parent holds a dozen frames) would report the
-    parent's peak.
-    """
-    peak = _rss_mb("VmHWM")
-    if np.isfinite(peak):
-        return peak
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
-
-
 def _load() -> str:
     one, five, fifteen = os.getloadavg()
     return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
@@ -275,7 +227,7 @@ def main() -> None:
     spec = seq.spec
     res, dot = spec.res_px_per_mm, spec.dot_mm
     if args.rss_run:
-        print(json.dumps(rss_run(args.rss_run, seq.paths, seq.corners, res, dot)))
+        print(json.dumps(_fullsize_memory.rss_run(args.rss_run, seq.paths, seq.corners, res, dot)))
         return
     print(f"machine: {_load()} (start)")
     print("\nRAW decode by rawpy/LibRaw alone, s/frame (best of 3)")

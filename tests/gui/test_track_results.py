@@ -204,3 +204,23 @@ def test_a_frame_that_lost_every_marker_is_a_warning(tracking_widget, qtbot, mon
         "paperstrain: no marker was tracked in frame 3 of 7: its strains are empty; "
         "check those frames (focus, light, a jump) or the threshold"
     ]
+
+
+def test_results_of_frames_closed_during_the_run_are_not_drawn(
+    tracking_widget, qtbot, monkeypatch
+):
+    from napari_paperstrain._widgets import track as track_module
+
+    viewer, state = tracking_widget.viewer, tracking_widget.state
+    qtbot.waitUntil(lambda: state.first is not None, timeout=10000)
+    warned = []
+    monkeypatch.setattr(track_module, "show_warning", warned.append)
+    worker = tracking_widget.track.start()
+    viewer.layers.remove(state.image_layer)  # closed while it is being tracked
+    with qtbot.waitSignal(worker.finished, timeout=60000):
+        pass
+    assert state.analysis is None and TRACKED_LAYER not in viewer.layers
+    assert tracking_widget.track.status.text().startswith(
+        "Tracking finished, but its frames were closed or replaced meanwhile"
+    )
+    assert len(warned) == 1

@@ -254,7 +254,7 @@ def test_deleting_every_grid_point_and_resetting(analysis_widget, qtbot):
 
 
 def test_engine_messages_name_the_controls_not_the_flags(analysis_widget, qtbot):
-    from napari_paperstrain._widgets._state import in_gui_terms
+    from napari_paperstrain._widgets._messages import in_gui_terms
 
     assert in_gui_terms("res_px_per_mm (--res) must be a number; give --res/--dot-mm") == (
         '"RES (px/mm)" must be a number; give "RES (px/mm)" / "Dot size (mm)"'

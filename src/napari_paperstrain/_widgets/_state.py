@@ -7,7 +7,6 @@ so each widget module can be read (and tested) on its own.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -38,7 +37,6 @@ __all__ = [
     "AnalysisState",
     "LayerFrames",
     "RunInputs",
-    "in_gui_terms",
     "layer_key",
     "remove_result_layers",
     "roi_layer_kwargs",
@@ -108,31 +106,6 @@ class LayerFrames(Sequence):
         if hasattr(frame, "compute"):
             frame = frame.compute()
         return np.asarray(frame, dtype=np.float32)
-
-
-#: The command-line flags the engine's messages name, as the controls napari shows.
-_CONTROLS = {
-    "--res": "RES (px/mm)",
-    "--pitch-mm": "Pitch (mm)",
-    "--dot-mm": "Dot size (mm)",
-    "--threshold": "Threshold",
-    "--base-m": "Base m (pitches)",
-    "--min-strain-fraction": "Fit: min |Sy| fraction",
-}
-
-
-def in_gui_terms(message: str) -> str:
-    """An engine message with its command-line flags named as napari's controls.
-
-    ``res_px_per_mm (--res)`` becomes ``"RES (px/mm)"``, ``--res/--dot-mm`` becomes
-    ``"RES (px/mm)" / "Dot size (mm)"`` and ``lower --base-m`` ``lower "Base m (pitches)"``.
-    """
-    message = re.sub(r"\b\w+ \((--[a-z-]+)\)", r"\1", message)  # field (flag): the flag
-    return re.sub(
-        r"--[a-z]+(?:-[a-z]+)*",
-        lambda m: f'"{_CONTROLS[m.group(0)]}"' if m.group(0) in _CONTROLS else m.group(0),
-        message,
-    ).replace('"/"', '" / "')
 
 
 def remove_result_layers(viewer: napari.viewer.Viewer) -> None:
@@ -245,6 +218,12 @@ class AnalysisState:
             Default :meth:`inputs`; a restored analysis gives those it was computed from.
         """
         self._run_inputs = inputs if inputs is not None else self.inputs()
+
+    def run_frames_shown(self) -> bool:
+        """Whether the frames of the run begun (:meth:`begin_run`) are still those chosen
+        (True when no run was begun: nothing to compare)."""
+        run = self._run_inputs
+        return run is None or run.image_id == layer_key(self.image_layer)
 
     def analysis_is_current(self) -> bool:
         """Whether there is an analysis and its inputs are still those on screen."""

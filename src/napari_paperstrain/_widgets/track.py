@@ -27,13 +27,13 @@ from .._cli_machine import RigOptions
 from ..engine.pipeline import Analysis, iter_analyze
 from ..engine.results import analysis_warnings, marker_flags
 from ..engine.tracker import MarkerFlag
+from ._messages import in_gui_terms
 from ._plate_pass import PlatePass
 from ._state import (
     ROLE_KEY,
     TRACKED_LAYER,
     TRACKS_LAYER,
     AnalysisState,
-    in_gui_terms,
     upsert_layer,
 )
 
@@ -230,6 +230,15 @@ class TrackWidget(QWidget):
 
     def _on_returned(self, analysis: Analysis) -> None:
         self.last_run_seconds = time.perf_counter() - self._t0
+        if not self.state.run_frames_shown():
+            # Drawn over other frames (or flattened, with none) they would mislead.
+            message = (
+                "Tracking finished, but its frames were closed or replaced meanwhile: its "
+                "results are not shown; track again"
+            )
+            self.status.setText(message)
+            show_warning(f"paperstrain: {message}")
+            return
         self.add_layers(analysis)
         self.state.set_analysis(analysis)
         if self._plates is not None:

@@ -30,8 +30,9 @@ from qtpy.QtWidgets import (
 )
 
 from ..engine.params import Parameters
+from ._messages import in_gui_terms
 from ._preview import FrameCache, PreviewRequest, PreviewResult, compute_preview
-from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, in_gui_terms, layer_key, upsert_layer
+from ._state import MAXIMA_LAYER, ROLE_KEY, AnalysisState, layer_key, upsert_layer
 
 if TYPE_CHECKING:
     import napari
