@@ -44,7 +44,7 @@ def _tracked(monkeypatch) -> list[int]:
     return calls
 
 
-def test_a_second_analysis_leaves_no_file_of_the_first(rig_lab, tmp_path):
+def test_a_second_analysis_leaves_no_file_of_the_first(rig_lab, tmp_path, monkeypatch):
     seq, lab = rig_lab
     out = tmp_path / "out"
     roi = ",".join(f"{v:.2f}" for v in seq.corners.ravel())
@@ -53,7 +53,15 @@ def test_a_second_analysis_leaves_no_file_of_the_first(rig_lab, tmp_path):
     box = [",".join(f"{v:.1f}" for v in r) for r in (seq.fixed_region, seq.moving_region)]
     rig = ["--fixed-plate", box[0], "--moving-plate", box[1], "--plate-pattern", "3,7"]
     rig += ["--machine-log", str(lab / "machine.csv"), "--frame-interval", "1"]
+    from napari_paperstrain import _cli_machine
+
+    reads = []
+    real = _cli_machine.read_machine_log
+    monkeypatch.setattr(
+        _cli_machine, "read_machine_log", lambda *a, **k: reads.append(a) or real(*a, **k)
+    )
     assert cli.main([*base, *rig]) == 0
+    assert len(reads) == 1  # checked before the tracking, and that read is the one used
     assert (out / "tensile.json").exists() and (out / "force_strain.png").exists()
     assert cli.main(base) == 0  # without the plates and the log: their files must go
     names = sorted(p.name for p in out.iterdir())

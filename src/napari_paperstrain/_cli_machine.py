@@ -32,7 +32,7 @@ from typing import Literal
 import numpy as np
 
 from ._machine_results import write_machine_results
-from .engine.machine import read_machine_log
+from .engine.machine import MachineLog, read_machine_log
 from .engine.pipeline import Analysis
 from .engine.plates import PlateTracker
 from .engine.rig import RigResult, named_regions, run_rig, sequence_times
@@ -119,6 +119,7 @@ def apply_rig(
     options: RigOptions,
     paths: Sequence[str | os.PathLike[str]] | None = None,
     plates: PlateTracker | None = None,
+    log: MachineLog | None = None,
 ) -> tuple[Analysis, RigResult]:
     """Plates, compensation and machine log as ``options`` ask (:func:`~.engine.rig.run_rig`).
 
@@ -134,6 +135,8 @@ def apply_rig(
         The frame files, for their EXIF capture times (not needed with a frame interval).
     plates : PlateTracker, optional
         :func:`plate_tracker`'s, fed every frame by the analysis.
+    log : MachineLog, optional
+        ``options``' machine log as :func:`check_rig_inputs` read it (read here if None).
 
     Returns
     -------
@@ -141,8 +144,7 @@ def apply_rig(
         Camera motion removed when a fixed plate is given.
     rig : RigResult
     """
-    log = None
-    if options.log_path is not None:
+    if log is None and options.log_path is not None:
         log = read_machine_log(options.log_path, columns=options.log_columns)
     times = source = None
     if log is not None or options.frame_interval_s is not None:
@@ -166,19 +168,21 @@ def apply_rig(
     return rig.analysis, rig
 
 
-def check_rig_inputs(options: RigOptions | None, n_frames: int) -> None:
+def check_rig_inputs(options: RigOptions | None, n_frames: int) -> MachineLog | None:
     """Read the machine log and check the frame interval before the tracking.
 
     So that a missing log, a bad column or a bad interval fails in seconds rather than
-    after the whole sequence was tracked (:func:`apply_rig` reads them again then). EXIF
-    capture times are left to :func:`apply_rig`: reading them means opening every frame.
+    after the whole sequence was tracked. Returns the log (None without one), for
+    :func:`apply_rig`. EXIF capture times are left to :func:`apply_rig`: reading them
+    means opening every frame.
     """
     if options is None or not options.applies():
-        return
-    if options.log_path is not None:
-        read_machine_log(options.log_path, columns=options.log_columns)
+        return None
     if options.frame_interval_s is not None:
         sequence_times([""] * n_frames, options.frame_interval_s)
+    if options.log_path is None:
+        return None
+    return read_machine_log(options.log_path, columns=options.log_columns)
 
 
 def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | None:
@@ -196,15 +200,19 @@ def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | N
 
 
 def apply_machine(
-    options: RigOptions | None, frames, analysis: Analysis, plates: PlateTracker | None = None
+    options: RigOptions | None,
+    frames,
+    analysis: Analysis,
+    plates: PlateTracker | None = None,
+    log: MachineLog | None = None,
 ) -> tuple[Analysis, RigResult | None]:
     """Plates, compensation and machine log for ``analyze``, as its flags ask.
 
     ``options``: :func:`rig_options` of the flags. Returns the analysis to write (camera
     motion removed with ``--fixed-plate``) and the rig's result, or the analysis unchanged
     and None when no plate or log flag is given. ``plates``: :func:`plate_tracker`'s, when
-    it followed the plates during the analysis.
+    it followed the plates during the analysis; ``log``: :func:`check_rig_inputs`'.
     """
     if options is None:
         return analysis, None
-    return apply_rig(frames, analysis, options, getattr(frames, "paths", None), plates)
+    return apply_rig(frames, analysis, options, getattr(frames, "paths", None), plates, log)

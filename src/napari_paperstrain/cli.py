@@ -142,12 +142,12 @@ def cmd_analyze(args) -> int:
         raise UsageError(f"--out: {exc}") from None
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
-    check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
+    log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
     plates = plate_tracker(options, len(frames))  # followed as the frames are read
     on_frame = None if plates is None else plates.step
     analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet, on_frame)
     # Camera motion out, before writing.
-    analysis, rig = apply_machine(options, frames, analysis, plates)
+    analysis, rig = apply_machine(options, frames, analysis, plates, log)
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}

@@ -259,7 +259,7 @@ def run_project(
     frames = open_sequence(project.frame_paths())  # lazy: one frame in memory at a time
     corners = np.array(project.roi_corners)
     options = rig_options(project)
-    check_rig_inputs(options, len(frames))  # before the work, as the target
+    log = check_rig_inputs(options, len(frames))  # before the work, as the target
     plates = plate_tracker(options, len(frames))  # followed as the frames are read
     on_frame = None if plates is None else plates.step
     gen = iter_analyze(frames, corners, project.parameters(), project.corrections(), on_frame)
@@ -273,7 +273,7 @@ def run_project(
             progress(done, total)
     rig = None
     if options is not None and options.applies():  # as analyze: after tracking, before writing
-        analysis, rig = apply_rig(frames, analysis, options, frames.paths, plates)
+        analysis, rig = apply_rig(frames, analysis, options, frames.paths, plates, log)
     save_results(project, analysis, target, rig)
     return analysis
 
