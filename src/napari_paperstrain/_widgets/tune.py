@@ -369,14 +369,13 @@ class TuneWidget(QWidget):
 
     def _invalid(self, message: str, notify: bool = True) -> None:
         """The controls hold no valid parameters: no preview, as none would be of them."""
-        message = in_gui_terms(message)
         self._serial += 1  # a preview running now is of other values: drop its result
         self._clear_maxima()
         if notify:
             self._error(message)
         else:
-            self.status.setText(message)
-            self._last_error = message
+            self._last_error = in_gui_terms(message)  # as _error keeps it: not said twice
+            self.status.setText(self._last_error)
 
     def _error(self, message: str) -> None:
         message = in_gui_terms(message)
