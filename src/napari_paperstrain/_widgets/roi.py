@@ -236,7 +236,7 @@ def _outside(corners: np.ndarray, state: AnalysisState) -> str | None:
     rows, cols = layer.data.shape[-2:]
     names = ("top-left", "top-right", "bottom-right", "bottom-left")
     for name, (r, c) in zip(names, corners, strict=True):
-        if not (0 <= r < rows and 0 <= c < cols):
+        if not (0 <= r <= rows - 1 and 0 <= c <= cols - 1):  # the engine's bound
             return (
                 f"ROI {name} corner (row {r:.0f}, col {c:.0f}) is off the {cols} x {rows} px "
                 "frame: move it onto a dot of the grid"
