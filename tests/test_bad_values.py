@@ -202,6 +202,24 @@ def test_corrections_inside_the_grid_still_apply(seq):
     np.testing.assert_allclose(first.assignment.positions[14, 11], seq.corners[2], atol=0.5)
 
 
+@pytest.mark.parametrize("geometry", ["scale", "projective"])
+def test_a_forced_position_beyond_half_a_pitch_from_its_node_is_refused(seq, geometry):
+    params = _params(seq, geometry=geometry)
+    dot = setup_first_frame(seq.frames[0], seq.corners, params).assignment.positions[2, 3]
+    pitch_px = seq.res_px_per_mm * params.pitch_mm
+    # 0.3 pitch off, beside its dot: still that node's.
+    near = Corrections(forced=((2, 3, dot[0], dot[1] + 0.3 * pitch_px),))
+    kept = setup_first_frame(seq.frames[0], seq.corners, params, near).assignment
+    assert kept.valid[2, 3] and np.hypot(*(kept.positions[2, 3] - dot)) <= 0.3 * pitch_px + 1e-9
+    # Half-way to the next dot and beyond: the node would track another dot, or none.
+    far = Corrections(forced=((2, 3, dot[0], dot[1] + 0.7 * pitch_px),))
+    with pytest.raises(ValueError) as info:
+        setup_first_frame(seq.frames[0], seq.corners, params, far)
+    message = str(info.value)
+    assert message.startswith("forced node (grid_row 2, grid_col 3) at (row "), message
+    assert "more than half a pitch" in message and "\n" not in message
+
+
 def test_every_node_deleted_is_a_one_line_error(seq):
     every = Corrections(deleted=tuple(np.ndindex(15, 12)))
     with pytest.raises(ValueError, match=r"^no grid node is left to track: every node was"):

@@ -132,6 +132,15 @@ def test_edits_translate_into_corrections():
         "grid point (2, 2) was dropped on the dot of grid point (2, 3); drag it onto its "
         "own dot, or delete it"
     ]
+    # A point dragged 0.6 pitch from its node, onto no dot: refused, as it would track none.
+    away = a.positions[a.valid].copy()
+    away[np.flatnonzero((rows0 == 3) & (cols0 == 0))] += (0.0, 12.0)
+    corr, problems = edits_to_corrections(a, away, rows0, cols0, Corrections(), 20.0)
+    assert corr == Corrections()
+    assert problems == [
+        "grid point (3, 0) was dropped 12.3 px from its node, more than half a pitch "
+        "(10.0 px); drag it onto its own dot, or delete it"
+    ]
     # A point added near the empty node (1, 2) but on the dot node (1, 3) already has
     # (the grid is distorted there: that dot lies 7 px from node (1, 2)).
     positions = a.positions.copy()

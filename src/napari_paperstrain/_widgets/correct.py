@@ -4,7 +4,7 @@ The "Grid (frame 0)" Points layer shows one point per node that has a dot, with 
 node's ``grid_row`` and ``grid_col`` as features. The user edits it with napari's tools:
 
 * a deleted point (a fibre or smudge taken for a dot) deletes its node;
-* a moved point forces its node to the new place;
+* a moved point forces its node to the new place (within half a pitch of the node);
 * an added point forces the nearest node that has no dot.
 
 The corrections accumulate on the shared state and are used by every later preview and
@@ -53,6 +53,28 @@ def _dot_taken(
     return int(r), int(c)
 
 
+def _bad_move(
+    point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
+) -> str | None:
+    """Why the point of ``node`` cannot be dropped at ``point``, or None if it can."""
+    where = f"grid point ({node[0]}, {node[1]}) was dropped"
+    taken = _dot_taken(point, node, assignment, pitch_px)
+    if taken is not None:
+        # Two nodes on one dot: both would track it, and the strain between them is 0.
+        return (
+            f"{where} on the dot of grid point ({taken[0]}, {taken[1]}); drag it onto its "
+            "own dot, or delete it"
+        )
+    offset = float(np.hypot(*(point - assignment.nodes[node])))
+    if offset > 0.5 * pitch_px:
+        # The engine refuses it too: a dot that far from its node belongs to no node.
+        return (
+            f"{where} {offset:.1f} px from its node, more than half a pitch "
+            f"({0.5 * pitch_px:.1f} px); drag it onto its own dot, or delete it"
+        )
+    return None
+
+
 def edits_to_corrections(
     assignment: GridAssignment,
     points: np.ndarray,
@@ -81,7 +103,7 @@ def edits_to_corrections(
     corrections : Corrections
     problems : list of str
         One line per added point that could not be given a node, and per point dragged
-        onto another node's dot (left where it was).
+        onto another node's dot or beyond half a pitch from its node (left where it was).
     """
     deleted = dict.fromkeys(previous.deleted)
     forced = {(r, c): (y, x) for r, c, y, x in previous.forced}
@@ -98,13 +120,9 @@ def edits_to_corrections(
         present.add(node)
         if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
             continue
-        taken = _dot_taken(p, node, assignment, pitch_px)
-        if taken is not None:
-            # Two nodes on one dot: both would track it, and the strain between them is 0.
-            problems.append(
-                f"grid point ({node[0]}, {node[1]}) was dropped on the dot of grid point "
-                f"({taken[0]}, {taken[1]}); drag it onto its own dot, or delete it"
-            )
+        problem = _bad_move(p, node, assignment, pitch_px)
+        if problem:
+            problems.append(problem)
             continue
         forced[node] = (float(p[0]), float(p[1]))
         deleted.pop(node, None)

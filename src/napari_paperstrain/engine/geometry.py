@@ -204,8 +204,10 @@ def assign_projective(
     owner = _nearest_unique(nodes, pos, 0.5 * pitch_px)
     grid = np.full((n_rows * n_cols, 2), np.nan)
     grid[owner >= 0] = pos[owner[owner >= 0]]
-    grid = apply_corrections(grid.reshape(n_rows, n_cols, 2), corrections, forced_positions)
-    return GridAssignment(grid, np.isfinite(grid).all(-1), nodes.reshape(n_rows, n_cols, 2))
+    nodes = nodes.reshape(n_rows, n_cols, 2)
+    grid = grid.reshape(n_rows, n_cols, 2)
+    grid = apply_corrections(grid, corrections, forced_positions, nodes, pitch_px)
+    return GridAssignment(grid, np.isfinite(grid).all(-1), nodes)
 
 
 def _apparent_strain(

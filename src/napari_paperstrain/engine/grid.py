@@ -339,15 +339,19 @@ def assign_grid(
     owner = _nearest_unique(nodes, positions, radius)
     grid = np.full((n_rows * n_cols, 2), np.nan)
     grid[owner >= 0] = positions[owner[owner >= 0]]
-    grid = apply_corrections(grid.reshape(n_rows, n_cols, 2), corrections, forced_positions)
+    nodes = nodes.reshape(n_rows, n_cols, 2)
+    grid = grid.reshape(n_rows, n_cols, 2)
+    grid = apply_corrections(grid, corrections, forced_positions, nodes, pitch_px)
     valid = np.isfinite(grid).all(axis=-1)
-    return GridAssignment(grid, valid, nodes.reshape(n_rows, n_cols, 2))
+    return GridAssignment(grid, valid, nodes)
 
 
 def apply_corrections(
     grid: np.ndarray,
     corrections: Corrections | None,
     forced_positions: np.ndarray | None = None,
+    nodes: np.ndarray | None = None,
+    pitch_px: float | None = None,
 ) -> np.ndarray:
     """Empty the deleted nodes of ``grid`` and put the forced ones in place, in place.
 
@@ -358,6 +362,9 @@ def apply_corrections(
     corrections : Corrections or None
     forced_positions : ndarray of shape (len(corrections.forced), 2), optional
         The refined positions of the forced nodes; their clicks when omitted.
+    nodes, pitch_px : ndarray of shape (R, C, 2) and float, optional
+        The theoretical nodes and the pitch: given both, a forced position farther than
+        half a pitch from its node is refused, as a detected dot that far would be.
 
     Returns
     -------
@@ -369,12 +376,14 @@ def apply_corrections(
     ValueError
         A deleted or forced node outside the grid: the corrections were made on another
         grid (another ROI or pitch), and applying the others would mark the wrong dots.
+        Or a forced position off its node by more than half a pitch: it is another
+        node's dot, or none.
     """
     corrections = corrections or Corrections()
     n_rows, n_cols = grid.shape[:2]
-    nodes = [("deleted", r, c) for r, c in corrections.deleted]
-    nodes += [("forced", r, c) for r, c, _, _ in corrections.forced]
-    for kind, r, c in nodes:
+    corrected = [("deleted", r, c) for r, c in corrections.deleted]
+    corrected += [("forced", r, c) for r, c, _, _ in corrections.forced]
+    for kind, r, c in corrected:
         if not (0 <= r < n_rows and 0 <= c < n_cols):
             raise ValueError(
                 f"{kind} node (grid_row {r}, grid_col {c}) is outside the grid of {n_rows} x "
@@ -388,5 +397,22 @@ def apply_corrections(
         clicks = [(y, x) for _, _, y, x in corrections.forced]
         points = np.asarray(forced_positions if forced_positions is not None else clicks, float)
         for (r, c, _, _), point in zip(corrections.forced, points, strict=True):
+            if nodes is not None and pitch_px is not None:
+                _check_forced_near_node((r, c), point, nodes[r, c], pitch_px)
             grid[r, c] = point
     return grid
+
+
+def _check_forced_near_node(
+    node: tuple[int, int], point: np.ndarray, predicted: np.ndarray, pitch_px: float
+) -> None:
+    offset = float(np.hypot(*(np.asarray(point, float) - predicted)))
+    if offset > 0.5 * pitch_px:
+        r, c = node
+        raise ValueError(
+            f"forced node (grid_row {r}, grid_col {c}) at (row {point[0]:.1f}, col "
+            f"{point[1]:.1f}) is {offset:.1f} px from where that node lies (row "
+            f"{predicted[0]:.1f}, col {predicted[1]:.1f}), more than half a pitch "
+            f"({0.5 * pitch_px:.1f} px); move it onto that node's dot, or remove it from "
+            "the corrections"
+        )
