@@ -283,16 +283,28 @@ def test_run_and_batch_refuse_a_bad_project(project, tmp_path, capsys, change, m
 
 
 def test_a_log_in_an_unknown_unit_says_what_to_do(tmp_path):
-    path = tmp_path / "lb.csv"
-    path.write_text(LOG.replace("force [N]", "force [lb]"))
+    # Short, long or metric ton: the file does not say, so nothing is guessed.
+    path = tmp_path / "tonf.csv"
+    path.write_text(LOG.replace("force [N]", "force [tonf]"))
     with pytest.raises(MachineError) as info:
         read_machine_log(path)
     message = str(info.value)
-    assert message.startswith("lb.csv: force column 'force' is in 'lb', not one of N, kN")
+    assert message.startswith("tonf.csv: force column 'force' is in 'tonf', not one of N, kN")
     assert "command line cannot convert it" in message and "convert the column to N" in message
     assert "units={'force': ...}" in message  # the Python API's way stays named
-    log = read_machine_log(path, units={"force": "lbf"})
-    assert log.force_n[2] == pytest.approx(3.0 * 4.4482216152605)
+    log = read_machine_log(path, units={"force": "kN"})
+    assert log.force_n[2] == pytest.approx(3.0e3)
+
+
+@pytest.mark.parametrize(
+    ("unit", "newton"),
+    [("lbf", 4.4482216152605), ("lb", 4.4482216152605), ("lbs", 4.4482216152605),
+     ("kgf", 9.80665), ("kp", 9.80665), ("gf", 9.80665e-3), ("daN", 10.0)],
+)  # fmt: skip
+def test_force_units_of_us_and_older_machines_are_converted(tmp_path, unit, newton):
+    path = tmp_path / "log.csv"
+    path.write_text(LOG.replace("force [N]", f"force [{unit}]"))
+    assert read_machine_log(path).force_n[2] == pytest.approx(3.0 * newton, rel=1e-12)
 
 
 def test_a_log_without_known_columns_names_the_flag(tmp_path):
@@ -308,13 +320,13 @@ def test_a_log_without_known_columns_names_the_flag(tmp_path):
 
 
 def test_analyze_reports_an_unusable_log_in_one_line(seq, folder, tmp_path, capsys):
-    log = tmp_path / "lb.csv"
-    log.write_text(LOG.replace("force [N]", "force [lb]"))
+    log = tmp_path / "tonf.csv"
+    log.write_text(LOG.replace("force [N]", "force [tonf]"))
     out = tmp_path / "out"
     argv = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(out), "--quiet"]
     argv += ["--machine-log", str(log), "--frame-interval", "1", "--time-shift", "0"]
     err = _cli_error(capsys, argv)
-    assert "lb.csv: force column 'force' is in 'lb'" in err and "convert the column" in err
+    assert "tonf.csv: force column 'force' is in 'tonf'" in err and "convert the column" in err
     assert not out.exists()
 
 

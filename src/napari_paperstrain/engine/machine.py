@@ -36,7 +36,11 @@ import numpy as np
 from ._errors import FileError
 
 _TIME = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0}
-_FORCE = {"N": 1.0, "kN": 1e3, "mN": 1e-3, "MN": 1e6, "daN": 10.0, "lbf": 4.4482216152605}
+_LBF, _KGF = 4.4482216152605, 9.80665  # exact by definition
+# In a force column "lb" can only be pound-force, and "kp" is the kilopond (kgf) of older
+# German machines.
+_FORCE = {"N": 1.0, "kN": 1e3, "mN": 1e-3, "MN": 1e6, "daN": 10.0, "lbf": _LBF, "lb": _LBF,
+          "lbs": _LBF, "kgf": _KGF, "kp": _KGF, "gf": 1e-3 * _KGF}  # fmt: skip
 _LENGTH = {"mm": 1.0, "m": 1e3, "cm": 10.0, "µm": 1e-3, "μm": 1e-3, "um": 1e-3, "in": 25.4}
 _SPEED = {"mm/min": 1.0, "mm/s": 60.0, "m/min": 1e3, "µm/s": 0.06, "um/s": 0.06, "in/min": 25.4}
 _OTHER_UNITS = {"%", "mm/mm", "MPa", "N/mm²", "N/mm2", "GPa", "kN/m", "N/m", "°C", "V", "Nm", "d"}
