@@ -16,6 +16,7 @@ import pytest
 
 from _frames import write_tiffs
 from napari_paperstrain import cli
+from napari_paperstrain._results_dir import replace_dir
 from napari_paperstrain.engine import synth
 
 
@@ -107,6 +108,30 @@ def test_an_output_path_that_cannot_be_a_folder_is_refused_before_tracking(
     expected = "exists and is not a folder" if where == "file" else f"{afile} is a file"
     assert expected in err
     assert afile.read_text() == "not a folder"
+
+
+def test_a_read_only_results_folder_is_refused_and_left_as_it_is(
+    frames, tmp_path, capsys, monkeypatch
+):
+    out = tmp_path / "kept"
+    assert cli.main(_args(frames, out)) == 0
+    capsys.readouterr()
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    os.chmod(out, 0o555)  # the user protects these results
+    try:
+        tracked = _tracked(monkeypatch)
+        assert cli.main(_args(frames, out)) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and tracked == []
+        assert err.startswith(f"paperstrain analyze: error: --out: results folder {out} is ")
+        assert "read-only; make it writable (chmod u+w)" in err
+        # The library call run and batch go through refuses it too, and writes nothing.
+        with pytest.raises(ValueError, match="is read-only"):
+            replace_dir(out, lambda folder: (folder / "summary.json").write_text("{}"))
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["kept"]  # no .old, no .tmp
+    finally:
+        os.chmod(out, 0o755)
 
 
 def test_frames_with_names_that_are_not_utf8_are_written_back_byte_for_byte(frames, tmp_path):

@@ -85,7 +85,7 @@ def remove_leftovers(target: Path) -> None:
 
 
 def check_replaceable(target: Path) -> None:
-    """Raise ValueError if ``target`` exists and is not a folder of result files only."""
+    """Raise ValueError if ``target`` exists and is not a writable folder of result files only."""
     if not target.exists() and not target.is_symlink():
         return
     if not target.is_dir() or target.is_symlink():
@@ -95,6 +95,14 @@ def check_replaceable(target: Path) -> None:
         raise ValueError(
             f"results folder {target} holds other files ({others[0]}, ...), which replacing "
             "it would delete; choose another output folder"
+        )
+    # Made read-only, the folder is one the user protects; and its files could not be
+    # removed after the rename, leaving the old results beside the new. Write bits are
+    # read as well as access, which root is always granted.
+    if not os.access(target, os.W_OK) or not target.stat().st_mode & 0o222:
+        raise ValueError(
+            f"results folder {target} is read-only; make it writable (chmod u+w) to replace "
+            "its results, or choose another output folder"
         )
 
 
