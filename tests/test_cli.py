@@ -142,6 +142,20 @@ def test_demo_prints_results_beside_the_truth(tmp_path, capsys):
     assert (tmp_path / "strain.csv").is_file()
 
 
+def test_demo_refuses_a_folder_of_the_users_before_any_work(tmp_path, capsys, monkeypatch):
+    # Its default, ./paperstrain-demo, can be anything in the folder the user is in.
+    mine = tmp_path / "paperstrain-demo"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("chapter 3")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(synth, "demo_sequence", lambda: pytest.fail("generated the demo"))
+    assert main(["demo", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"paperstrain demo: error: --out: results folder {mine} holds other")
+    assert "thesis.tex" in err and len(err.splitlines()) == 1
+    assert [p.name for p in mine.iterdir()] == ["thesis.tex"]
+
+
 def test_console_script_is_installed():
     out = subprocess.run(
         [sys.executable, "-m", "napari_paperstrain.cli", "--help"],

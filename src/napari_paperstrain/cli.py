@@ -26,7 +26,7 @@ from .engine.local_strain import local_curves
 from .engine.numbering import numbering_gaps
 from .engine.params import Parameters
 from .engine.pipeline import Analysis, iter_analyze
-from .engine.results import analysis_warnings, break_frame, write_results
+from .engine.results import analysis_warnings, atomic_write, break_frame, write_results
 
 __all__ = ["main"]
 
@@ -168,17 +168,23 @@ def cmd_demo(args) -> int:
     from .engine import synth
 
     t0 = time.perf_counter()
+    out = Path(args.out)
+    try:
+        check_target(out)  # the default, ./paperstrain-demo, may be a folder of the user's
+    except ValueError as exc:
+        raise UsageError(f"--out: {exc}") from None
     seq = synth.demo_sequence()
     if not args.quiet:
+        rows, cols = seq.frames[0].shape
         print(
-            f"generated a {len(seq.frames)}-frame tensile sequence "
-            f"({seq.frames[0].shape[1]}x{seq.frames[0].shape[0]} px, strain 0 to 4 %, "
-            f"Poisson's ratio {seq.poisson}) in {time.perf_counter() - t0:.1f} s"
+            f"generated a {len(seq.frames)}-frame tensile sequence ({rows} x {cols} px, rows "
+            f"x cols; strain 0 to 4 %, Poisson's ratio {seq.poisson}) in "
+            f"{time.perf_counter() - t0:.1f} s"
         )
     params = Parameters(pitch_mm=seq.pitch_mm)
     a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet)
-    out = Path(args.out)
-    write_results(a, out, [f"demo_{i:03d}" for i in range(len(seq.frames))])
+    names = [f"demo_{i:03d}" for i in range(len(seq.frames))]
+    replace_dir(out, lambda folder: write_results(a, folder, names))
     _print_summary(a, out, "demo")
     err_y = np.abs(a.strain.mean_y - seq.true_strain_y).max()
     err_x = np.abs(a.strain.mean_x - seq.true_strain_x).max()
@@ -220,7 +226,7 @@ def cmd_verify(args) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "table1.txt").write_text(verify.format_table(rows) + "\n")
+        atomic_write(out / "table1.txt", (verify.format_table(rows) + "\n").encode())
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -293,11 +299,18 @@ def build_parser() -> argparse.ArgumentParser:
     add_geometry_arguments(a)
     a.set_defaults(func=cmd_analyze)
     d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")
-    d.add_argument("--out", default="paperstrain-demo", metavar="DIR")
-    d.add_argument("--quiet", action="store_true")
+    d.add_argument(
+        "--out",
+        default="paperstrain-demo",
+        metavar="DIR",
+        help="output folder (./paperstrain-demo)",
+    )
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=cmd_demo)
     v = sub.add_parser("verify", help="reproduce Table 1 of the paper on generated sequences")
-    v.add_argument("--out", default=None, metavar="DIR")
+    v.add_argument(
+        "--out", default=None, metavar="DIR", help="also write the table to DIR/table1.txt"
+    )
     v.add_argument("--frames", type=_at_least_two, default=6, help="frames per sequence (6)")
     v.add_argument(
         "--image",
@@ -305,10 +318,23 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="move this photograph instead of a generated paper (needs --roi)",
     )
-    v.add_argument("--roi", default=None, metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3")
-    v.add_argument("--res", type=float, default=None, metavar="PX_PER_MM")
-    v.add_argument("--pitch-mm", type=float, default=1.0)
-    v.add_argument("--dot-mm", type=float, default=None)
+    v.add_argument(
+        "--roi",
+        default=None,
+        metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3",
+        help="row,col of the 4 corner dots of --image, around the ROI",
+    )
+    v.add_argument(
+        "--res",
+        type=float,
+        default=None,
+        metavar="PX_PER_MM",
+        help="resolution of --image in px/mm (default: estimated from its grid)",
+    )
+    v.add_argument("--pitch-mm", type=float, default=1.0, help="dot pitch of --image in mm (1.0)")
+    v.add_argument(
+        "--dot-mm", type=float, default=None, help="dot diameter of --image in mm (estimated)"
+    )
     v.set_defaults(func=cmd_verify)
     add_project_commands(sub)
     return p
