@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import itertools
 import re
 from pathlib import Path
 
@@ -59,6 +60,26 @@ def test_each_listed_function_exists_with_those_parameters(module, name, params)
         obj = getattr(obj, part)
     names = [p for p in inspect.signature(obj).parameters if p not in ("self", "cls")]
     assert params == names[: len(params)], f"{module}.{name}{tuple(names)}"
+
+
+def _sections(doc: str) -> set[str]:
+    lines = doc.splitlines()
+    pairs = itertools.pairwise(lines)
+    return {a.strip() for a, b in pairs if b.strip() and set(b.strip()) == {"-"}}
+
+
+@pytest.mark.parametrize(("module", "name", "params"), list(_calls()))
+def test_each_listed_function_has_numpydoc_sections(module, name, params):
+    # Ruff checks the sections a docstring has (D4xx, D417), never that it has them.
+    obj = importlib.import_module(f"napari_paperstrain.engine.{module}")
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    sections = _sections(inspect.getdoc(obj) or "")
+    signature = inspect.signature(obj)
+    if [p for p in signature.parameters if p not in ("self", "cls")]:
+        assert "Parameters" in sections, f"{module}.{name}: no Parameters section"
+    if signature.return_annotation not in (None, "None"):
+        assert sections & {"Returns", "Yields"}, f"{module}.{name}: no Returns section"
 
 
 @pytest.mark.parametrize(("module", "name", "fields"), list(_field_lists()))

@@ -150,6 +150,7 @@ def read_tracking(folder: str | Path, shape: tuple[int, ...]) -> TrackReport | N
     Parameters
     ----------
     folder : str or Path
+        The results folder (its ``summary.json`` and ``fields.npz``).
     shape : tuple of int
         (frames, grid rows, grid cols) of the analysis read back.
 

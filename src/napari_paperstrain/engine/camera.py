@@ -224,7 +224,23 @@ def lens_from_image(image: np.ndarray, pitch_mm: float = 1.0, pattern: str = "au
 
 
 def plane_strains(positions_px: np.ndarray, mapping: PlaneMapping, m: int) -> StrainResult:
-    """Eqs. 5 to 8 on the plane coordinates of every frame (px (F, R, C, 2) in)."""
+    """Eqs. 5 to 8 on the plane coordinates of every frame (the projective geometry).
+
+    Parameters
+    ----------
+    positions_px : ndarray of shape (F, R, C, 2)
+        Tracked dot centres (row, col) px; NaN where a marker is invalid.
+    mapping : PlaneMapping
+        The first frame's pixel-to-plane mapping (:func:`fit_mapping`), lens included.
+    m : int
+        Half-base in pitches (base ``2 m``).
+
+    Returns
+    -------
+    StrainResult
+        As :meth:`~.strain.StrainResult.compute`, with ``positions_mm`` the plane (y, x)
+        mm from grid node (0, 0) instead of one scale from the ROI corner.
+    """
     # The mapping already gives mm from node (0, 0): unit scale, zero origin.
     return StrainResult.compute(mapping.to_mm(positions_px), 1.0, np.zeros(2), m)
 

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
-__all__ = ["count_gaps", "grid_contrast", "pitch_from_corners"]
+__all__ = ["count_gaps", "grid_contrast", "pitch_from_corners", "resolution_from_roi"]
 
 _MIN_PITCH = 3.5  # px, as the spectral estimate
 
@@ -248,6 +248,9 @@ def _regularity(image: NDArray, corners: NDArray, pitch_px: float) -> float:
 
     lo, hi = np.min(corners, axis=0), np.max(corners, axis=0)
     try:
+        # RES = 1 px/mm makes every "mm" argument a px value: dots a quarter of the
+        # candidate pitch across, at a pitch of pitch_px. The true RES is what is being
+        # decided here, so the detection is set up in pixels alone.
         found = detect_dots(image, 1.0, 0.25 * pitch_px, pitch_px, None, (*lo, *hi))
     except ValueError:
         return 0.0

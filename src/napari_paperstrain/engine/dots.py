@@ -1,6 +1,6 @@
-"""Dot detection: the eq. 3 filter, local maxima, and the sub-pixel vertex of each dot.
+"""Dot detection: the eq. 3 filter, local maxima, and the sub-pixel centre of each dot.
 
-Three steps of section 2.2, each a function:
+Three stages of section 2.2 (together the README's step 3, dots), each a function:
 
 1. :func:`filter_dots` convolves the grey image with the zero-DC "dot" mask of eq. 3
    (:func:`dot_kernel`), so that every dark dot becomes a smooth bright peak and the
@@ -10,7 +10,7 @@ Three steps of section 2.2, each a function:
 3. :func:`refine_subpixel` (in :mod:`.subpixel`) finds the centre of each dot to a few
    thousandths of a pixel.
 
-Why not the paper's elliptic-paraboloid fit for step 3: a paraboloid fitted to the 3x3
+Why not the paper's elliptic-paraboloid fit for stage 3: a paraboloid fitted to the 3x3
 or 5x5 samples around a peak is biased towards the nearest pixel ("pixel locking"), by
 up to ~0.007 px, because the filtered peak is not a paraboloid. Instead we maximise the
 *continuous* correlation of the image with a smooth, radially symmetric, zero-mean dot
@@ -68,7 +68,13 @@ def dot_kernel(res_px_per_mm: float, dot_mm: float = 0.2) -> np.ndarray:
     Returns
     -------
     kernel : ndarray of shape (2K + 1, 2K + 1)
-        Positive in the dot, negative in the ring around it, summing to zero.
+        Positive in the dot, negative in the ring around it, summing to zero;
+        ``K = ceil(dot_mm * res_px_per_mm)``.
+
+    Raises
+    ------
+    ValueError
+        If the dots are less than 1 px across (``dot_mm * res_px_per_mm < 1``).
     """
     d_px = dot_mm * res_px_per_mm
     if d_px < 1.0:
@@ -163,7 +169,28 @@ def default_threshold(response: np.ndarray, pitch_px: float) -> float:
 
 
 def find_maxima(response: np.ndarray, threshold: float, min_distance: int) -> np.ndarray:
-    """Local maxima of ``response`` above ``threshold``, as integer (row, col), shape (K, 2)."""
+    """Local maxima of ``response`` above ``threshold``: the candidate dots (Fig. 2e).
+
+    :func:`skimage.feature.peak_local_max` with ``exclude_border=False``, so dots cut by
+    the image edge still give a maximum (refinement rejects them later).
+
+    Parameters
+    ----------
+    response : ndarray of shape (M, N)
+        The dot-filtered image (:func:`filter_dots`), dots positive.
+    threshold : float
+        Keep maxima whose response exceeds this (``skimage``'s ``threshold_abs``); see
+        :func:`default_threshold`. ``inf`` keeps none.
+    min_distance : int
+        Smallest separation of two maxima in px (values below 1 count as 1): of two
+        maxima closer than this only the higher is kept.
+
+    Returns
+    -------
+    ndarray of shape (K, 2), int
+        The (row, col) pixel of each maximum, integer coordinates being pixel centres
+        of ``response``, highest maximum first.
+    """
     return peak_local_max(
         response,
         min_distance=max(1, int(min_distance)),
@@ -174,7 +201,19 @@ def find_maxima(response: np.ndarray, threshold: float, min_distance: int) -> np
 
 @dataclass(frozen=True)
 class Detections:
-    """Dots found in one image (or its ROI)."""
+    """Dots found in one image (or its ROI).
+
+    Attributes
+    ----------
+    positions : ndarray of shape (K, 2)
+        Sub-pixel (row, col) px of the full frame of every dot whose refinement succeeded.
+    strength : ndarray of shape (K,)
+        Their strengths (:func:`~.subpixel.refine_subpixel`).
+    maxima : ndarray of shape (L, 2), int
+        Every local maximum found (:func:`find_maxima`), full-frame (row, col) px.
+    threshold : float
+        The threshold used on the filtered image.
+    """
 
     positions: np.ndarray
     strength: np.ndarray
@@ -197,7 +236,7 @@ def detect_dots(
     image : ndarray of shape (M, N)
         Grey frame in [0, 1].
     res_px_per_mm, dot_mm, pitch_mm : float
-        RES, dot diameter and grid pitch.
+        RES (px/mm), dot diameter (mm) and grid pitch (mm).
     threshold : float, optional
         Threshold on the filtered image; :func:`default_threshold` when omitted.
     bbox : (row0, col0, row1, col1), optional
@@ -209,6 +248,11 @@ def detect_dots(
     Detections
         ``positions`` (K, 2) refined (row, col) of the dots whose refinement succeeded,
         their ``strength``, the integer ``maxima`` and the ``threshold`` used.
+
+    Raises
+    ------
+    ValueError
+        If the dots are less than 1 px across (:func:`dot_kernel`).
     """
     pitch_px = res_px_per_mm * pitch_mm
     radius = 0.5 * dot_mm * res_px_per_mm

@@ -59,6 +59,7 @@ def refine_confirmed(
     threshold : float
         The sequence's threshold on the dot-filtered image.
     res_px_per_mm, dot_mm, pitch_mm : float
+        RES (px/mm), dot diameter (mm) and grid pitch (mm) of the first frame.
 
     Returns
     -------
@@ -68,6 +69,7 @@ def refine_confirmed(
         Converged near the prediction, above the threshold, and not much weaker than the
         other confirmed nodes relative to the first frame.
     strength : ndarray of shape (K,)
+        Each node's dot strength (:func:`~.subpixel.refine_subpixel`).
     """
     pitch_px = res_px_per_mm * pitch_mm
     radius = 0.5 * dot_mm * res_px_per_mm

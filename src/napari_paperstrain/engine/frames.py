@@ -74,6 +74,7 @@ def natural_sort_key(path: str | os.PathLike[str]) -> tuple:
     Parameters
     ----------
     path : str or os.PathLike
+        A file path; the whole path (folders too) is compared, as POSIX text.
 
     Returns
     -------
@@ -119,6 +120,8 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
     ------
     FrameError
         Missing, unreadable, unsupported or blank (constant) file.
+    ValueError
+        ``raw_route`` not one of :data:`RAW_ROUTES`.
     """
     if raw_route not in RAW_ROUTES:
         raise ValueError(f"raw_route must be one of {RAW_ROUTES}, not {raw_route!r}")
@@ -146,11 +149,23 @@ def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, n
     images, and RAW files from other sensors, get ``"linear"`` (for images it means
     nothing).
 
+    Parameters
+    ----------
+    paths : sequence of str or os.PathLike
+        The sequence's files in order (:func:`list_frames`); only ``paths[0]`` is read,
+        so it must not be empty.
+
     Returns
     -------
     route : {"linear", "mosaic"}
-    frame : ndarray (M, N), float32
-        ``paths[0]`` read by that route.
+        The route for every RAW frame of the sequence.
+    frame : ndarray of shape (M, N), float32
+        ``paths[0]`` read by that route: grey in [0, 1], indexed (row, col).
+
+    Raises
+    ------
+    FrameError
+        ``paths[0]`` is missing, unreadable, unsupported or decodes to a constant image.
     """
     path = Path(paths[0])
     if _kind(path) != "raw":
@@ -347,6 +362,15 @@ def open_sequence(
     Returns
     -------
     FrameSequence
+        Of the files of ``source`` in natural order, frame 0 not read yet.
+
+    Raises
+    ------
+    FrameError
+        As :func:`list_frames`: nothing to read, a missing or unknown file, or camera RAW
+        mixed with ordinary images.
+    ValueError
+        ``raw_route`` not one of :data:`RAW_ROUTES`.
     """
     return FrameSequence(list_frames(source), raw_route)
 
@@ -367,7 +391,15 @@ def prefetch(frames: Sequence[np.ndarray], start: int = 0, ahead: int = 1) -> It
     Yields
     ------
     ndarray of shape (M, N)
-        Frame ``start``, then ``start + 1``, ...; a reading error is raised at its frame.
+        Frame ``start``, then ``start + 1``, ... up to the last, each as
+        ``frames[i]`` returns it; nothing when ``start >= len(frames)``.
+
+    Raises
+    ------
+    FrameError
+        Whatever ``frames[i]`` raises (for a :class:`FrameSequence`, a frame that cannot
+        be read or has another size than the first) is raised when frame ``i`` is
+        reached, not earlier.
 
     Notes
     -----

@@ -140,6 +140,7 @@ def estimate_distortion(
     grid_positions : ndarray (R, C, 2)
         Dot centres (row, col) px, NaN where missing.
     pitch_mm : float
+        Printed grid pitch in mm.
     image_shape : tuple
         Frame shape: the distortion centre is its centre, radii are over its half-diagonal.
     terms : tuple of str
@@ -253,7 +254,10 @@ def quality_report(
     grid_positions : ndarray (R, C, 2)
         First-frame dot centres (row, col) px, NaN where missing.
     pitch_mm : float
+        Printed grid pitch in mm.
     image_shape : tuple
+        Frame shape (rows, cols): the lens centre and the corners the distortion is
+        reported at.
     distortion : Distortion, optional
         A lens correction that will be applied; without one, a k1-only lens is fitted
         here to report its size (nothing is corrected).

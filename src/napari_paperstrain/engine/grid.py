@@ -173,6 +173,26 @@ def grid_shape(
     With the detected ``positions``, the dots along each edge are counted, which holds
     under strong perspective where the pitch differs between the two directions;
     without them the edge lengths are divided by the pitch.
+
+    Parameters
+    ----------
+    corners : ndarray of shape (4, 2)
+        The ROI corners (row, col) px, ordered top-left, top-right, bottom-right,
+        bottom-left (:func:`order_corners`), each on a dot.
+    pitch_px : float
+        Grid pitch in px of this image.
+    positions : ndarray of shape (K, 2), optional
+        Detected dot centres (row, col) px of the whole ROI. Given, the gaps between
+        dots along each edge are counted (a missing dot counts as two gaps, a fibre
+        between two dots is stepped over); where opposite edges disagree, the count
+        nearer the mean edge length over ``pitch_px`` wins. Omitted, the mean lengths
+        of opposite edges over ``pitch_px`` are rounded.
+
+    Returns
+    -------
+    n_rows, n_cols : int
+        Dots along the left/right edges (grid rows) and along the top/bottom edges
+        (grid columns), corners included: one more than the pitches between them.
     """
     tl, tr, br, bl = np.asarray(corners, dtype=float)
     if positions is None:
@@ -272,6 +292,7 @@ class GridAssignment:
     positions : ndarray of shape (R, C, 2)
         Dot centre of each node, NaN where no dot was found (or it was deleted).
     valid : ndarray of shape (R, C), bool
+        Whether each node has a dot (``positions`` finite).
     nodes : ndarray of shape (R, C, 2)
         The theoretical (predicted) node positions the dots were matched to.
     """
@@ -360,8 +381,11 @@ def apply_corrections(
     grid : ndarray of shape (R, C, 2)
         Dot centre per node (NaN: none), changed in place.
     corrections : Corrections or None
+        Deleted nodes are set to NaN, forced nodes take their positions; None changes
+        nothing.
     forced_positions : ndarray of shape (len(corrections.forced), 2), optional
-        The refined positions of the forced nodes; their clicks when omitted.
+        The refined (row, col) px of the forced nodes, in the order of
+        ``corrections.forced``; their clicks when omitted.
     nodes, pitch_px : ndarray of shape (R, C, 2) and float, optional
         The theoretical nodes and the pitch: given both, a forced position farther than
         half a pitch from its node is refused, as a detected dot that far would be.

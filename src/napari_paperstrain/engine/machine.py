@@ -296,6 +296,7 @@ def read_machine_log(
     Parameters
     ----------
     path : str or os.PathLike
+        The exported file (text, CSV or spreadsheet, as the module docstring lists).
     time, force, crosshead : str or int, optional
         The source column of each channel, by name (exact, or after normalising case, accents
         and punctuation) or 0-based field index; found by name synonyms when not given.

@@ -29,7 +29,44 @@ __all__ = ["Analysis", "FirstFrame", "analyze", "iter_analyze", "setup_first_fra
 
 @dataclass(frozen=True)
 class FirstFrame:
-    """What the first frame fixes for the whole sequence."""
+    """What the first frame fixes for the whole sequence.
+
+    Made by :func:`setup_first_frame`; :meth:`~.tracker.Tracker.from_first_frame` and
+    :func:`analyze_tracks` read it.
+
+    Attributes
+    ----------
+    corners : ndarray of shape (4, 2)
+        The four ROI corners (row, col) px, ordered top-left, top-right, bottom-right,
+        bottom-left (:func:`~.grid.order_corners`) and snapped onto their detected dots'
+        sub-pixel centres. ``corners[0]`` is the origin of the mm coordinates (single
+        scale; the projective geometry measures from grid node (0, 0)).
+    res_px_per_mm : float
+        RES, px per mm of the sample: the given ``Parameters.res_px_per_mm``, or the
+        detection RES estimated from the ROI (:func:`~.corner_pitch.resolution_from_roi`).
+        Without a given RES, :func:`analyze_tracks` takes its mm scale from the first
+        frame's assigned grid (:func:`~.strain.scale_from_grid`) instead, which differs
+        slightly (by about 0.04 % on the demo).
+    dot_mm : float
+        Dot diameter in mm: the given one, or estimated and clipped to 0.08 to 0.65 pitch.
+    threshold : float
+        The threshold on the dot-filtered image used in the first frame (and by the
+        tracker afterwards).
+    assignment : GridAssignment
+        The first-frame grid: ``positions`` (R, C, 2) px, ``valid`` (R, C) and the
+        theoretical ``nodes`` (:class:`~.grid.GridAssignment`), corrections applied.
+    strength : ndarray of shape (R, C)
+        Each valid node's dot strength (correlation depth, see
+        :func:`~.subpixel.refine_subpixel`); NaN at nodes without a dot.
+    res_estimated, dot_estimated : bool
+        Whether RES and the dot size were estimated (not given in the parameters).
+    _pitch_mm : float
+        The grid pitch in mm (``Parameters.pitch_mm``), used by :attr:`pitch_px`. A
+        public field despite its leading underscore; default 1.0.
+    image_shape : tuple of int (rows, cols), optional
+        Shape of the first frame; the projective mapping (:func:`~.camera.fit_mapping`)
+        needs it. None only for a FirstFrame built by hand.
+    """
 
     corners: np.ndarray
     res_px_per_mm: float
@@ -95,13 +132,43 @@ def setup_first_frame(
     params: Parameters = Parameters(),
     corrections: Corrections | None = None,
 ) -> FirstFrame:
-    """Steps 2 to 6 on the first frame: RES, dot size, detection and grid assignment.
+    """Steps 2 to 4 on the first frame: RES, dot size, dot detection, grid assignment.
+
+    The README's steps 2 (resolution), 3 (dots) and 4 (grid): RES and the dot size are
+    estimated from the ROI unless ``params`` gives them, the dots are detected in the
+    ROI's bounding box grown by a pitch, the corners are snapped onto dots, and the grid
+    they span is assigned (:func:`~.grid.assign_grid`, or
+    :func:`~.geometry.assign_projective` with ``params.geometry == "projective"``) with
+    the corrections applied.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        The first frame, grey in [0, 1], bright paper and dark dots, indexed (row, col).
+    corners : array-like of shape (4, 2)
+        The four ROI corner dots as (row, col) px of ``image``, in any order, each within
+        about a quarter pitch of its dot's centre. Integer coordinates are pixel centres;
+        every corner must lie in ``0 <= row <= M - 1`` and ``0 <= col <= N - 1``.
+    params : Parameters
+        Uses ``res_px_per_mm``, ``pitch_mm``, ``dot_mm``, ``threshold``, ``geometry`` and
+        ``base_m`` (``None`` values are estimated from this frame).
+    corrections : Corrections, optional
+        Deleted and forced nodes of the grid; a forced position is refined on ``image``
+        first and kept as clicked where refinement fails.
+
+    Returns
+    -------
+    FirstFrame
+        RES, dot size, threshold, the snapped and ordered corners, the grid assignment
+        and the dot strengths of frame 0.
 
     Raises
     ------
     ValueError
-        An ROI off the image or not on dots, too few dots for the strain base, or a
-        correction off the image or outside the grid (one line each).
+        An ROI off the image, not a convex quadrilateral or not on dots, too few dots
+        for the strain base (the grid needs more than ``2 * base_m`` rows and columns),
+        no grid found for RES, dots too small to locate, or a correction off the image,
+        outside the grid or more than half a pitch from its node (one line each).
     """
     _check_corners_inside(corners, image.shape)
     corrections = corrections or Corrections()
@@ -202,7 +269,44 @@ def analyze_tracks(
     params: Parameters,
     corrections: Corrections | None = None,
 ) -> Analysis:
-    """Step 8 on tracked positions: mm, displacements, strains, Poisson's ratio."""
+    """Steps 6 and 7 on tracked positions: mm, displacements, strains, Poisson's ratio.
+
+    The README's steps 6 (strain) and 7 (Poisson), run by :func:`iter_analyze` after
+    tracking, or on positions read back from a results folder. Invalid nodes are set to
+    NaN first. The mm scale is ``params.res_px_per_mm`` when given, else the first
+    frame's grid spacing over the pitch (:func:`~.strain.scale_from_grid`), with the
+    origin at ``first.corners[0]``; with ``params.geometry == "projective"`` the grid's
+    homography (:func:`~.camera.fit_mapping`) replaces the single scale.
+
+    Parameters
+    ----------
+    positions : ndarray of shape (F, R, C, 2)
+        Tracked dot centres (row, col) px of the full frame, per frame and grid node.
+    valid : ndarray of shape (F, R, C), bool
+        Whether each position is a trusted marker; the others are ignored.
+    strength : ndarray of shape (F, R, C)
+        Dot strengths, kept in the result as given.
+    first : FirstFrame
+        The first frame's setup (its corners give the mm origin, its ``image_shape`` the
+        projective mapping's frame).
+    params : Parameters
+        Uses ``res_px_per_mm``, ``pitch_mm``, ``geometry`` (with ``lens_distortion`` and
+        ``lens_coefficients``), ``base_m`` and ``min_strain_fraction``.
+    corrections : Corrections, optional
+        Kept in the result (for the output files); not applied again.
+
+    Returns
+    -------
+    Analysis
+        Without ``tracking`` (:func:`iter_analyze` sets it from the tracker's report).
+
+    Raises
+    ------
+    ValueError
+        No two neighbouring valid dots in the first frame to set the scale; with the
+        projective geometry, too few first-frame dots for a homography (6), or a
+        calibrated lens and no ``first.image_shape``.
+    """
     pos = np.where(valid[..., None], positions, np.nan)
     scale = params.res_px_per_mm or scale_from_grid(pos[0], params.pitch_mm)
     mapping = None
@@ -251,6 +355,8 @@ def iter_analyze(
     corners : ndarray of shape (4, 2)
         The four ROI corner dots (row, col) in the first frame, in any order.
     params : Parameters
+        The analysis parameters (:class:`~.params.Parameters`); ``None`` fields are
+        estimated from the first frame.
     corrections : Corrections, optional
         Manual corrections of the first-frame grid.
     on_frame : callable, optional
@@ -262,6 +368,14 @@ def iter_analyze(
     -------
     Analysis
         As the generator's return value (``StopIteration.value``); see :func:`analyze`.
+
+    Raises
+    ------
+    ValueError
+        No frames, no grid node left to track, a frame of another size than the first,
+        or any error of :func:`setup_first_frame` or :func:`analyze_tracks`.
+    FrameError
+        A frame of a :class:`~.frames.FrameSequence` that cannot be read, at that frame.
     """
     n = len(frames)
     if n == 0:

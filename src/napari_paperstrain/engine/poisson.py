@@ -20,7 +20,22 @@ __all__ = [
 
 
 def poisson_ratio(mean_x: np.ndarray, mean_y: np.ndarray) -> np.ndarray:
-    """Eq. 9: ``nu(n) = -Sx(n) / Sy(n)``; NaN where Sy is zero (the first frame)."""
+    """Eq. 9: Poisson's ratio of each frame, ``nu(n) = -Sx(n) / Sy(n)``.
+
+    Parameters
+    ----------
+    mean_x : array-like of shape (F,)
+        Mean strain across the sample, Sx(n) (:func:`~.strain.mean_strains` of eps_x), a
+        fraction.
+    mean_y : array-like of shape (F,)
+        Mean strain along the tensile direction (image rows), Sy(n), a fraction.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        ``-mean_x / mean_y``; NaN where ``mean_y`` is zero (the first frame, whose strain
+        is zero by definition) and where either mean is NaN.
+    """
     sx, sy = np.asarray(mean_x, float), np.asarray(mean_y, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         nu = -sx / sy
@@ -118,7 +133,7 @@ def fit_warning(mean_y: np.ndarray, fit: PoissonFit, min_strain_fraction: float)
 
 
 def jaw_slip(displacement_mm: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """y displacement (mm) of the bottom row of dots in each frame, at the row's middle.
+    """The y displacement (mm) of the bottom row of dots in each frame, at its middle.
 
     Recorded near the fixed jaw, it measures the sample sliding out of the jaw: "the
     average value of the y coordinate increase of the bottom row of dots" (end of
@@ -132,6 +147,21 @@ def jaw_slip(displacement_mm: np.ndarray, valid: np.ndarray) -> np.ndarray:
     and taken at the mean column of the row's tracked markers, so that a marker lost
     while the row turns does not move the value (the plain mean of a 30-dot row that
     turns 0.3 deg jumps by 15 um when half of it is lost).
+
+    Parameters
+    ----------
+    displacement_mm : ndarray of shape (F, R, C, 2)
+        Displacements (y, x) in mm from the first frame (eq. 5,
+        :func:`~.strain.displacements`); only the last grid row's y part is read.
+    valid : ndarray of shape (F, R, C), bool
+        Which markers are trusted; the middle is the mean column of the bottom row's
+        markers valid in frame 0.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        The bottom row's y displacement in mm (positive: down the image; 0 in frame 0);
+        NaN in a frame where no marker of the row is valid.
     """
     my = np.where(valid[:, -1], displacement_mm[:, -1, :, 0], np.nan)
     ok = np.isfinite(my)
@@ -157,6 +187,7 @@ def strain_profiles(field: np.ndarray, positions_mm: np.ndarray) -> tuple[np.nda
     field : ndarray of shape (F, R, C)
         A local strain field (eps_y or eps_x).
     positions_mm : ndarray of shape (F, R, C, 2)
+        (y, x) of every dot in mm; only the first frame's y is read, to place the rows.
 
     Returns
     -------

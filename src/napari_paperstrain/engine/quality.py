@@ -1,4 +1,4 @@
-"""Is a tracked marker, or the whole grid, still to be trusted?
+"""Whether a tracked marker, or the whole grid, is still to be trusted.
 
 Three checks used by :mod:`.track`, each a function:
 
@@ -36,6 +36,7 @@ def dot_asymmetry(
     Parameters
     ----------
     image : ndarray of shape (M, N)
+        Grey frame in [0, 1] (any real dtype).
     centres : ndarray of shape (K, 2)
         Refined (row, col) dot centres; NaN rows give NaN.
     radius_px : float
@@ -194,9 +195,11 @@ def find_break(
         Node positions in the first and the current frame. Links are compared with the
         first frame, so that a crack opening slowly over many frames is seen too.
     reference_valid, is_valid : ndarray of shape (R, C), bool
+        Validity of the markers in the first and the current frame.
     was_valid : ndarray of shape (R, C), bool
         Validity in the previous frame: markers lost since then may mark the crack.
     pitch_px : float
+        Grid pitch in px of the first frame.
     min_fraction : float
         The crack must cross at least this fraction of the grid's lines.
 
@@ -247,12 +250,16 @@ def first_break(positions: np.ndarray, valid: np.ndarray, pitch_px: float) -> in
     Parameters
     ----------
     positions : ndarray of shape (F, R, C, 2)
+        Tracked (row, col) px per frame and grid node.
     valid : ndarray of shape (F, R, C), bool
+        Which markers are valid in each frame.
     pitch_px : float
+        Grid pitch in px of the first frame.
 
     Returns
     -------
     int or None
+        The break frame (1 or later); None when the sample is not broken in any frame.
     """
     seen = valid.reshape(len(valid), -1).any(axis=1)
     last_seen = int(np.flatnonzero(seen)[-1]) if seen.any() else 0

@@ -1,4 +1,4 @@
-"""Whole-grid registration: where did the grid go when it jumped further than half a pitch?
+"""Whole-grid registration: where the grid went when it jumped further than half a pitch.
 
 Per-node nearest matching (:mod:`.track`) assumes every dot is within half a pitch of
 its prediction. When the camera is bumped or frames are skipped the whole sample moves

@@ -378,6 +378,12 @@ def estimate_dot_diameter(image: NDArray, pitch_px: float, mask: NDArray | None 
         Diameter of the disc with the area that is darker than half-way between the paper
         around the dot and its darkest point; median over the dots.
 
+    Raises
+    ------
+    ValueError
+        ``pitch_px`` below 3.5 px, an image not 2-D or a mask of another shape, or fewer
+        than 3 dots of a plausible size (0.05 to 0.8 pitch) found (no grid).
+
     Notes
     -----
     Dots are the local maxima of the smoothed darkness reaching half the typical depth,

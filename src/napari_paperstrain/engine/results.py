@@ -227,14 +227,17 @@ def write_results(
     Parameters
     ----------
     analysis : Analysis
+        What :func:`~.pipeline.analyze` returned.
     out_dir : str or Path
+        The results folder, created if needed; each file is written to a temporary
+        file beside it and renamed over it, so a reader never sees half a file.
     names : sequence of str, optional
-        The frame file names, for the ``file`` columns.
+        The frame file names, for the ``file`` columns (empty when omitted).
 
     Returns
     -------
     dict
-        File role to path.
+        File role (``"markers"``, ``"strain"``, ``"summary"``, ``"fields"``) to path.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

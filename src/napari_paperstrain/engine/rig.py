@@ -244,7 +244,11 @@ def run_rig(
         default the sample's RES.
     times : ndarray (F,), optional
         Image times (s; :func:`sequence_times`); needed with ``log``.
+    time_source : str, optional
+        Where ``times`` came from (exif, interval), kept in the result's ``time_source``.
     log : MachineLog, optional
+        The testing machine's log (:func:`~.machine.read_machine_log`): with it the
+        forces, stress and ISO 1924-2 properties are added (:func:`with_machine_log`).
     time_shift_s : float, optional
         Image time + shift = machine time, when known; else found from the moving plate.
     width_mm, thickness_mm, clamp_length_mm : float, optional
@@ -308,6 +312,7 @@ def with_machine_log(
     rig : RigResult
         With ``time_s`` (one per frame) and, unless ``time_shift_s`` is given, ``jaw_mm``.
     log : MachineLog
+        The testing machine's log (:func:`~.machine.read_machine_log`).
     time_shift_s : float, optional
         Image time + shift = machine time, when known; else found from ``rig.jaw_mm``.
     width_mm, thickness_mm, clamp_length_mm : float, optional

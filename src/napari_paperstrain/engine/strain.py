@@ -27,6 +27,23 @@ def scale_from_grid(positions: np.ndarray, pitch_mm: float) -> float:
 
     The mean spacing of neighbouring nodes along rows and columns, over every valid pair,
     divided by the pitch.
+
+    Parameters
+    ----------
+    positions : ndarray of shape (R, C, 2)
+        The first frame's dot centres (row, col) px, NaN where missing.
+    pitch_mm : float
+        Printed grid pitch in mm.
+
+    Returns
+    -------
+    float
+        Pixels per mm of the sample.
+
+    Raises
+    ------
+    ValueError
+        If no two neighbouring nodes both have a dot.
     """
     d_col = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
     d_row = np.linalg.norm(np.diff(positions, axis=0), axis=-1)
@@ -94,7 +111,11 @@ def local_strains(positions_mm: np.ndarray, m: int = 2) -> tuple[np.ndarray, np.
 
 
 def _stretch(positions_mm: np.ndarray, m: int, axis: int) -> np.ndarray:
-    """``|base(n)| / |base(first frame)| - 1`` of the bases along grid ``axis`` (1: rows)."""
+    """``|base(n)| / |base(first frame)| - 1`` of the bases along grid ``axis``.
+
+    ``axis`` indexes ``positions_mm`` (F, R, C, 2): 2 differences between columns, along
+    a row of dots (eps_x); 1 differences between rows, along a column of dots (eps_y).
+    """
     length = np.linalg.norm(_base_difference(np.asarray(positions_mm, float), m, axis), axis=-1)
     return length / length[0] - 1.0
 
@@ -109,14 +130,26 @@ def strain_tensor(positions_mm: np.ndarray, m: int = 2) -> dict[str, np.ndarray]
     turn r of the sample during the test leaves the small-strain tensor's ``-r**2 / 2`` in
     ``exx`` and ``eyy`` (-6e-4 at 2 deg), which :func:`local_strains` does not have.
 
+    Parameters
+    ----------
+    positions_mm : ndarray of shape (F, R, C, 2)
+        (y, x) of every dot in mm; NaN where a dot was lost.
+    m : int
+        Half-base in pitches: the differences span ``2 m`` pitches, centred on the node.
+
     Returns
     -------
     dict of ndarray (F, R, C)
         ``exx``, ``eyy``, ``exy`` (tensor shear, half the engineering shear),
         ``e1`` >= ``e2`` the principal strains, ``theta`` the angle of ``e1`` from the
         x axis towards y, in radians, and ``rotation`` the rigid rotation (radians).
+        Each is NaN within ``m`` of any border of the grid and where a dot of either
+        base is lost.
     """
     disp = displacements(positions_mm)
+    # The same grid direction sits on different axes: disp[..., i] is (F, R, C), so k
+    # (along a row, between columns) is axis 2 and l (between rows) axis 1; x0[..., i] is
+    # (R, C), so k is axis 1 and l axis 0.
     du_k = np.stack([_base_difference(disp[..., i], m, axis=2) for i in (0, 1)], -1)
     du_l = np.stack([_base_difference(disp[..., i], m, axis=1) for i in (0, 1)], -1)
     x0 = positions_mm[0]
@@ -146,7 +179,18 @@ def strain_tensor(positions_mm: np.ndarray, m: int = 2) -> dict[str, np.ndarray]
 
 
 def mean_strains(field: np.ndarray) -> np.ndarray:
-    """Mean of a (F, R, C) strain field over the valid nodes of each frame: S(n)."""
+    """Mean of a strain field over the valid nodes of each frame: S(n) (section 2.3).
+
+    Parameters
+    ----------
+    field : ndarray of shape (F, R, C)
+        A local strain field (eps_x, eps_y or a tensor component), NaN where undefined.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        The mean of each frame's finite values; NaN for a frame with none.
+    """
     counts = np.isfinite(field).sum(axis=(1, 2))
     total = np.nansum(field, axis=(1, 2))
     return np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
@@ -169,7 +213,27 @@ class StrainResult:
     def compute(
         cls, positions_px: np.ndarray, res_px_per_mm: float, origin_px: np.ndarray, m: int = 2
     ) -> StrainResult:
-        """Eqs. 1 to 8 on (F, R, C, 2) (row, col) px, in mm from ``origin_px``, base ``2 m``."""
+        """Eqs. 1 to 8 on tracked pixel positions: every field of the result.
+
+        Parameters
+        ----------
+        positions_px : ndarray of shape (F, R, C, 2)
+            Dot centres (row, col) px of the full frame; NaN where a marker is invalid.
+        res_px_per_mm : float
+            The single scale (eqs. 1 and 4), px per mm of the sample.
+        origin_px : ndarray of shape (2,)
+            (row, col) px that becomes (0, 0) mm (the pipeline's top-left ROI corner).
+        m : int
+            Half-base in pitches (base ``2 m``).
+
+        Returns
+        -------
+        StrainResult
+            mm positions (:func:`to_mm`), displacements (:func:`displacements`),
+            ``eps_x``/``eps_y`` (:func:`local_strains`), the tensor
+            (:func:`strain_tensor`), and the means of ``eps_x``, ``eps_y`` and ``exy``
+            per frame (:func:`mean_strains`).
+        """
         pos_mm = to_mm(positions_px, res_px_per_mm, origin_px)
         eps_x, eps_y = local_strains(pos_mm, m)
         tensor = strain_tensor(pos_mm, m)

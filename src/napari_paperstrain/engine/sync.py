@@ -166,6 +166,7 @@ def image_times(paths: Sequence[str | os.PathLike[str]], *, origin: str = "first
     Parameters
     ----------
     paths : sequence of str or os.PathLike
+        The image files, in sequence order; each file's own capture time is read.
     origin : {'first', 'epoch'}
         Seconds since the first path's capture (negative if a later path was taken earlier),
         or since 1970 (:class:`ImageTime`); UTC only when every frame has a clock offset.

@@ -372,6 +372,25 @@ def demo_sequence(
 
     A textured paper with a few dark fibres, lens blur, fall-off and mild sensor noise,
     photographed with the tensile direction vertical in the image (y = rows).
+
+    Parameters
+    ----------
+    n_frames : int
+        Number of frames; frame 0 is unstrained.
+    max_strain : float
+        Engineering strain along the rows in the last frame, a fraction (0.04 is 4 %).
+        It grows linearly over the frames; across the rows the strain is ``-0.25`` of it.
+    seed : int
+        Seed of the paper texture, the fibres and the sensor noise.
+
+    Returns
+    -------
+    SyntheticSequence
+        ``frames``: ``n_frames`` float32 images of 420 x 360 px (rows x cols) in [0, 1];
+        ``corners``: the (row, col) px of the four corner dots of the 15 x 12 grid in
+        frame 0; ``true_positions`` (F, 15, 12, 2) px; ``true_strain_y``,
+        ``true_strain_x`` per frame; ``poisson`` 0.25. RES 22 px/mm, pitch 1 mm, dots
+        0.25 mm. The moving jaw is above the sample: the bottom rows stay nearly still.
     """
     spec = PaperSpec(
         shape=(420, 360),

@@ -89,12 +89,14 @@ def tensile_stress_mpa(
     Parameters
     ----------
     force_n : array_like
+        Force in N.
     width_mm, thickness_mm : float
         Positive.
 
     Returns
     -------
     ndarray
+        Stress in MPa, the shape of ``force_n``.
     """
     _positive(width=width_mm, thickness=thickness_mm)
     return np.asarray(force_n, dtype=np.float64) / (width_mm * thickness_mm)
@@ -116,6 +118,7 @@ def max_sliding_slope(x: np.ndarray, y: np.ndarray, window: int) -> tuple[float,
     Parameters
     ----------
     x, y : ndarray (n,)
+        The samples, in order (e.g. strain and force).
     window : int
         At least 2, at most n.
 
@@ -158,6 +161,7 @@ def tensile_properties(
     force_n, strain : ndarray (n,)
         Force per frame (N) and optical strain in the tensile direction (fraction).
     width_mm : float
+        Specimen width in mm.
     thickness_mm : float, optional
         For the modulus and the stress.
     clamp_length_mm : float, optional

@@ -59,8 +59,15 @@ class FrameMatch:
     ----------
     positions : ndarray of shape (K, 2)
         Refined (row, col), NaN where no maximum was found or refinement failed.
-    strength, asymmetry : ndarray of shape (K,)
-        Dot depth and :func:`~.quality.dot_asymmetry` (NaN where not found).
+    strength : ndarray of shape (K,)
+        Dot depth (:func:`~.subpixel.refine_subpixel`'s strength). :func:`match_frame`
+        and :func:`~.tracker_fast.fast_match` fill it with 0, not NaN, where no dot was
+        refined (nodes not tracked, or with no maximum near their prediction); where
+        refinement was tried but failed it holds the last step's strength, so test
+        ``positions``, not ``strength``, to know which nodes were found.
+    asymmetry : ndarray of shape (K,)
+        :func:`~.quality.dot_asymmetry`; NaN where not found (no maximum, or refinement
+        failed).
     registration : Registration or None
         The whole-grid registration, when the predictions missed.
     maxima : ndarray of shape (L, 2)
@@ -160,9 +167,11 @@ def match_frame(
     Parameters
     ----------
     image : ndarray of shape (M, N)
+        The new frame, grey in [0, 1].
     predicted : ndarray of shape (K, 2)
         Predicted (row, col) of each node, NaN for nodes not tracked.
     res_px_per_mm, dot_mm, pitch_mm : float
+        RES (px/mm), dot diameter (mm) and grid pitch (mm) of the first frame.
     threshold : float
         On the filtered image; NaN or inf for :func:`~.dots.default_threshold`.
     texture : callable, optional
@@ -176,6 +185,8 @@ def match_frame(
     Returns
     -------
     FrameMatch
+        Positions NaN where no maximum lies within half a pitch of the (re-registered)
+        prediction or refinement failed; strength 0 where no dot was refined.
     """
     pitch_px = res_px_per_mm * pitch_mm
     radius = 0.5 * dot_mm * res_px_per_mm

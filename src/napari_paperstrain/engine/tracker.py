@@ -69,8 +69,10 @@ class Tracker:
     threshold : float
         On the dot-filtered image, as used in the first frame.
     res_px_per_mm, dot_mm, pitch_mm : float
+        RES (px/mm), dot diameter (mm) and grid pitch (mm) of the first frame.
     image : ndarray of shape (M, N), optional
-        The first frame: its dot shapes and its paper texture are the references.
+        The first frame: its dot shapes and its paper texture are the references (without
+        it the dot-asymmetry and texture checks are off).
 
     Examples
     --------
@@ -146,8 +148,27 @@ class Tracker:
     ) -> Tracker:
         """A tracker of the markers :func:`~.pipeline.setup_first_frame` found.
 
-        ``image`` is frame 0 (its dot shapes and paper texture are the references);
-        ``valid`` tracks only some of the first frame's markers (default: all it found).
+        Parameters
+        ----------
+        first : FirstFrame
+            The first frame's setup: its grid (``assignment.positions``, (R, C, 2)
+            (row, col) px), dot strengths, threshold, RES and dot size.
+        pitch_mm : float
+            Grid pitch in mm, as given to :func:`~.pipeline.setup_first_frame`
+            (``params.pitch_mm``; the tracker's pitch in px is ``first.res_px_per_mm *
+            pitch_mm``).
+        image : ndarray of shape (M, N), optional
+            Frame 0, grey in [0, 1]: its dot shapes and paper texture become the
+            references of the dot-asymmetry and texture checks. Without it both checks
+            are off for the whole sequence.
+        valid : ndarray of shape (R, C), bool, optional
+            Track only these of the first frame's markers (default:
+            ``first.assignment.valid``, every node with a dot).
+
+        Returns
+        -------
+        Tracker
+            Ready for :meth:`step` on frame 1.
         """
         a = first.assignment
         return cls(
@@ -259,12 +280,21 @@ class Tracker:
     def step(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Track one more frame.
 
+        Parameters
+        ----------
+        image : ndarray of shape (M, N)
+            The next frame of the sequence, grey in [0, 1], the size of the first frame
+            (the caller checks it: :func:`~.pipeline.iter_analyze` does).
+
         Returns
         -------
         positions : ndarray of shape (R, C, 2)
-            NaN where invalid.
+            Dot centres (row, col) px of the full frame; NaN where invalid.
         valid : ndarray of shape (R, C), bool
+            Trusted markers: found, not weak, not asymmetric, consistent with their
+            neighbours. All False in the break frame and after it.
         strength : ndarray of shape (R, C)
+            Each node's dot strength in this frame (0 where no dot was refined).
         """
         frame = len(self.history)
         flags = np.zeros(len(self.tracked), np.uint8)
@@ -387,7 +417,14 @@ class Tracker:
         return positions.reshape(*s, 2), valid.reshape(s), np.asarray(strength).reshape(s)
 
     def close(self) -> TrackReport:
-        """The report, with the gaps still open at the end (``recovered_frame`` None)."""
+        """The tracking report, once the last frame is tracked.
+
+        Returns
+        -------
+        TrackReport
+            The flags, re-registrations, gaps (those still open at the end with
+            ``recovered_frame`` None), the break frame and how each frame was matched.
+        """
         for node, first_lost in sorted(self._open_gap.items()):
             self.report.gaps.append((*map(int, divmod(node, self.shape[1])), first_lost, None))
         self._open_gap.clear()

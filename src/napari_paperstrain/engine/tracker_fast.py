@@ -162,15 +162,21 @@ def fast_match(
     Parameters
     ----------
     image : ndarray of shape (M, N)
+        The new frame, grey in [0, 1].
     pred : ndarray of shape (K, 2)
         Predicted (row, col) of each node (NaN: not tracked).
     seen : ndarray of shape (K,), bool
         Nodes valid in the previous frame (refined from their predictions); the other
         nodes with a finite prediction are searched in windows.
     reference_strength : ndarray of shape (K,)
+        Each node's first-frame dot strength.
     threshold : float
+        The sequence's threshold on the dot-filtered image; not finite: None is returned
+        (the full search picks a threshold).
     res_px_per_mm, dot_mm, pitch_mm : float
+        RES (px/mm), dot diameter (mm) and grid pitch (mm) of the first frame.
     grid_shape : (R, C)
+        The grid's shape (``pred`` is its nodes, row by row).
 
     Returns
     -------
