@@ -173,7 +173,7 @@ def test_a_forced_position_off_the_frame_is_refused(seq, y, x, shown):
         setup_first_frame(seq.frames[0], seq.corners, _params(seq), corrections)
     message = str(info.value)
     assert message.startswith(f"forced node (grid_row 2, grid_col 3) at ({shown}) is not inside")
-    assert "420x360 px first frame" in message and "\n" not in message
+    assert "420 x 360 px (rows x cols) first frame" in message and "\n" not in message
 
 
 @pytest.mark.parametrize("geometry", ["scale", "projective"])

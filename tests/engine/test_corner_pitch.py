@@ -11,8 +11,9 @@ from napari_paperstrain.engine.corner_pitch import (
 )
 from napari_paperstrain.engine.grid import order_corners
 from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import roi_mask, setup_first_frame
+from napari_paperstrain.engine.pipeline import setup_first_frame
 from napari_paperstrain.engine.resolution import estimate_pitch
+from napari_paperstrain.engine.roi import roi_mask
 from napari_paperstrain.engine.strain import scale_from_grid
 
 # Tiny faint dots on textured paper with noise: the spectral lattice is the texture's.

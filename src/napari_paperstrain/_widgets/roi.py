@@ -10,6 +10,7 @@ from napari.utils.notifications import show_error
 from qtpy.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QWidget
 
 from ..engine.grid import order_corners
+from ..engine.roi import corner_outside
 from ._state import (
     ROI_LAYER,
     ROI_SHAPE_LAYER,
@@ -234,11 +235,12 @@ def _outside(corners: np.ndarray, state: AnalysisState) -> str | None:
     if layer is None:
         return None
     rows, cols = layer.data.shape[-2:]
-    names = ("top-left", "top-right", "bottom-right", "bottom-left")
-    for name, (r, c) in zip(names, corners, strict=True):
-        if not (0 <= r <= rows - 1 and 0 <= c <= cols - 1):  # the engine's bound
-            return (
-                f"ROI {name} corner (row {r:.0f}, col {c:.0f}) is off the {cols} x {rows} px "
-                "frame: move it onto a dot of the grid"
-            )
-    return None
+    k = corner_outside(corners, (rows, cols))  # the engine's own bound
+    if k is None:
+        return None
+    name = ("top-left", "top-right", "bottom-right", "bottom-left")[k]
+    r, c = corners[k]
+    return (
+        f"ROI {name} corner (row {r:.0f}, col {c:.0f}) is off the {rows} x {cols} px (rows x "
+        "cols) frame: move it onto a dot of the grid"
+    )

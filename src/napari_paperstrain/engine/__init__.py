@@ -8,9 +8,10 @@ them, the entry point first.
 1. frames: :mod:`.frames` (:mod:`._decode`, :mod:`._bayer` for camera RAW) -- files to
    a float32 grey image in [0, 1]; :func:`~.frames.prefetch` decodes the next frame in
    a thread
-2. resolution: :mod:`.corner_pitch` (:func:`~.corner_pitch.resolution_from_roi`, the
-   entry point), :mod:`.resolution` (the spectral pitch and the dot diameter) -- RES
-   (px/mm) and dot size from the first frame's ROI
+2. resolution: :mod:`.roi` (the corners inside the frame, the ROI mask),
+   :mod:`.corner_pitch` (:func:`~.corner_pitch.resolution_from_roi`, the entry point),
+   :mod:`.resolution` (the spectral pitch and the dot diameter) -- RES (px/mm) and dot
+   size from the first frame's ROI
 3. dots: :mod:`.dots` -- the eq. 3 dot filter and local maxima; :mod:`.subpixel` --
    sub-pixel dot centres (Newton on the continuous template correlation, not the
    paper's paraboloid)

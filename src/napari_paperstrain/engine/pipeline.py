@@ -10,7 +10,6 @@ from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from skimage.draw import polygon
 
 from .camera import PlaneMapping, fit_mapping, plane_strains
 from .corner_pitch import resolution_from_roi
@@ -21,6 +20,7 @@ from .grid import Corrections, GridAssignment, assign_grid, order_corners, snap_
 from .params import Parameters
 from .poisson import PoissonFit, fit_poisson, jaw_slip, poisson_ratio, strain_profiles
 from .resolution import estimate_dot_diameter
+from .roi import check_corners_inside, check_forced_inside, roi_mask
 from .strain import StrainResult, scale_from_grid
 from .tracker import Tracker, TrackReport
 
@@ -86,46 +86,6 @@ class FirstFrame:
     image_shape: tuple[int, int] | None = None
 
 
-def roi_mask(shape: tuple[int, int], corners: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Boolean mask of the quadrilateral ``corners`` grown by ``margin`` px."""
-    c = np.asarray(corners, float)
-    centre = c.mean(axis=0)
-    grown = centre + (c - centre) * (1 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1))
-    mask = np.zeros(shape, bool)
-    rr, cc = polygon(grown[:, 0], grown[:, 1], shape)
-    mask[rr, cc] = True
-    return mask
-
-
-def _check_corners_inside(corners: np.ndarray, shape: tuple[int, int]) -> None:
-    c = np.asarray(corners, float)
-    if c.shape != (4, 2):
-        raise ValueError(f"the ROI needs 4 corners (row, col), got {c.shape[0]} points")
-    out = (c[:, 0] < 0) | (c[:, 0] > shape[0] - 1) | (c[:, 1] < 0) | (c[:, 1] > shape[1] - 1)
-    if out.any():
-        y, x = c[np.flatnonzero(out)[0]]
-        raise ValueError(
-            f"ROI corner (row {y:.1f}, col {x:.1f}) is outside the {shape[0]}x{shape[1]} "
-            "image; give corners in pixel (row, col) of the first frame"
-        )
-
-
-def _check_forced_inside(corrections: Corrections, shape: tuple[int, ...]) -> None:
-    """Refuse a forced position that is not a finite point of the first frame.
-
-    Refinement cannot converge there, and the click would be kept as a valid marker off
-    the image (or overflow the pixel indexing, for a huge one).
-    """
-    rows, cols = shape[0], shape[1]
-    for r, c, y, x in corrections.forced:
-        if not (0 <= y <= rows - 1 and 0 <= x <= cols - 1):  # NaN fails too
-            raise ValueError(
-                f"forced node (grid_row {r}, grid_col {c}) at (row {y:.6g}, col {x:.6g}) is "
-                f"not inside the {rows}x{cols} px first frame; place it on its dot (row 0 to "
-                f"{rows - 1}, col 0 to {cols - 1}) or remove it from the corrections"
-            )
-
-
 def setup_first_frame(
     image: np.ndarray,
     corners: np.ndarray,
@@ -170,9 +130,9 @@ def setup_first_frame(
         no grid found for RES, dots too small to locate, or a correction off the image,
         outside the grid or more than half a pitch from its node (one line each).
     """
-    _check_corners_inside(corners, image.shape)
+    check_corners_inside(corners, image.shape)
     corrections = corrections or Corrections()
-    _check_forced_inside(corrections, image.shape)  # before any work on the frame
+    check_forced_inside(corrections, image.shape)  # before any work on the frame
     ordered = order_corners(corners)
     span = np.linalg.norm(ordered - ordered.mean(axis=0), axis=1).max()
     mask = None
