@@ -12,7 +12,7 @@ frames, each step timed:
 
 Then the Tracker's own checks on one frame: :func:`~.quality.dot_asymmetry` (read in
 windows around the dots), and :func:`~.registration.texture_similarity` given the whole
-frame against the gathered version the Tracker calls (:mod:`~.tracker_fast`).
+frame against the gathered version the Tracker calls (:mod:`~.track_fast`).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 from napari_paperstrain.engine import tracker as tracker_module
 from napari_paperstrain.engine.quality import dot_asymmetry
 from napari_paperstrain.engine.registration import fit_affine, texture_similarity
+from napari_paperstrain.engine.track_fast import local_texture_similarity
 from napari_paperstrain.engine.tracker import Tracker
-from napari_paperstrain.engine.tracker_fast import local_texture_similarity
 
 
 def _tracker(first, frame0, pitch_mm, missing=None):

@@ -44,7 +44,6 @@ from napari_paperstrain.engine.dots import (
     find_maxima,
     refine_subpixel,
 )
-from napari_paperstrain.engine.fast_track import refine_confirmed
 from napari_paperstrain.engine.frames import FrameSequence, read_frame
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import (
@@ -52,7 +51,8 @@ from napari_paperstrain.engine.pipeline import (
     iter_analyze,
     setup_first_frame,
 )
-from napari_paperstrain.engine.track import match_frame
+from napari_paperstrain.engine.track_confirm import refine_confirmed
+from napari_paperstrain.engine.track_search import match_frame
 from napari_paperstrain.engine.tracker import Tracker
 
 # The pipeline's per-frame tracking, as iter_analyze runs it.

@@ -14,11 +14,11 @@ from PIL import Image
 
 from napari_paperstrain.engine import _decode, synth
 from napari_paperstrain.engine.dots import dot_kernel, filter_at, filter_dots, refine_subpixel
-from napari_paperstrain.engine.fast_track import refine_confirmed
 from napari_paperstrain.engine.frames import FrameError, FrameSequence, prefetch
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import setup_first_frame
-from napari_paperstrain.engine.track import match_frame
+from napari_paperstrain.engine.track_confirm import refine_confirmed
+from napari_paperstrain.engine.track_search import match_frame
 from napari_paperstrain.engine.tracker import Tracker
 
 

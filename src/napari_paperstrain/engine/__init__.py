@@ -18,8 +18,8 @@ them, the entry point first.
 4. grid: :mod:`.grid` -- the ROI quadrilateral and the first-frame grid assignment
    (:mod:`.geometry`'s ``assign_projective`` instead with ``geometry="projective"``)
 5. tracking, every later frame: :mod:`.tracker` (:class:`~.tracker.Tracker`, the entry
-   point: prediction, memory, flags), :mod:`.tracker_fast` (the fast path) with
-   :mod:`.fast_track` (refining the confirmed nodes), :mod:`.track` (the full search
+   point: prediction, memory, flags), :mod:`.track_fast` (the fast path) with
+   :mod:`.track_confirm` (refining the confirmed nodes), :mod:`.track_search` (the full search
    of one frame, the fallback) with :mod:`.registration` (whole-grid re-registration
    after a jump), :mod:`.quality` (asymmetric and inconsistent dots, the break) and
    :mod:`.track_report` (the flags and the report)

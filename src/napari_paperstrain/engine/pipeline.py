@@ -372,7 +372,7 @@ def iter_analyze(
                 f"frame {i} is {frame.shape[0]}x{frame.shape[1]} px but the first frame is "
                 f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
             )
-        # Tracker.step tries the fast path first (tracker_fast), then the full search.
+        # Tracker.step tries the fast path first (track_fast), then the full search.
         positions[i], valid[i], strength[i] = tracker.step(frame)
         if on_frame is not None:
             on_frame(i, frame)

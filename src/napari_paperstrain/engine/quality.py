@@ -1,6 +1,6 @@
 """Whether a tracked marker, or the whole grid, is still to be trusted.
 
-Three checks used by :mod:`.track`, each a function:
+Three checks used by :mod:`.track_search`, each a function:
 
 * :func:`dot_asymmetry`: the sub-pixel estimator of :mod:`.dots` finds the centre of a
   centrally symmetric dot, so a dot whose shape stopped being symmetric (a fibre or a

@@ -1,6 +1,6 @@
 """Tracking a whole sequence with a memory: gaps, jumps, fibres and the break.
 
-Matching one frame to a prediction is :func:`~.track.match_frame`. :class:`Tracker`
+Matching one frame to a prediction is :func:`~.track_search.match_frame`. :class:`Tracker`
 predicts each frame and keeps what a real test needs on top of it:
 
 * a marker lost for some frames (dust, a fibre, a reflection) is predicted, while it is
@@ -18,9 +18,9 @@ predicts each frame and keeps what a real test needs on top of it:
 * when the sample breaks (:func:`~.quality.find_break`) tracking ends: that frame and
   all later ones are invalid and :attr:`TrackReport.break_frame` says where.
 
-Each frame first takes the fast path (:mod:`.tracker_fast`: the nodes seen in the
+Each frame first takes the fast path (:mod:`.track_fast`: the nodes seen in the
 previous frame refined from their predictions, the lost ones searched in windows) and
-falls back to the full search of :func:`~.track.match_frame` when a seen node fails.
+falls back to the full search of :func:`~.track_search.match_frame` when a seen node fails.
 """
 
 from __future__ import annotations
@@ -32,10 +32,10 @@ import numpy as np
 from .dots import dot_kernel
 from .quality import dot_asymmetry, find_break, outlier_nodes
 from .registration import compose_affine, fit_affine, texture_points
-from .track import FrameMatch, _maxima_near, match_frame, trusted
+from .track_fast import fast_match, local_texture_similarity
+from .track_fast import fill_smooth as _fill_smooth
 from .track_report import MarkerFlag, TrackReport
-from .tracker_fast import fast_match, local_texture_similarity
-from .tracker_fast import fill_smooth as _fill_smooth
+from .track_search import FrameMatch, _maxima_near, distrusted, match_frame
 
 if TYPE_CHECKING:
     from .pipeline import FirstFrame
@@ -232,7 +232,7 @@ class Tracker:
 
     # ------------------------------------------------------------------ one frame
     def _fast(self, image: np.ndarray, pred: np.ndarray) -> tuple[FrameMatch, str] | None:
-        """:func:`~.tracker_fast.fast_match` from the nodes seen last frame, or None."""
+        """:func:`~.track_fast.fast_match` from the nodes seen last frame, or None."""
         seen = np.isfinite(self.history[-1]).all(axis=1) & self.tracked
         return fast_match(
             image,
@@ -353,7 +353,7 @@ class Tracker:
         self, match: FrameMatch, flags: np.ndarray, frame: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Positions and validity of the trusted markers; their flags set in ``flags``."""
-        weak, asymmetric = trusted(match, self.reference_strength, self.reference_asymmetry)
+        weak, asymmetric = distrusted(match, self.reference_strength, self.reference_asymmetry)
         positions = match.positions.copy()
         positions[weak | asymmetric] = np.nan
         valid = np.isfinite(positions).all(axis=1) & self.tracked

@@ -16,11 +16,11 @@ from scipy.ndimage import map_coordinates
 from napari_paperstrain.engine import synth_events, tracker
 from napari_paperstrain.engine.quality import dot_asymmetry
 from napari_paperstrain.engine.registration import texture_similarity
-from napari_paperstrain.engine.tracker import MarkerFlag
-from napari_paperstrain.engine.tracker_fast import (
+from napari_paperstrain.engine.track_fast import (
     few_newly_lost,
     local_texture_similarity,
 )
+from napari_paperstrain.engine.tracker import MarkerFlag
 
 TOL_PX = 0.05
 N_FRAMES = 12

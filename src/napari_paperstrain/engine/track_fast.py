@@ -6,9 +6,9 @@ would then send every later frame to the full search, ~8 times slower at 26 MP.
 :func:`fast_match` instead
 
 * refines from their predictions only the nodes seen in the previous frame
-  (:func:`~.fast_track.refine_confirmed`); if more than a few of them are not
+  (:func:`~.track_confirm.refine_confirmed`); if more than a few of them are not
   confirmed (:func:`few_newly_lost`), something happened to the grid (a jump, a wide
-  occlusion) and the caller runs the full search (:func:`~.track.match_frame`) with its
+  occlusion) and the caller runs the full search (:func:`~.track_search.match_frame`) with its
   re-registration, while a few newly lost nodes join the lost ones below;
 * searches for each lost-but-tracked node, predicted from its neighbours, with the full
   search's own steps (eq. 3 filter, local maxima, nearest unique maximum within half a
@@ -28,11 +28,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .dots import dot_kernel, refine_subpixel
-from .fast_track import refine_confirmed
 from .grid import _nearest_unique, _quadratic_design
 from .quality import dot_asymmetry
 from .registration import apply_affine, texture_similarity
-from .track import FrameMatch, _consistent, _maxima_near
+from .track_confirm import refine_confirmed
+from .track_search import FrameMatch, _consistent, _maxima_near
 
 __all__ = [
     "fast_match",

@@ -3,7 +3,7 @@
 In a tensile test the grid moves smoothly, so a node's constant-velocity prediction
 (:meth:`.tracker.Tracker.predict`) lies within a few hundredths of a pixel of its dot,
 well inside the basin of the sub-pixel refinement. Filtering the whole ROI and finding
-every local maximum (the search of :func:`.track.match_frame`, ~15 Mpx at full size)
+every local maximum (the search of :func:`.track_search.match_frame`, ~15 Mpx at full size)
 then only re-finds what the prediction already knows. Here each node is refined from its
 prediction directly, and confirmed only if it passes the tests the full search would
 apply:
@@ -18,7 +18,7 @@ apply:
 A node not confirmed (lost, jumped, hidden by dust) is left to a search:
 :func:`refine_confirmed` gives the verdict node by node, so that :class:`~.tracker.Tracker`
 takes the fast path over the nodes it saw in the previous frame, searches windows around
-the few it lost and runs the full search when many fail (:mod:`.tracker_fast`).
+the few it lost and runs the full search when many fail (:mod:`.track_fast`).
 The centres accepted here are the refinement's fixed points, which do not depend on where
 Newton's method started: the positions the full search returns, to the ~1e-5 px that
 the refinement's stopping rule leaves.
@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from .dots import dot_kernel, filter_at, refine_subpixel
-from .track import MIN_RELATIVE_STRENGTH
+from .track_search import MIN_RELATIVE_STRENGTH
 
 __all__ = ["refine_confirmed"]
 

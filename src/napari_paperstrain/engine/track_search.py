@@ -18,7 +18,7 @@ neighbours' dots), the whole grid is re-registered first (:mod:`.registration`),
 matched node by node.
 
 :class:`~.tracker.Tracker`, which ``analyze`` runs, calls :func:`match_frame` and
-:func:`trusted` each frame, with a memory (gaps, texture, the break) and flags
+:func:`distrusted` each frame, with a memory (gaps, texture, the break) and flags
 (:class:`~.track_report.MarkerFlag`).
 """
 
@@ -34,7 +34,7 @@ from .grid import _nearest_unique
 from .quality import dot_asymmetry, link_excess
 from .registration import Registration, apply_affine, register_pattern
 
-__all__ = ["FrameMatch", "match_frame", "trusted"]
+__all__ = ["FrameMatch", "distrusted", "match_frame"]
 
 # A dot whose correlation strength, relative to its first-frame value, falls below this
 # fraction of the frame's typical ratio is not trusted: dust or a tear hides part of it.
@@ -61,7 +61,7 @@ class FrameMatch:
         Refined (row, col), NaN where no maximum was found or refinement failed.
     strength : ndarray of shape (K,)
         Dot depth (:func:`~.subpixel.refine_subpixel`'s strength). :func:`match_frame`
-        and :func:`~.tracker_fast.fast_match` fill it with 0, not NaN, where no dot was
+        and :func:`~.track_fast.fast_match` fill it with 0, not NaN, where no dot was
         refined (nodes not tracked, or with no maximum near their prediction); where
         refinement was tried but failed it holds the last step's strength, so test
         ``positions``, not ``strength``, to know which nodes were found.
@@ -231,12 +231,12 @@ def match_frame(
     return FrameMatch(out, strength, asym, registration, maxima, threshold)
 
 
-def trusted(
+def distrusted(
     match: FrameMatch,
     reference_strength: np.ndarray,
     reference_asymmetry: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Which found nodes keep their dot: (weak, asymmetric) boolean arrays of shape (K,).
+    """Which found nodes lose their dot's trust: (weak, asymmetric) bool arrays of shape (K,).
 
     ``weak``: the strength relative to the first frame falls below
     :data:`MIN_RELATIVE_STRENGTH` of the frame's typical ratio (relative to the frame,
