@@ -1,6 +1,7 @@
 """Eqs. 1 and 4 to 9 on exact positions: affine motions give exact strains."""
 
 import numpy as np
+import pytest
 
 from napari_paperstrain.engine.poisson import fit_poisson, fit_warning, jaw_slip, poisson_ratio
 from napari_paperstrain.engine.strain import (
@@ -116,6 +117,25 @@ def test_poisson_ratio_fit_recovers_a_linear_law():
     fit = fit_poisson(sy, nu, 0.3)
     assert fit.frames[0] == np.argmax(sy >= 0.3 * 0.04)
     assert abs(fit.intercept - 0.3) < 1e-12 and abs(fit.slope + 2.0) < 1e-9
+
+
+def test_a_rigid_motion_gives_no_poisson_fit_and_says_why():
+    # A translation keeps every base's length: Sy is 0 or a rounding residue, as the
+    # tracker gave it on a grid of a whole number of px per pitch. The fit raised
+    # LinAlgError there, after the whole sequence was tracked.
+    tiny = 5.551115123125783e-17
+    sy = np.array([0, 0, tiny, 0, 0, tiny, tiny, tiny, 0])
+    nu = np.array([np.nan, np.nan, 1.714, np.nan, np.nan, -1.143, -3.0, 3.429, np.nan])
+    fit = fit_poisson(sy, nu, 0.3)
+    assert np.isnan(fit.intercept) and np.isnan(fit.slope) and len(fit.frames) == 0
+    assert fit_warning(sy, fit, 0.3).startswith("no frame has a mean strain Sy")
+    # Frames of one and the same strain: no line either, and no raise.
+    same = fit_poisson(np.full(5, 0.01), np.full(5, 0.3), 0.3)
+    assert np.isnan(same.intercept) and len(same.frames) == 5
+    # A real but small test (microstrains) is still fitted.
+    sy = np.linspace(0, 2e-5, 11)
+    small = fit_poisson(sy, np.full(11, 0.3), 0.3)
+    assert small.intercept == pytest.approx(0.3, abs=1e-9) and len(small.frames) == 8
 
 
 def test_jaw_slip_is_the_mean_of_the_bottom_row_and_ignores_a_loss_while_turning():

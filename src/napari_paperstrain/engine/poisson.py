@@ -56,6 +56,11 @@ class PoissonFit:
     intercept_stderr: float
 
 
+#: Mean strains at or below this are rounding, not strain (1e-9: a thousandth of the
+#: smallest strain a dot grid resolves).
+MIN_FIT_STRAIN = 1e-9
+
+
 def fit_poisson(
     mean_y: np.ndarray, nu: np.ndarray, min_strain_fraction: float = 0.3
 ) -> PoissonFit:
@@ -76,7 +81,8 @@ def fit_poisson(
     Returns
     -------
     PoissonFit
-        NaN coefficients when fewer than two frames qualify.
+        NaN coefficients when fewer than two frames qualify, or their strains are all
+        equal, or no frame strains by more than :data:`MIN_FIT_STRAIN` (a rigid motion).
     """
     sy = np.asarray(mean_y, float)
     nu = np.asarray(nu, float)
@@ -84,19 +90,23 @@ def fit_poisson(
     if not finite.any():
         return PoissonFit(np.nan, np.nan, np.array([], int), np.nan, np.nan)
     peak = np.nanmax(np.abs(sy[finite]))
-    use = finite & (np.abs(sy) >= min_strain_fraction * peak) & (peak > 0)
+    # A rigid motion leaves every base's length as it was: Sy is 0 or a rounding residue
+    # (5.6e-17), nu = -Sx/Sy is noise over nothing, and the line through equal strains
+    # is undefined (it raised LinAlgError after the whole sequence was tracked).
+    use = finite & (np.abs(sy) >= min_strain_fraction * peak) & (peak > MIN_FIT_STRAIN)
     frames = np.flatnonzero(use)
-    if len(frames) < 2:
-        return PoissonFit(np.nan, np.nan, frames, np.nan, np.nan)
     x, y = sy[use], nu[use]
+    if len(frames) < 2 or np.ptp(x) <= 1e-9 * peak:
+        return PoissonFit(np.nan, np.nan, frames, np.nan, np.nan)
     a = np.stack([np.ones_like(x), x], axis=1)
     (intercept, slope), *_ = np.linalg.lstsq(a, y, rcond=None)
     resid = y - a @ (intercept, slope)
     ss_tot = np.sum((y - y.mean()) ** 2)
     r2 = 1.0 - np.sum(resid**2) / ss_tot if ss_tot > 0 else 1.0
     if len(frames) > 2:
-        cov = np.sum(resid**2) / (len(frames) - 2) * np.linalg.inv(a.T @ a)
-        stderr = float(np.sqrt(cov[0, 0]))
+        # pinv: strains distinct by a hair still give a finite (huge) error, never a raise.
+        cov = np.sum(resid**2) / (len(frames) - 2) * np.linalg.pinv(a.T @ a)
+        stderr = float(np.sqrt(max(cov[0, 0], 0.0)))
     else:
         stderr = float("nan")
     return PoissonFit(float(intercept), float(slope), frames, float(r2), stderr)
@@ -116,7 +126,7 @@ def fit_warning(mean_y: np.ndarray, fit: PoissonFit, min_strain_fraction: float)
     if len(fit.frames) >= MIN_FIT_FRAMES:
         return None
     sy = np.abs(np.asarray(mean_y, float))
-    strained = int((np.isfinite(sy) & (sy > 0)).sum())
+    strained = int((np.isfinite(sy) & (sy > MIN_FIT_STRAIN)).sum())
     if strained < MIN_FIT_FRAMES:
         have = {0: "no frame has", 1: "only 1 frame has"}.get(
             strained, f"only {strained} frames have"
