@@ -181,7 +181,9 @@ def end_to_end(paths, route, corners, res, dot_mm) -> float:
     return float(np.median(np.diff(stamps)))
 
 
-def mosaic_route(seq, linear: dict, full: dict, linear_read: float, linear_wall: float):
+def mosaic_route(
+    seq, linear: dict, full: dict, linear_read: float, linear_wall: float
+) -> tuple[float, float]:
     """The ``"mosaic"`` route beside the linear one: same frames, same tracking, faster read."""
     spec = seq.spec
     res, dot = spec.res_px_per_mm, spec.dot_mm
@@ -209,6 +211,23 @@ def mosaic_route(seq, linear: dict, full: dict, linear_read: float, linear_wall:
         print(f"{label:34s} {a:18.{f}} {b:16.{f}}")
     print(f"{'analysis after unpack, and ratio':34s} {after:10.3f} {after / full['unpack']:7.2f}")
     print(f"{'max |mosaic - linear| grey, inside':34s} {diff:18.1e}")
+    return read, wall
+
+
+def balanced_route(seq, mosaic_read: float, mosaic_wall: float) -> None:
+    """The ``"balanced"`` route (the default ``"auto"`` on Bayer RAW) beside the mosaic."""
+    res, dot = seq.spec.res_px_per_mm, seq.spec.dot_mm
+    frames = [read_frame(p, "balanced") for p in seq.paths]
+    steps = engine_steps(frames, seq.corners, seq.truth, res, dot)
+    del frames
+    read = read_alone(seq.paths, "balanced")
+    wall = end_to_end(seq.paths, "balanced", seq.corners, res, dot)
+    print('\nRoute "balanced" (photosites balanced on the paper, one binomial filter)')
+    print(f"{'':34s} {'balanced':>18s} {'mosaic':>16s}")
+    print(f"{'read_frame alone (decode+grey)':34s} {read:18.3f} {mosaic_read:16.3f}")
+    print(f"{'end to end wall s/frame (prefetch)':34s} {wall:18.3f} {mosaic_wall:16.3f}")
+    print(f"{'Tracker.step, all markers (fast)':34s} {steps[STEP]:18.3f}")
+    print(f"{'displacement error std, px':34s} {steps['error_px']:18.4f}")
 
 
 def _load() -> str:
@@ -331,7 +350,9 @@ def main() -> None:
         f"{results['bayer2x2']['fallbacks']:16d}"
     )
 
-    mosaic_route(seq, results["linear"], full, reads["linear"], walls["linear"])
+    balanced_route(
+        seq, *mosaic_route(seq, results["linear"], full, reads["linear"], walls["linear"])
+    )
 
     frames = results["linear"]["frames"][: args.compare]
     rivals = _fullsize_rivals.run(frames, seq.truth, spec.dot_radius_px, spec.pitch_px)

@@ -137,9 +137,14 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tiff_sequence, tmp_path, caps
 
 def test_demo_prints_results_beside_the_truth(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--quiet"]) == 0
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
     assert "truth 0.2500" in out and "microstrain" in out
     assert (tmp_path / "strain.csv").is_file()
+    # The demo paper has fibres across some dots: named on stderr and in summary.json.
+    suspect = json.loads((tmp_path / "summary.json").read_text())["suspect_dots"]
+    assert len(suspect) >= 4 and all(len(rc) == 2 for rc in suspect)
+    (line,) = [x for x in err.splitlines() if "crossed by a fibre" in x]
+    assert line.startswith("paperstrain demo: warning: ") and f"({suspect[0][0]}, " in line
 
 
 def test_demo_refuses_a_folder_of_the_users_before_any_work(tmp_path, capsys, monkeypatch):
@@ -166,9 +171,9 @@ def test_console_script_is_installed():
     assert "analyze" in out.stdout and "verify" in out.stdout and "demo" in out.stdout
 
 
-def test_raw_route_mosaic_gives_the_linear_routes_strains(tmp_path):
-    """``--raw-route mosaic`` (and the default, auto) read DNGs without LibRaw's RGB output:
-    the same analysis as the linear route."""
+def test_raw_routes_give_the_linear_routes_strains(tmp_path):
+    """``--raw-route mosaic`` and ``balanced`` (the default, auto) read DNGs without
+    LibRaw's RGB output: the same analysis as the linear route, to the truth's 30e-6."""
     from napari_paperstrain.engine.synth_raw import write_dng
 
     seq = synth.demo_sequence(n_frames=4)
@@ -177,21 +182,22 @@ def test_raw_route_mosaic_gives_the_linear_routes_strains(tmp_path):
     for i, frame in enumerate(seq.frames):
         write_dng(folder / f"IMG_{i + 1}.DNG", frame)
     strains = {}
-    for route in ("linear", "mosaic", "auto"):
+    for route in ("linear", "mosaic", "balanced", "auto"):
         out = tmp_path / route
         args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(out)]
         flags = [] if route == "auto" else ["--raw-route", route]  # auto: the default
         assert main([*args, *flags, "--quiet"]) == 0
         taken = json.loads((out / "summary.json").read_text())["raw_route"]
-        assert taken == ("mosaic" if route == "auto" else route)
+        assert taken == ("balanced" if route == "auto" else route)
         with open(out / "strain.csv") as f:
             rows = list(csv.DictReader(f))
         strains[route] = np.array(
             [[float(r["mean_strain_x"]), float(r["mean_strain_y"])] for r in rows]
         )
     assert (tmp_path / "auto" / "strain.csv").read_bytes() == (
-        tmp_path / "mosaic" / "strain.csv"
+        tmp_path / "balanced" / "strain.csv"
     ).read_bytes()
     # The grey frames differ by LibRaw's 16-bit rounding (2.5e-5): well under a microstrain.
     np.testing.assert_allclose(strains["mosaic"], strains["linear"], rtol=0, atol=1e-6)
-    np.testing.assert_allclose(strains["mosaic"][:, 1], seq.true_strain_y, atol=30e-6)
+    for route in ("mosaic", "balanced"):
+        np.testing.assert_allclose(strains[route][:, 1], seq.true_strain_y, atol=30e-6)

@@ -269,9 +269,10 @@ def test_run_names_a_changed_frame_on_stderr_and_runs(sequence, tmp_path, capsys
     frame.write_bytes(bytes(data))
     assert main(["run", str(path), "--quiet"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert (
-        len(err) == 1 and err[0].startswith("paperstrain run: warning: ") and "IMG_2.tif" in err[0]
-    )
+    # One line names the frame (the demo paper's fibres get a line of their own).
+    (line,) = [x for x in err if "IMG_2.tif" in x]
+    assert line.startswith("paperstrain run: warning: ") and "changed" in line
+    assert all(x.startswith("paperstrain run: warning: ") for x in err)
     # The project still records the old frame: until it is saved again its results are
     # not current, so batch reruns it and warns again rather than trusting either.
     assert not results_current(path)

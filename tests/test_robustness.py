@@ -119,7 +119,9 @@ def test_a_missing_frame_in_the_middle_is_reported_and_tracked_across(demo, tmp_
     args = ["analyze", str(folder), "--roi", _roi(seq.corners), "--out", str(out), "--quiet"]
     assert cli.main(args) == 0
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "IMG_2.tif" in err and "IMG_4.tif" in err
+    (gap,) = [line for line in err.splitlines() if "missing between" in line]
+    assert "IMG_2.tif" in gap and "IMG_4.tif" in gap
+    assert len(err.splitlines()) == 2 and "crossed by a fibre" in err  # the demo's fibres
     summary = json.loads((out / "summary.json").read_text())
     assert summary["markers_valid_last_frame"] == seq.spec.n_rows * seq.spec.n_cols
     with open(out / "strain.csv") as f:

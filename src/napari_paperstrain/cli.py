@@ -286,12 +286,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     a.add_argument(
         "--raw-route",
-        choices=("auto", "linear", "mosaic"),
+        choices=("auto", "linear", "mosaic", "balanced"),
         default="auto",
-        help="camera RAW to grey: LibRaw's bilinear demosaic (linear), or the same filter "
-        "applied to the Bayer mosaic directly, equal to 2.5e-5 and 2-3 times faster to "
-        "read (mosaic; Bayer sensors only); auto (default): mosaic where it gives the "
-        "first frame as linear does, linear otherwise",
+        help="camera RAW to grey: LibRaw's bilinear demosaic (linear); the same filter "
+        "applied to the Bayer mosaic directly, equal to 2.5e-5 and 3 times faster to read "
+        "(mosaic); the photosites balanced on the paper and one binomial filter, free of "
+        "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
+        "auto (default): balanced where mosaic gives the first frame as linear does, "
+        "linear otherwise (mosaic and balanced: Bayer sensors only)",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

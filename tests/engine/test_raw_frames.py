@@ -103,15 +103,15 @@ def test_mosaic_route_on_every_bayer_phase_equals_demosaic_then_grey(tmp_path, s
         np.testing.assert_allclose(found, grey, rtol=0, atol=2e-6)
 
 
-def test_sequence_route_takes_mosaic_only_where_it_equals_linear(shared_data, monkeypatch):
+def test_sequence_route_takes_balanced_only_where_mosaic_equals_linear(shared_data, monkeypatch):
     path = shared_data / "raw" / "imageio_Blackmagic.dng"
     route, frame = frames.sequence_route([path])
-    assert route == "mosaic"
-    np.testing.assert_array_equal(frame, read_frame(path, "mosaic"))
+    assert route == "balanced"
+    np.testing.assert_array_equal(frame, read_frame(path, "balanced"))
     seq = frames.FrameSequence([path, path])
     assert seq.raw_route == "auto"
     np.testing.assert_array_equal(seq[1], frame)
-    assert seq.raw_route == "mosaic" and seq[1:].raw_route == "mosaic"
+    assert seq.raw_route == "balanced" and seq[1:].raw_route == "balanced"
     # A camera whose frames the mosaic would not reproduce (here: no tolerance at all)
     # keeps LibRaw's demosaic.
     monkeypatch.setattr(frames, "MOSAIC_TOLERANCE", 0.0)

@@ -112,7 +112,7 @@ def test_dng_sequence_every_step_through_the_widgets_equals_the_cli(
     # 1. Open: the folder, as dropped onto the window, through the plugin's reader.
     (layer,) = viewer.open(folder, plugin="napari-paperstrain")
     assert isinstance(layer.data, da.Array) and layer.data.shape == (6, 420, 360)
-    frame0 = read_frame(folder / "IMG_1.DNG", "auto")  # the route analyze takes: mosaic
+    frame0 = read_frame(folder / "IMG_1.DNG", "auto")  # the route analyze takes: balanced
     assert layer.contrast_limits == [float(frame0.min()), float(frame0.max())]
     widget = _dock(viewer)
     state = widget.state

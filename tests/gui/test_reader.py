@@ -110,7 +110,7 @@ def test_real_raw_sequence_opens_lazily(shared_data, tmp_path, name):
     reader = napari_get_reader(str(tmp_path))
     assert reader is not None
     ((data, kwargs, _),) = reader(str(tmp_path))
-    # The route paperstrain analyze takes for the same files (mosaic for these Bayer ones).
+    # The route paperstrain analyze takes for the same files (balanced for these Bayer ones).
     expected = read_frame(source, "auto")
     assert isinstance(data, da.Array) and data.shape == (len(copies), *expected.shape)
     assert kwargs["contrast_limits"] == [float(expected.min()), float(expected.max())]

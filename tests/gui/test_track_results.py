@@ -173,9 +173,11 @@ def test_a_poisson_fit_on_one_frame_warns_in_napari(tracking_widget, qtbot, monk
     tracking_widget.tune.fraction.setValue(0.99)  # only the last frame reaches it
     a = _track(tracking_widget, qtbot)
     assert len(a.fit.frames) == 1
-    assert len(warned) == 1
-    assert warned[0].startswith("paperstrain: the Poisson fit rests on 1 frame")
-    assert f"at frame {a.n_frames - 1})" in warned[0]
+    (fit,) = [w for w in warned if "Poisson fit" in w]
+    assert fit.startswith("paperstrain: the Poisson fit rests on 1 frame")
+    assert f"at frame {a.n_frames - 1})" in fit
+    # And the demo paper's fibres across dots, on a line of their own.
+    assert len(warned) == 2 and "crossed by a fibre" in warned[1]
 
 
 def test_choosing_other_frames_takes_the_results_off_screen(tracking_widget, qtbot):
@@ -200,10 +202,11 @@ def test_a_frame_that_lost_every_marker_is_a_warning(tracking_widget, qtbot, mon
     stack[3] = 0.8  # a blank frame: a flash, a hand in front of the lens
     a = _track(tracking_widget, qtbot)
     assert not a.valid[3].any() and a.valid[4].all()
-    assert warned == [
+    assert warned[0] == (
         "paperstrain: no marker was tracked in frame 3 of 7: its strains are empty; "
         "check those frames (focus, light, a jump) or the threshold"
-    ]
+    )
+    assert len(warned) == 2 and "crossed by a fibre" in warned[1]  # the demo's fibres
 
 
 def test_results_of_frames_closed_during_the_run_are_not_drawn(

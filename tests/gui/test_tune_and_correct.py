@@ -7,10 +7,11 @@ import pytest
 from napari.layers.base import ActionType
 
 from napari_paperstrain._widgets._state import GRID_LAYER, MAXIMA_LAYER, ROI_LAYER
-from napari_paperstrain._widgets.correct import edits_to_corrections
+from napari_paperstrain._widgets.correct import SUSPECT_LAYER, edits_to_corrections
 from napari_paperstrain.engine.dots import detect_dots
 from napari_paperstrain.engine.grid import Corrections, GridAssignment
 from napari_paperstrain.engine.pipeline import setup_first_frame
+from napari_paperstrain.engine.quality import suspect_dots
 
 pytestmark = pytest.mark.gui
 
@@ -181,6 +182,18 @@ def test_deleting_a_grid_point_becomes_a_kept_correction(analysis_widget, qtbot)
         first.assignment.positions[5, 6],
         atol=0.05,
     )
+
+
+def test_dots_a_fibre_crosses_are_ringed_until_deleted(analysis_widget, qtbot):
+    first = _estimated(analysis_widget, qtbot)
+    suspect = suspect_dots(first.asymmetry, first.assignment.valid)
+    assert suspect.sum() >= 4  # the demo paper's fibres
+    rings = analysis_widget.viewer.layers[SUSPECT_LAYER]
+    np.testing.assert_allclose(rings.data[:, 1:], first.assignment.positions[suspect])
+    node = tuple(int(v) for v in np.argwhere(suspect)[0])
+    _delete_node(analysis_widget, node)
+    qtbot.waitUntil(lambda: not analysis_widget.state.first.assignment.valid[node], timeout=5000)
+    assert len(rings.data) == suspect.sum() - 1
 
 
 def _delete_node(widget, node) -> None:

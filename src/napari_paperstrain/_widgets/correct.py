@@ -24,6 +24,7 @@ from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
 from ..engine.grid import Corrections, GridAssignment
+from ..engine.quality import suspect_dots
 from ._state import GRID_LAYER, ROLE_KEY, AnalysisState, same_layer, upsert_layer
 
 if TYPE_CHECKING:
@@ -31,9 +32,12 @@ if TYPE_CHECKING:
 
     from ..engine.pipeline import FirstFrame
 
-__all__ = ["EMPTY_LAYER", "CorrectWidget", "edits_to_corrections"]
+__all__ = ["EMPTY_LAYER", "SUSPECT_LAYER", "CorrectWidget", "edits_to_corrections"]
 
 EMPTY_LAYER = "Empty nodes (frame 0)"
+#: Rings around the frame-0 dots a fibre probably crosses (engine ``suspect_dots``):
+#: tracking cannot flag them, so the user is shown them where they can delete them.
+SUSPECT_LAYER = "Suspect dots (frame 0)"
 _MOVE_TOLERANCE_PX = 0.05  # below this a "move" is a click without a drag
 
 
@@ -219,7 +223,7 @@ class CorrectWidget(QWidget):
         """Redraw the grid and empty-node layers from a new frame-0 assignment."""
         ndim = self.state.frame_ndim
         if first is None:
-            for name in (GRID_LAYER, EMPTY_LAYER):
+            for name in (GRID_LAYER, EMPTY_LAYER, SUSPECT_LAYER):
                 if name in self.viewer.layers:
                     self.viewer.layers[name].data = np.empty((0, ndim))
             return
@@ -236,11 +240,11 @@ class CorrectWidget(QWidget):
             }
         )
         empty = a.nodes[~a.valid]
+        suspect = a.positions[self._suspect(first, forced)]
+        pts = a.positions[a.valid]
         if ndim == 3:
-            pts = np.column_stack([np.zeros(len(rc)), a.positions[a.valid]])
-            empty = np.column_stack([np.zeros(len(empty)), empty])
-        else:
-            pts = a.positions[a.valid]
+            on_frame_0 = (np.column_stack([np.zeros(len(q)), q]) for q in (pts, empty, suspect))
+            pts, empty, suspect = on_frame_0
         size = 0.45 * first.pitch_px
         self._drawing = True
         try:
@@ -273,6 +277,18 @@ class CorrectWidget(QWidget):
                 border_width=0,
                 metadata={ROLE_KEY: "empty"},
             )
+            upsert_layer(
+                self.viewer,
+                SUSPECT_LAYER,
+                "points",
+                suspect.reshape(-1, ndim),
+                ndim=ndim,
+                size=1.6 * size,
+                face_color="transparent",
+                border_color="magenta",
+                border_width=0.12,
+                metadata={ROLE_KEY: "suspect"},
+            )
         finally:
             self._drawing = False
         if not same_layer(layer, self._layer):
@@ -280,6 +296,16 @@ class CorrectWidget(QWidget):
                 self._layer.events.data.disconnect(self._on_edit)
             layer.events.data.connect(self._on_edit)
             self._layer = layer
+
+    @staticmethod
+    def _suspect(first: FirstFrame, forced: set[tuple[int, int]]) -> np.ndarray:
+        """(R, C) bool: the dots to ring, less those the user placed by hand."""
+        if first.asymmetry is None:
+            return np.zeros(first.assignment.valid.shape, bool)
+        suspect = suspect_dots(first.asymmetry, first.assignment.valid)
+        for node in forced:
+            suspect[node] = False
+        return suspect
 
     def _on_edit(self, event) -> None:
         action = getattr(event, "action", None)

@@ -17,6 +17,18 @@ clipped to [0, 1].
     the real Canon, Blackmagic and generated DNG files); the outermost row and column
     mirror their neighbours where LibRaw averages the neighbours it has. No RGB image is
     made: reading a 26 MP frame costs the unpack and one pass over blocks of rows.
+``"balanced"`` (full resolution)
+    The ``"mosaic"`` route's filter differs from one position of the Bayer quad to the
+    next (a red site weighs its own photosite by ``w_R``, a green one by ``w_G``), and a
+    grey print gives the three channels different levels, so the frame carries a fixed
+    2-px pattern that sharp dots lock onto: an accuracy audit measured 0.015 to 0.029 px
+    of displacement error at 0.5 px of optical blur (0.0008 px without the mosaic), and
+    350 to 400 microstrain of local strain at 5 %. Here each of the four photosite
+    positions is scaled so that the paper (the frame's 90th percentile of that position)
+    has one level, then one and the same 3x3 binomial filter ``[1 2 1] x [1 2 1] / 16``
+    is applied at every photosite: on a grey print that is a blur the same everywhere,
+    and the pattern is gone (0.0004 to 0.0006 px). The gains are measured on each frame
+    (a quantile of a quarter of its photosites), so no frame depends on another.
 ``"bayer2x2"`` (half resolution)
     Each 2x2 quad becomes one pixel: the grey weights on R, mean(G1, G2) and B. No
     interpolation, but pixel (i, j) covers full-frame rows 2i..2i+1 and cols 2j..2j+1
@@ -37,10 +49,18 @@ import rawpy
 
 from ._frame_error import GREY_WEIGHTS, _fail
 
-__all__ = ["bin_bayer", "mosaic_grey"]
+__all__ = ["balanced_grey", "bin_bayer", "mosaic_grey"]
 
 _BIN_BLOCK_PIXELS = 1 << 16  # binning block (output pixels): ~1 MB of photosites and grey
 _MOSAIC_BLOCK_ROWS = 16  # rows of each colour plane per block: the planes stay in cache
+_BINOMIAL = np.array([0.25, 0.5, 0.25], np.float32)
+_BALANCED_BLOCK_ROWS = 32  # rows per block of the balanced route (with a halo row each side)
+#: The quantile of each photosite position taken as the paper's level: paper covers most
+#: of a tensile-test frame, and the brightest tenth may be specular glare.
+PAPER_QUANTILE = 0.9
+#: Below this paper level (a frame nearly black) the photosites are not balanced: the
+#: quantiles would measure noise.
+MIN_PAPER_LEVEL = 0.02
 
 
 def _bayer_sites(raw: rawpy.RawPy, path: Path, route: str) -> list[tuple]:
@@ -167,3 +187,75 @@ def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
             g += t
             grey[2 * i0 + dy : 2 * (i0 + h) + dy : 2, dx::2] = g
     return np.clip(grey, 0.0, 1.0, out=grey)
+
+
+def _balance(data: np.ndarray, sites: list[tuple]) -> tuple[np.ndarray, ...]:
+    """Per row parity and column: the black level, the white level and the factor
+    ``gain / span`` that takes a photosite to its balanced level; each (2, N) float32."""
+    n = data.shape[1]
+    levels = {}
+    for dy, dx, _, lo, span in sites:
+        # A sixteenth of the position's photosites gives its quantile to 1e-3.
+        sample = data[dy::8, dx::8].astype(np.float32)
+        levels[(dy, dx)] = float(np.clip((np.quantile(sample, PAPER_QUANTILE) - lo) / span, 0, 1))
+    paper = min(levels.values())
+    black, white, factor = (np.empty((2, n), np.float32) for _ in range(3))
+    for dy, dx, _, lo, span in sites:
+        gain = paper / levels[(dy, dx)] if paper > MIN_PAPER_LEVEL else 1.0
+        black[dy, dx::2], white[dy, dx::2] = lo, lo + span
+        factor[dy, dx::2] = np.float32(gain) / span
+    return black, white, factor
+
+
+def _binomial(block: np.ndarray) -> np.ndarray:
+    """``[1 2 1] x [1 2 1] / 16`` of the rows ``block[1:-1]`` (the first and last rows of
+    ``block`` are their neighbours), its columns mirrored about the edge ones."""
+    half, quarter = np.float32(0.5), np.float32(0.25)
+    along = block * half
+    along[:, 1:-1] += (block[:, :-2] + block[:, 2:]) * quarter
+    along[:, 0] += block[:, 1] * half
+    along[:, -1] += block[:, -2] * half
+    out = along[1:-1] * half
+    out += (along[:-2] + along[2:]) * quarter
+    return out
+
+
+def balanced_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
+    """The ``"balanced"`` route: photosites balanced on the paper, one binomial filter.
+
+    Returns
+    -------
+    ndarray of shape (M, N), float32 in [0, 1]
+        LibRaw's visible area; the paper at the level of the darkest photosite position
+        (so that no photosite is scaled above 1).
+
+    Raises
+    ------
+    FrameError
+        Not a 2x2 RGB Bayer sensor, or fewer than 3 x 3 photosites.
+
+    Notes
+    -----
+    Blocks of rows, each with its neighbour row either side (the mosaic mirrored about
+    its edge photosite, which keeps the Bayer parity), are normalised, balanced and
+    filtered along the rows and then the columns, so that every pass runs in the core's
+    cache: whole-frame passes took three times as long at 26 MP.
+    """
+    sites = _bayer_sites(raw, path, "balanced")
+    data = raw.raw_image_visible
+    m, n = data.shape
+    if m < 3 or n < 3:
+        raise _fail(path, f"holds {m} x {n} photosites, too few to filter; use 'linear'")
+    black, white, factor = _balance(data, sites)
+    grey = np.empty((m, n), np.float32)
+    for r0 in range(0, m, _BALANCED_BLOCK_ROWS):
+        r1 = min(r0 + _BALANCED_BLOCK_ROWS, m)
+        rows = np.abs(np.arange(r0 - 1, r1 + 1))  # row -1 mirrors row 1 ...
+        rows = np.where(rows > m - 1, 2 * (m - 1) - rows, rows)  # ... row m, row m - 2
+        block = data[rows].astype(np.float32)
+        parity = rows % 2
+        np.clip(block, black[parity], white[parity], out=block)
+        block -= black[parity]
+        block *= factor[parity]
+        grey[r0:r1] = _binomial(block)
+    return grey

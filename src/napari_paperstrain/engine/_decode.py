@@ -18,12 +18,15 @@ Camera RAW (rawpy / LibRaw), route ``"linear"`` (the default of single files)
     sensor needs, or with over 99 % zero photosites, raises FrameError: LibRaw would otherwise
     'decode' the missing data from uninitialised memory (seen with a stripped DNG).
 
-Camera RAW, routes ``"mosaic"`` and ``"bayer2x2"`` (``"mosaic"``: sequences' ``"auto"``)
+Camera RAW, routes ``"mosaic"``, ``"balanced"`` (sequences' ``"auto"``) and ``"bayer2x2"``
     Grey straight from the Bayer photosites, with no RGB image (:mod:`._bayer`):
     ``"mosaic"`` is the ``"linear"`` route's bilinear interpolation and grey weights as one
     3x3 filter on the mosaic (the same frame to LibRaw's 16-bit rounding, 2.5e-5, except
-    the outermost row and column; several times faster to read), ``"bayer2x2"`` one pixel
-    per quad at half resolution. Bayer sensors only (not X-Trans or Foveon).
+    the outermost row and column; several times faster to read); ``"balanced"`` scales
+    the photosites to one paper level and applies one 3x3 binomial filter everywhere, so
+    that no 2-px pattern of the colour filter is left for sharp dots to lock onto (as
+    fast as ``"mosaic"``); ``"bayer2x2"`` one pixel per quad at half resolution. Bayer
+    sensors only (not X-Trans or Foveon).
 
 Speed: LibRaw releases the GIL while it unpacks and demosaics, so :func:`.frames.prefetch`
 decodes the next frame in a thread while the current one is analysed (threads, never
@@ -57,7 +60,7 @@ import numpy as np
 import rawpy
 import tifffile
 
-from ._bayer import bin_bayer, mosaic_grey
+from ._bayer import balanced_grey, bin_bayer, mosaic_grey
 from ._frame_error import GREY_WEIGHTS, FrameError, _fail
 
 __all__ = ["GREY_WEIGHTS", "STDERR_LOCK", "FrameError", "libraw_quiet"]
@@ -316,17 +319,20 @@ def _read_raw(path: Path, raw_route: str) -> np.ndarray:
             return bin_bayer(raw, path)
         if raw_route == "mosaic":
             return mosaic_grey(raw, path)
+        if raw_route == "balanced":
+            return balanced_grey(raw, path)
         rgb = raw.postprocess(**_LINEAR_RAW)  # a new array, owned by numpy
     return _rgb16_to_grey(rgb)
 
 
-def _read_raw_both(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """The ``"linear"`` and ``"mosaic"`` frames of one RAW file from one unpack; the
-    mosaic is None when the sensor is not a 2x2 RGB Bayer one."""
+def _read_raw_both(path: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The ``"linear"``, ``"mosaic"`` and ``"balanced"`` frames of one RAW file from one
+    unpack; the last two are None when the sensor is not a 2x2 RGB Bayer one."""
     with _open_raw(path) as raw:
         try:
             mosaic = mosaic_grey(raw, path)  # reads the photosites, changes nothing
+            balanced = balanced_grey(raw, path)
         except FrameError:
-            mosaic = None
+            mosaic = balanced = None
         rgb = raw.postprocess(**_LINEAR_RAW)
-    return _rgb16_to_grey(rgb), mosaic
+    return _rgb16_to_grey(rgb), mosaic, balanced

@@ -17,7 +17,7 @@ import numpy as np
 
 from .pipeline import Analysis
 from .poisson import fit_warning
-from .quality import first_break
+from .quality import first_break, suspect_dots
 from .tracker import MarkerFlag, TrackReport
 
 __all__ = [
@@ -26,6 +26,8 @@ __all__ = [
     "empty_frames_warning",
     "marker_flags",
     "read_tracking",
+    "suspect_dots_warning",
+    "suspect_first_dots",
     "tracking_summary",
 ]
 
@@ -209,11 +211,43 @@ def empty_frames_warning(analysis: Analysis) -> str | None:
     )
 
 
+def suspect_first_dots(analysis: Analysis) -> list[tuple[int, int]]:
+    """(grid_row, grid_col) of the first frame's dots a fibre probably crosses.
+
+    :func:`~.quality.suspect_dots` of the first frame's asymmetry, less the nodes the
+    user placed by hand (they looked at those). Empty for a first frame set up without
+    its asymmetry.
+    """
+    first = analysis.first
+    if first.asymmetry is None:
+        return []
+    suspect = suspect_dots(first.asymmetry, first.assignment.valid)
+    placed = {(r, c) for r, c, _, _ in analysis.corrections.forced}
+    return [(int(r), int(c)) for r, c in np.argwhere(suspect) if (r, c) not in placed]
+
+
+def suspect_dots_warning(analysis: Analysis) -> str | None:
+    """ "n dots of frame 0 look crossed by a fibre ..." naming them, or None."""
+    nodes = suspect_first_dots(analysis)
+    if not nodes:
+        return None
+    shown = ", ".join(f"({r}, {c})" for r, c in nodes[:8]) + (", ..." if len(nodes) > 8 else "")
+    dots, look = ("1 dot", "looks") if len(nodes) == 1 else (f"{len(nodes)} dots", "look")
+    return (
+        f"{dots} of frame 0 {look} crossed by a fibre or a speck (grid_row, grid_col: "
+        f"{shown}; summary.json suspect_dots): their centres may be off by up to a pixel "
+        "and their local strains wrong, though tracking cannot flag them; look at them "
+        "(napari: Edit grid shows them ringed) and delete those on a fibre"
+    )
+
+
 def analysis_warnings(analysis: Analysis) -> list[str]:
-    """The one-line warnings an analysis deserves: frames without markers, a thin fit."""
+    """The one-line warnings an analysis deserves: frames without markers, a thin fit,
+    first-frame dots a fibre crosses."""
     a = analysis
     notes = (
         empty_frames_warning(a),
         fit_warning(a.strain.mean_y, a.fit, a.params.min_strain_fraction),
+        suspect_dots_warning(a),
     )
     return [note for note in notes if note is not None]

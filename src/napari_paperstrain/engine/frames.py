@@ -15,10 +15,12 @@ Ordinary images (TIFF, PNG, JPEG, BMP)
     FrameError rather than silently lose precision.
 
 Camera RAW (rawpy / LibRaw)
-    Routes ``"linear"``, ``"mosaic"`` and ``"bayer2x2"``: see :mod:`._decode`. Sequences
-    default to ``"auto"`` (:func:`sequence_route`): the ``"mosaic"`` route, two to three
-    times faster to read, wherever it gives the first frame of the sequence as the
-    ``"linear"`` route does; ``"linear"`` otherwise, and for single frames.
+    Routes ``"linear"``, ``"mosaic"``, ``"balanced"`` and ``"bayer2x2"``: see
+    :mod:`._decode`. Sequences default to ``"auto"`` (:func:`sequence_route`): the
+    ``"balanced"`` route (no pixel locking on the colour filter's pattern, three times
+    faster to read than ``"linear"``) wherever the photosites read alone give the first
+    frame as LibRaw does (the ``"mosaic"`` route equals the ``"linear"`` one there);
+    ``"linear"`` otherwise, and for single frames.
 
 Sequences
     :class:`FrameSequence` reads lazily and keeps one frame; :func:`prefetch` decodes the
@@ -53,10 +55,11 @@ from ._decode import (  # noqa: F401
     _why,
 )
 
-RawRoute = Literal["auto", "linear", "mosaic", "bayer2x2"]
-RAW_ROUTES: tuple[str, ...] = ("auto", "linear", "mosaic", "bayer2x2")
-#: ``"auto"`` takes the ``"mosaic"`` route when it gives a sequence's first RAW frame to
-#: within this of the ``"linear"`` route (LibRaw's 16-bit rounding leaves 2.5e-5).
+RawRoute = Literal["auto", "linear", "mosaic", "balanced", "bayer2x2"]
+RAW_ROUTES: tuple[str, ...] = ("auto", "linear", "mosaic", "balanced", "bayer2x2")
+#: ``"auto"`` trusts the photosites alone (and takes the ``"balanced"`` route) when the
+#: ``"mosaic"`` route gives a sequence's first RAW frame to within this of the
+#: ``"linear"`` route (LibRaw's 16-bit rounding leaves 2.5e-5).
 MOSAIC_TOLERANCE = 1e-4
 RAW_EXTENSIONS = frozenset(
     ".3fr .ari .arw .bay .cap .cr2 .cr3 .crw .dcr .dcs .dng .drf .erf .fff .iiq .k25 .kdc .mdc "
@@ -107,7 +110,7 @@ def read_frame(path: str | os.PathLike[str], raw_route: RawRoute = "linear") -> 
     ----------
     path : str or os.PathLike
         A file whose extension is in IMAGE_EXTENSIONS or RAW_EXTENSIONS (any case).
-    raw_route : {"linear", "mosaic", "bayer2x2", "auto"}
+    raw_route : {"linear", "mosaic", "balanced", "bayer2x2", "auto"}
         How RAW files are decoded; ignored for ordinary images. ``"auto"``: as
         :func:`sequence_route` decides for this one file (both routes from one unpack).
 
@@ -143,11 +146,12 @@ def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, n
     """The RAW route for a sequence, decided on its first frame, and that frame so read.
 
     The ``"mosaic"`` route applies the ``"linear"`` route's two filters at once to the
-    Bayer photosites; it is taken when the first frame, decoded both ways, agrees to
-    :data:`MOSAIC_TOLERANCE` inside its border (a camera whose black levels or geometry
-    LibRaw treats in ways the photosites alone do not show would disagree). Ordinary
-    images, and RAW files from other sensors, get ``"linear"`` (for images it means
-    nothing).
+    Bayer photosites. Where the first frame, decoded both ways, agrees to
+    :data:`MOSAIC_TOLERANCE` inside its border, the photosites read alone are what LibRaw
+    reads (a camera whose black levels or geometry LibRaw treats in ways the photosites
+    do not show would disagree), and the ``"balanced"`` route is taken: the most
+    accurate, and as fast as ``"mosaic"``. Ordinary images, and RAW files from other
+    sensors, get ``"linear"`` (for images it means nothing).
 
     Parameters
     ----------
@@ -157,7 +161,7 @@ def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, n
 
     Returns
     -------
-    route : {"linear", "mosaic"}
+    route : {"linear", "balanced"}
         The route for every RAW frame of the sequence.
     frame : ndarray of shape (M, N), float32
         ``paths[0]`` read by that route: grey in [0, 1], indexed (row, col).
@@ -170,11 +174,11 @@ def sequence_route(paths: Sequence[str | os.PathLike[str]]) -> tuple[RawRoute, n
     path = Path(paths[0])
     if _kind(path) != "raw":
         return "linear", read_frame(path)
-    linear, mosaic = _read_raw_both(path)
+    linear, mosaic, balanced = _read_raw_both(path)
     _refuse_constant(linear, path)
     if mosaic is not None and mosaic.shape == linear.shape and min(linear.shape) > 2:
         if _inner_difference(mosaic, linear) <= MOSAIC_TOLERANCE:
-            return "mosaic", mosaic
+            return "balanced", balanced
     return "linear", linear
 
 
@@ -255,7 +259,7 @@ class FrameSequence(collections.abc.Sequence):
     ----------
     paths : iterable of str or os.PathLike
         Frame files, not opened until read (:func:`open_sequence` checks that they exist).
-    raw_route : {"auto", "linear", "mosaic", "bayer2x2"}
+    raw_route : {"auto", "linear", "mosaic", "balanced", "bayer2x2"}
         Passed to :func:`read_frame`; ``"auto"`` is decided when the first frame is read
         (:func:`sequence_route`), and :attr:`raw_route` then says which it took.
 
@@ -356,7 +360,7 @@ def open_sequence(
     ----------
     source : str, os.PathLike or iterable of them
         See :func:`list_frames`.
-    raw_route : {"auto", "linear", "mosaic", "bayer2x2"}
+    raw_route : {"auto", "linear", "mosaic", "balanced", "bayer2x2"}
         See :class:`FrameSequence`.
 
     Returns

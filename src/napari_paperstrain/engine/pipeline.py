@@ -19,6 +19,7 @@ from .geometry import assign_projective
 from .grid import Corrections, GridAssignment, assign_grid, order_corners, snap_corners
 from .params import Parameters
 from .poisson import PoissonFit, fit_poisson, jaw_slip, poisson_ratio, strain_profiles
+from .quality import dot_asymmetry
 from .resolution import estimate_dot_diameter
 from .roi import check_corners_inside, check_forced_inside, roi_mask
 from .strain import StrainResult, scale_from_grid
@@ -66,6 +67,10 @@ class FirstFrame:
     image_shape : tuple of int (rows, cols), optional
         Shape of the first frame; the projective mapping (:func:`~.camera.fit_mapping`)
         needs it. None only for a FirstFrame built by hand.
+    asymmetry : ndarray of shape (R, C), optional
+        Each dot's :func:`~.quality.dot_asymmetry` (NaN without a dot): a fibre across a
+        dot from the first frame on shows here (:func:`~.quality.suspect_dots`), never
+        in the tracking's flags.
     """
 
     corners: np.ndarray
@@ -84,6 +89,7 @@ class FirstFrame:
 
     _pitch_mm: float = 1.0
     image_shape: tuple[int, int] | None = None
+    asymmetry: np.ndarray | None = None
 
 
 def setup_first_frame(
@@ -173,6 +179,7 @@ def setup_first_frame(
     if good.any():
         _, _, st = refine_subpixel(image, flat[good], 0.5 * dot_mm * res, pitch_px)
         strength[good] = st
+    asymmetry = dot_asymmetry(image, flat, 0.5 * dot_mm * res, strength)
     return FirstFrame(
         corners=snapped,
         res_px_per_mm=float(res),
@@ -184,6 +191,7 @@ def setup_first_frame(
         dot_estimated=params.dot_mm is None,
         _pitch_mm=params.pitch_mm,
         image_shape=tuple(image.shape[:2]),
+        asymmetry=asymmetry.reshape(n_rows, n_cols),
     )
 
 

@@ -51,6 +51,7 @@ from ._results_tracking import (
     break_frame,
     marker_flags,
     read_tracking,
+    suspect_first_dots,
     tracking_summary,
 )
 from .pipeline import Analysis
@@ -199,6 +200,7 @@ def summary(a: Analysis, names: Sequence[str]) -> dict:
         "grid_cols": a.grid_shape[1],
         "markers_found": int(a.valid[0].sum()),
         "markers_missing_first_frame": first.assignment.missing,
+        "suspect_dots": [list(rc) for rc in suspect_first_dots(a)],
         "markers_lost_per_frame": lost.tolist(),
         "markers_valid_last_frame": int(a.valid[-1].sum()),
         "corrections": {
