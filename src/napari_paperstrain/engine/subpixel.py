@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DotTemplate", "refine_subpixel"]
+__all__ = ["DotTemplate", "refine_subpixel", "template_support"]
 
 _GL = 3
 _gl_x, _gl_w = np.polynomial.legendre.leggauss(_GL)
@@ -133,11 +133,34 @@ class DotTemplate:
 
 
 @functools.lru_cache(maxsize=32)
+def template_support(radius_px: float, pitch_px: float) -> tuple[float, float]:
+    """How far the sub-pixel template reaches from a dot's centre, and how far it would.
+
+    Parameters
+    ----------
+    radius_px : float
+        Dot radius, px.
+    pitch_px : float
+        Grid pitch, px.
+
+    Returns
+    -------
+    used, wanted : float
+        The template's support radius (px), and the one it would have on a roomy grid:
+        beyond the dot's blurred edge. ``used < wanted`` when the neighbouring dots'
+        edges are nearer: the template then ends on the dot's own blurred skirt, and a
+        blur of 1 to 2 px biases the centres by 0.02 to 0.08 px (an accuracy audit).
+    """
+    edge = 0.8 + 0.1 * radius_px
+    wanted = radius_px + 4 * edge + 1.0
+    # The template must not reach the neighbouring dots' blurred edges.
+    used = max(min(wanted, pitch_px - radius_px - 2.5 * edge), radius_px + edge)
+    return used, wanted
+
+
 def _template(radius_px: float, pitch_px: float) -> DotTemplate:
     edge = 0.8 + 0.1 * radius_px
-    # The template must not reach the neighbouring dots' blurred edges.
-    support = min(radius_px + 4 * edge + 1.0, pitch_px - radius_px - 2.5 * edge)
-    support = max(support, radius_px + edge)
+    support, _ = template_support(radius_px, pitch_px)
     flat = min(radius_px + 2 * edge, 0.5 * (radius_px + support))
     t = DotTemplate(radius_px, edge, flat, support, 0.0)
     q = np.linspace(0.0, support**2, 20001)
