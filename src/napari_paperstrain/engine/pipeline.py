@@ -173,6 +173,8 @@ def setup_first_frame(
             f" pitches (need more than {2 * m} rows and columns); enlarge the ROI or lower "
             "--base-m"
         )
+    # Each node's strength as tracking will measure it in later frames: on the whole image
+    # and for the forced nodes too (the detections' come from a crop, without them).
     flat = assignment.positions.reshape(-1, 2)
     strength = np.full(len(flat), np.nan)
     good = assignment.valid.ravel()
@@ -289,21 +291,21 @@ def analyze_tracks(
     distance, prof_y = strain_profiles(strain.eps_y, strain.positions_mm)
     _, prof_x = strain_profiles(strain.eps_x, strain.positions_mm)
     return Analysis(
-        params,
-        first,
-        pos,
-        valid,
-        strength,
-        float(scale),
-        strain,
-        nu,
-        fit,
-        slip,
-        distance,
-        prof_y,
-        prof_x,
-        corrections or Corrections(),
-        mapping,
+        params=params,
+        first=first,
+        positions=pos,
+        valid=valid,
+        strength=strength,
+        scale_px_per_mm=float(scale),
+        strain=strain,
+        poisson=nu,
+        fit=fit,
+        slip_mm=slip,
+        profile_distance_mm=distance,
+        profile_y=prof_y,
+        profile_x=prof_x,
+        corrections=corrections or Corrections(),
+        mapping=mapping,
     )
 
 
