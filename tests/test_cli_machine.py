@@ -231,7 +231,7 @@ def test_matplotlib_is_imported_only_to_draw_the_plots():
     # The engine never needs it, and the CLI loads it only when it writes a plot.
     code = (
         "import sys, napari_paperstrain.cli, napari_paperstrain.engine.rig, "
-        "napari_paperstrain._cli_machine, napari_paperstrain._plots_machine\n"
+        "napari_paperstrain._rig_options, napari_paperstrain._plots_machine\n"
         "print(any(m.split('.')[0] == 'matplotlib' for m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -54,12 +54,12 @@ def test_a_second_analysis_leaves_no_file_of_the_first(rig_lab, tmp_path, monkey
     box = [",".join(f"{v:.1f}" for v in r) for r in (seq.fixed_region, seq.moving_region)]
     rig = ["--fixed-plate", box[0], "--moving-plate", box[1], "--plate-pattern", "3,7"]
     rig += ["--machine-log", str(lab / "machine.csv"), "--frame-interval", "1"]
-    from napari_paperstrain import _cli_machine
+    from napari_paperstrain import _rig_options
 
     reads = []
-    real = _cli_machine.read_machine_log
+    real = _rig_options.read_machine_log
     monkeypatch.setattr(
-        _cli_machine, "read_machine_log", lambda *a, **k: reads.append(a) or real(*a, **k)
+        _rig_options, "read_machine_log", lambda *a, **k: reads.append(a) or real(*a, **k)
     )
     assert cli.main([*base, *rig]) == 0
     assert len(reads) == 1  # checked before the tracking, and that read is the one used

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import tifffile
 
-from napari_paperstrain._cli_machine import RigOptions
 from napari_paperstrain._project_rig import rig_options, rig_record
 from napari_paperstrain._project_schema import RigRecord
+from napari_paperstrain._rig_options import RigOptions
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.project import load_project, new_project, save_project
 

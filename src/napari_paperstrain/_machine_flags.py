@@ -1,9 +1,9 @@
 """``paperstrain analyze``'s flags for the plates and the testing machine, as RigOptions.
 
 :func:`add_machine_arguments` adds the flags, :func:`rig_options` turns them into the
-:class:`~._cli_machine.RigOptions` that :func:`~._cli_machine.apply_rig` runs, and
+:class:`~._rig_options.RigOptions` that :func:`~._rig_options.apply_rig` runs, and
 :func:`local_nodes` reads ``--local-node``. A malformed flag is a one-line
-:class:`~._cli_machine.MachineOptionError` naming it, raised before any frame is tracked.
+:class:`~._rig_options.MachineOptionError` naming it, raised before any frame is tracked.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._cli_machine import MachineOptionError, RigOptions
+from ._rig_options import MachineOptionError, RigOptions
 from .engine.local_strain import NodeChoice
 
 __all__ = ["add_machine_arguments", "local_nodes", "rig_options"]

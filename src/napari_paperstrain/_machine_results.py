@@ -1,6 +1,6 @@
 """The plate and machine result files: columns added to ``strain.csv``, ``plates.npz``,
 ``sync.json``, ``tensile.json``, ``local_strain_force.csv`` and the plots (listed in
-:mod:`._cli_machine`).
+:mod:`._rig_options`).
 
 Written by ``paperstrain analyze``, ``paperstrain run`` and napari's "Save project" alike.
 """

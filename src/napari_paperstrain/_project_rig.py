@@ -1,9 +1,9 @@
 """A project's ``rig`` section to and from the options of ``paperstrain analyze``.
 
 The section (:class:`~._project_schema.RigRecord`) stores the plates, the machine log and
-the timing as :class:`~._cli_machine.RigOptions` hold them, so that ``paperstrain run``,
+the timing as :class:`~._rig_options.RigOptions` hold them, so that ``paperstrain run``,
 ``paperstrain batch`` and napari apply a saved project through the very function
-``analyze`` uses (:func:`~._cli_machine.apply_rig`).
+``analyze`` uses (:func:`~._rig_options.apply_rig`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import dataclasses
 import os
 from pathlib import Path
 
-from ._cli_machine import RigOptions
 from ._project_schema import FrameRecord, LogColumns, Project, ProjectError, RigRecord
+from ._rig_options import RigOptions
 
 __all__ = ["rig_options", "rig_record"]
 

@@ -159,7 +159,7 @@ class LogColumns(BaseModel):
 class RigRecord(BaseModel):
     """Reference plates, machine log, timing and specimen: ``analyze``'s rig flags.
 
-    Each field is one flag of ``paperstrain analyze`` (:mod:`.._cli_machine`), None where
+    Each field is one flag of ``paperstrain analyze`` (:mod:`.._rig_options`), None where
     the flag is not given; ``paperstrain run`` applies them as ``analyze`` would.
 
     Attributes

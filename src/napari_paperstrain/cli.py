@@ -16,10 +16,10 @@ import numpy as np
 from tqdm import tqdm
 
 from ._cli_geometry import add_geometry_arguments, calibrated_lens, choose_corners, report_geometry
-from ._cli_machine import apply_machine, check_rig_inputs, plate_tracker, write_machine_results
 from ._cli_project import add_project_commands
 from ._machine_flags import add_machine_arguments, local_nodes, rig_options
 from ._results_dir import check_target, replace_dir
+from ._rig_options import apply_machine, check_rig_inputs, plate_tracker, write_machine_results
 from .engine._decode import STDERR_LOCK
 from .engine.frames import FrameError, open_sequence
 from .engine.local_strain import local_curves

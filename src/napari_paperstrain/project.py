@@ -9,7 +9,7 @@ changed since the project was saved gives a :class:`FrameChangedWarning` (the us
 have re-exported the same pixels), a missing frame a :class:`ProjectError`. The machine
 log of the ``rig`` section (reference plates and testing machine, :class:`RigRecord`) is
 stored and checked the same way, and ``paperstrain run`` applies that section exactly as
-``paperstrain analyze`` applies the same flags (:func:`~._cli_machine.apply_rig`).
+``paperstrain analyze`` applies the same flags (:func:`~._rig_options.apply_rig`).
 
 Results never go inside the JSON: :func:`run_project` writes them beside the project file,
 in ``<stem>.results/`` (:func:`results_dir`; with the plate and machine files when the
@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._cli_machine import apply_rig, check_rig_inputs, plate_tracker
 from ._machine_results import write_machine_results
 from ._project_files import verify_frames
 from ._project_rig import rig_options, rig_record
@@ -55,6 +54,7 @@ from ._results_dir import (
     replace_dir,
     write_done,
 )
+from ._rig_options import apply_rig, check_rig_inputs, plate_tracker
 from .engine.frames import list_frames, open_sequence, read_frame
 from .engine.grid import Corrections
 from .engine.params import Parameters
@@ -301,7 +301,7 @@ def save_results(
         The results folder (default :func:`results_dir`); replaced only if it holds
         nothing but result files (else ValueError).
     rig : RigResult, optional
-        The project's rig section applied to ``analysis`` (:func:`~._cli_machine.apply_rig`);
+        The project's rig section applied to ``analysis`` (:func:`~._rig_options.apply_rig`);
         needed when that section applies, else the files would be recorded as current
         without the plate and machine results.
     """

@@ -92,7 +92,7 @@ def test_plates_drawn_before_tracking_are_followed_in_the_same_pass(
     make_napari_viewer, qtbot, monkeypatch
 ):
     """Regions drawn before "Track all frames": Apply to results reads no frame again."""
-    from napari_paperstrain._cli_machine import apply_rig
+    from napari_paperstrain._rig_options import apply_rig
     from napari_paperstrain._widgets._state import ROI_LAYER, roi_layer_kwargs
     from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
     from napari_paperstrain.engine import rig as rig_module

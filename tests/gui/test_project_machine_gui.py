@@ -15,7 +15,7 @@ import pytest
 from _project_widget import open_widget, save
 
 from _rig_lab import DT
-from napari_paperstrain._cli_machine import RigOptions
+from napari_paperstrain._rig_options import RigOptions
 from napari_paperstrain._widgets._state import ROI_LAYER
 from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
 from napari_paperstrain._widgets.plates import FIXED_LAYER, MOVING_LAYER

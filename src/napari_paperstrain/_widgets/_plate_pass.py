@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._cli_machine import RigOptions, plate_tracker
+from .._rig_options import RigOptions, plate_tracker
 from ..engine.pipeline import Analysis
 from ..engine.plates import PlateTracker
 

@@ -33,7 +33,7 @@ from ..project import (
 )
 
 if TYPE_CHECKING:
-    from .._cli_machine import RigOptions
+    from .._rig_options import RigOptions
     from ..engine.grid import Corrections
     from ..engine.pipeline import Analysis
     from ..engine.rig import RigResult

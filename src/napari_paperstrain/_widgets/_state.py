@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     import napari
     from napari.layers import Image, Layer
 
-    from .._cli_machine import RigOptions
+    from .._rig_options import RigOptions
     from ..engine.pipeline import Analysis, FirstFrame
     from ..engine.rig import RigResult
 

@@ -7,7 +7,7 @@ thread, removes the camera's motion from the tracked markers (the analysis is re
 the compensated one, so the strain maps and plots follow) and, with a machine log,
 synchronises it and keeps the force per frame in :attr:`PlatesWidget.rig`.
 
-The controls' settings are a :class:`~.._cli_machine.RigOptions` (:meth:`PlatesWidget.options`),
+The controls' settings are a :class:`~.._rig_options.RigOptions` (:meth:`PlatesWidget.options`),
 applied by the function ``paperstrain analyze`` and ``run`` use, so that a project saved
 here reruns headless to the same results; :meth:`PlatesWidget.show_options` puts a
 project's settings back.
@@ -36,8 +36,8 @@ from qtpy.QtWidgets import (
     QWidget,
 )
 
-from .._cli_machine import RigOptions, apply_rig
 from .._reader import FRAME_PATHS_KEY
+from .._rig_options import RigOptions, apply_rig
 from ..engine.chessboard import PlateError, find_chessboard_corners
 from ..engine.rig import RigResult
 from ._state import ROLE_KEY, AnalysisState, axis_labels, upsert_layer
@@ -222,7 +222,7 @@ class PlatesWidget(QWidget):
 
     def options(self) -> RigOptions | None:
         """The settings on screen, or None when they change nothing (no plate, log or
-        frame interval: see :meth:`~.._cli_machine.RigOptions.applies`)."""
+        frame interval: see :meth:`~.._rig_options.RigOptions.applies`)."""
         shown, regions = {}, self.regions()
         for key, name in (("fixed_region", FIXED_LAYER), ("moving_region", MOVING_LAYER)):
             region, opened = regions[name], getattr(self._opened, key)

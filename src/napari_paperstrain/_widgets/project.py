@@ -40,7 +40,7 @@ from ._view import apply_view, capture_view
 if TYPE_CHECKING:
     import napari
 
-    from .._cli_machine import RigOptions
+    from .._rig_options import RigOptions
     from ..engine.pipeline import Analysis
     from ..engine.rig import RigResult
 

@@ -23,7 +23,7 @@ from napari.utils import progress
 from napari.utils.notifications import show_error, show_info, show_warning
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
 
-from .._cli_machine import RigOptions
+from .._rig_options import RigOptions
 from ..engine.pipeline import Analysis, iter_analyze
 from ..engine.results import analysis_warnings, marker_flags
 from ..engine.tracker import MarkerFlag

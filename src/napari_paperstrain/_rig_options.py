@@ -1,4 +1,8 @@
-"""``paperstrain analyze`` options for the reference plates and the testing machine.
+"""The reference plates and the testing machine of one analysis, and applying them.
+
+Shared by ``paperstrain analyze`` (its flags), ``paperstrain run`` and ``batch`` (a
+project's rig section) and napari's plates step (its controls): one :class:`RigOptions`
+and one :func:`apply_rig` for all three.
 
 The flags (:mod:`._machine_flags`) are optional; :func:`apply_machine` runs after the
 sample's tracking and before any result is written (the camera's motion must be removed
