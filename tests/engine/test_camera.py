@@ -142,19 +142,3 @@ def test_default_analysis_is_unchanged():
 def test_bad_geometry_parameters_are_refused(kw, message):
     with pytest.raises(ValueError, match=message):
         Parameters(**kw)
-
-
-def test_crowded_dots_are_a_quality_warning():
-    """Dots 4.5 px across, 10 px apart: the template's reach is cut by the neighbours."""
-    from napari_paperstrain.engine import synth
-
-    spec = synth.PaperSpec(shape=(200, 220), res_px_per_mm=10.0, dot_mm=0.45, n_rows=14,
-                           n_cols=16, blur_px=1.0, texture=0.0, seed=2)  # fmt: skip
-    seq = synth.make_sequence(spec, [Motion(np.eye(2)), Motion(np.diag([1.01, 0.997]))])
-    a = analyze(seq.frames, seq.corners, Parameters(res_px_per_mm=10.0, dot_mm=0.45))
-    (note,) = [w for w in geometry_report(a)["warnings"] if "crowded" in w]
-    assert note.startswith("the dots are crowded: 4.5 px dots 10.0 px apart leave the")
-    # The paper's own set-up (the demo: 5.5 px dots 22 px apart) is roomy.
-    demo = synth.demo_sequence(n_frames=2)
-    roomy = analyze(demo.frames, demo.corners, Parameters())
-    assert not [w for w in geometry_report(roomy)["warnings"] if "crowded" in w]

@@ -1,4 +1,5 @@
-"""First-frame dots crossed by a fibre: named, since tracking cannot flag them.
+"""Warnings on the imaging: first-frame dots crossed by a fibre (tracking cannot flag
+them), and dots too crowded for the sub-pixel template.
 
 A fibre printed over a dot from the first frame on moves with it, so the tracker's
 asymmetry check (growth since frame 0) never fires; yet it pulls the centre by tenths of
@@ -69,3 +70,18 @@ def test_suspect_dots_rule():
     got = suspect_dots(asym, valid)
     assert np.argwhere(got).tolist() == [[1, 1]]  # 0.04 < 0.05: the floor
     assert not suspect_dots(asym, np.zeros_like(valid)).any()
+
+
+def test_crowded_dots_are_a_warning():
+    """Dots 4.5 px across, 10 px apart: the template's reach is cut by the neighbours."""
+    spec = synth.PaperSpec(shape=(200, 220), res_px_per_mm=10.0, dot_mm=0.45, n_rows=14,
+                           n_cols=16, blur_px=1.0, texture=0.0, seed=2)  # fmt: skip
+    motions = [synth.Motion(np.eye(2)), synth.Motion(np.diag([1.01, 0.997]))]
+    seq = synth.make_sequence(spec, motions)
+    a = analyze(seq.frames, seq.corners, Parameters(res_px_per_mm=10.0, dot_mm=0.45))
+    (note,) = [w for w in analysis_warnings(a) if "crowded" in w]
+    assert note.startswith("the dots are crowded: 4.5 px dots 10.0 px apart leave the")
+    # The paper's own set-up (the demo: 5.5 px dots 22 px apart) is roomy.
+    demo = synth.demo_sequence(n_frames=2)
+    roomy = analyze(demo.frames, demo.corners, Parameters())
+    assert not [w for w in analysis_warnings(roomy) if "crowded" in w]

@@ -18,11 +18,13 @@ import numpy as np
 from .pipeline import Analysis
 from .poisson import fit_warning
 from .quality import first_break, suspect_dots
+from .subpixel import template_support
 from .tracker import MarkerFlag, TrackReport
 
 __all__ = [
     "analysis_warnings",
     "break_frame",
+    "crowded_dots_warning",
     "empty_frames_warning",
     "marker_flags",
     "read_tracking",
@@ -241,13 +243,29 @@ def suspect_dots_warning(analysis: Analysis) -> str | None:
     )
 
 
+def crowded_dots_warning(analysis: Analysis) -> str | None:
+    """A warning when the dots are too close for the sub-pixel template's full reach."""
+    first = analysis.first
+    radius = 0.5 * first.dot_mm * first.res_px_per_mm
+    used, wanted = template_support(radius, first.pitch_px)
+    if used >= wanted:
+        return None
+    return (
+        f"the dots are crowded: {2 * radius:.1f} px dots {first.pitch_px:.1f} px apart leave "
+        f"the sub-pixel template {used:.1f} of the {wanted:.1f} px it reaches on a roomier "
+        "grid; with blurred optics the centres can be off by 0.02 to 0.08 px (README: "
+        "where a hundredth of a pixel holds): photograph closer, or print smaller dots"
+    )
+
+
 def analysis_warnings(analysis: Analysis) -> list[str]:
     """The one-line warnings an analysis deserves: frames without markers, a thin fit,
-    first-frame dots a fibre crosses."""
+    first-frame dots a fibre crosses, dots too crowded for the sub-pixel template."""
     a = analysis
     notes = (
         empty_frames_warning(a),
         fit_warning(a.strain.mean_y, a.fit, a.params.min_strain_fraction),
         suspect_dots_warning(a),
+        crowded_dots_warning(a),
     )
     return [note for note in notes if note is not None]

@@ -39,7 +39,6 @@ from .homography import _image_frame
 from .lattice import find_grid
 from .params import Parameters
 from .strain import StrainResult, scale_from_grid
-from .subpixel import template_support
 
 if TYPE_CHECKING:  # the pipeline imports this module
     from .pipeline import Analysis
@@ -308,25 +307,9 @@ def geometry_report(analysis: Analysis) -> dict:
     report["strain_change"] = change
     if mapping is not None:
         report["mapping"] = mapping.to_dict()
-    for note in (_scale_mismatch(a), _crowded_dots(a)):
-        if note is not None:
-            report["warnings"].append(note)
+    if (note := _scale_mismatch(a)) is not None:
+        report["warnings"].append(note)
     return report
-
-
-def _crowded_dots(a: Analysis) -> str | None:
-    """A warning when the dots are too close for the sub-pixel template's full reach."""
-    first = a.first
-    radius = 0.5 * first.dot_mm * first.res_px_per_mm
-    used, wanted = template_support(radius, first.pitch_px)
-    if used >= wanted:
-        return None
-    return (
-        f"the dots are crowded: {2 * radius:.1f} px dots {first.pitch_px:.1f} px apart leave "
-        f"the sub-pixel template {used:.1f} of the {wanted:.1f} px it reaches on a roomier "
-        "grid; with blurred optics the centres can be off by 0.02 to 0.08 px (README: "
-        "where a hundredth of a pixel holds): photograph closer, or print smaller dots"
-    )
 
 
 #: A given RES this far from the grid's own scale is a wrong RES or a wrong pitch.
