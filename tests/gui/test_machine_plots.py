@@ -2,7 +2,7 @@
 
 A generated rig test (held, then 1 % strain at 0.0125 mm/s) between two plates, seen by a
 drifting camera, and a plain-CSV machine log whose clock runs 1.37 s ahead of the images,
-as in tests/test_rig_options.py. The plates and the log are applied through the analysis
+as in tests/test_cli_machine.py. The plates and the log are applied through the analysis
 dock; the plotted data are compared with the engine's.
 """
 
@@ -221,7 +221,7 @@ def test_local_strain_of_a_chosen_node_against_force_follows_the_frame(
     _assert_node_drawn(plots, rig, (3, 3), force)  # the centre by default, with the means
     assert {"sy", "sx", "break", "local0_eyy", "local0_exx"} <= set(plots.curves)
     # The generated strain is uniform: any node's eyy is the truth (25 microstrain, as
-    # tests/test_rig_options.py), the force its frame's.
+    # tests/test_cli_machine.py), the force its frame's.
     np.testing.assert_allclose(plots.local_curve.strains["eyy"], seq.true_strain_y, atol=25e-6)
 
     # The spin boxes choose the node (one redraw per change).
