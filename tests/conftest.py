@@ -4,11 +4,20 @@ The helper modules beside this file (``_frames``, ``_fuzz``, ``_results``, ``_ri
 are imported by name: pytest puts this folder on ``sys.path`` when it loads this file.
 """
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from _rig_lab import write_rig_lab
+
+# Property tests draw the same examples on every run and machine (a failure in CI is one
+# anyone can rerun), and keep no example database in the repository. HYPOTHESIS_PROFILE=
+# explore draws new ones, for a deliberate search.
+settings.register_profile("repro", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repro"))
 
 #: ``../shared/data`` relative to the project root (see its README.md for what each file is).
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -83,6 +83,9 @@ def test_a_frame_without_markers_is_a_warning(tiff_sequence, tmp_path, capsys):
         "paperstrain analyze: warning: no marker was tracked in frame 3 of 8: its strains "
         "are empty; check those frames (focus, light, a jump) or the threshold"
     ]
+    with open(tmp_path / "o" / "strain.csv") as f:
+        row = list(csv.DictReader(f))[3]
+    assert row["mean_strain_x"] == row["mean_strain_y"] == row["poisson"] == ""  # not 0
 
 
 def test_cli_and_engine_agree(tiff_sequence, tmp_path):
@@ -112,6 +115,33 @@ def test_cli_and_engine_agree(tiff_sequence, tmp_path):
     with open(out / "strain.csv") as f:
         sy = np.array([float(r["mean_strain_y"]) for r in csv.DictReader(f)])
     np.testing.assert_array_equal(sy, a.strain.mean_y)
+    # Every value of markers.csv, in its column: (row, col) px against the engine's
+    # positions and the truth, mm and displacements against the engine's.
+    with open(out / "markers.csv") as f:
+        rows = list(csv.DictReader(f))
+    f, r, c = (np.array([int(x[k]) for x in rows]) for k in ("frame", "grid_row", "grid_col"))
+    got = {k: np.array([float(x[k]) for x in rows]) for k in ("y_px", "x_px", "y_mm", "x_mm")}
+    got |= {k: np.array([float(x[k]) for x in rows]) for k in ("dy_mm", "dx_mm")}
+    for k, want in [
+        ("y_px", a.positions[..., 0]),
+        ("x_px", a.positions[..., 1]),
+        ("y_mm", a.strain.positions_mm[..., 0]),
+        ("x_mm", a.strain.positions_mm[..., 1]),
+        ("dy_mm", a.strain.displacement_mm[..., 0]),
+        ("dx_mm", a.strain.displacement_mm[..., 1]),
+    ]:
+        np.testing.assert_allclose(got[k], want[f, r, c], rtol=1e-9, atol=1e-9, err_msg=k)
+    truth = seq.true_positions[f, r, c]
+    # Where: median 0.071 px off, the paper's texture biasing each dot the same way in
+    # every frame (README: where a hundredth of a pixel holds); x and y swapped, or a
+    # half-pixel shift, would be 0.5 px and more.
+    assert np.median(np.hypot(got["y_px"] - truth[:, 0], got["x_px"] - truth[:, 1])) < 0.15
+    # How far they moved: median 0.009 px from the truth (the demo's noise is 0.01).
+    start = {k: got[k][f == 0][r * a.grid_shape[1] + c] for k in ("y_px", "x_px")}
+    t0 = seq.true_positions[0, r, c]
+    moved = np.hypot(got["y_px"] - start["y_px"] - (truth[:, 0] - t0[:, 0]),
+                     got["x_px"] - start["x_px"] - (truth[:, 1] - t0[:, 1]))  # fmt: skip
+    assert np.median(moved) < 0.02
 
 
 @pytest.mark.parametrize(

@@ -115,6 +115,8 @@ def test_summary_and_fields_hold_the_tracking_events(occluded):
         info["gaps"]
     )
     assert info["reregistered_frames"] == [] and info["break_frame"] is None
+    # The fibre's frames 3 to 5 and the speck's 4 to 6, counted in each frame.
+    assert info["markers_lost_per_frame"] == [0, 0, 0, 1, 2, 2, 1, 0, 0]
     with np.load(out / "fields.npz") as fields:
         flags = fields["flags"]
     assert flags.dtype == np.uint8

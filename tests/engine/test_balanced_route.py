@@ -16,13 +16,14 @@ import pytest
 import rawpy
 from scipy.ndimage import correlate1d
 
+from _frames import assert_frame
 from napari_paperstrain.engine import _bayer, synth, synth_raw
 from napari_paperstrain.engine.frames import read_frame
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import analyze
 
 
-def _fake_raw(data: np.ndarray, pattern, blacks) -> SimpleNamespace:
+def _fake_raw(data: np.ndarray, pattern, blacks, white: int = 4095) -> SimpleNamespace:
     colours = np.tile(np.array(pattern), (data.shape[0] // 2 + 1, data.shape[1] // 2 + 1))
     return SimpleNamespace(
         sizes=SimpleNamespace(raw_height=data.shape[0], raw_width=data.shape[1]),
@@ -32,7 +33,7 @@ def _fake_raw(data: np.ndarray, pattern, blacks) -> SimpleNamespace:
         raw_pattern=np.array(pattern),
         color_desc=b"RGBG",
         black_level_per_channel=blacks,
-        white_level=4095,
+        white_level=white,
     )
 
 
@@ -47,20 +48,22 @@ def test_balanced_route_on_every_bayer_phase_equals_a_whole_frame_reference(tmp_
         scene = rng.uniform(0.2, 1.0, shape)
         level = np.vectorize(gains.get)(colours)
         black = np.asarray(blacks, float)[colours]
-        data = np.round(black + scene * level * (4095 - black)).astype(np.uint16)
-        data[0, 0] = 4095  # clipped at white
-        fake = _fake_raw(data, pattern, blacks)
-        norm = np.clip((data - black) / (4095 - black), 0, 1)
+        data = np.round(black + scene * level * (4000 - black)).astype(np.uint16)
+        data[0, 0] = data[1, 2] = 4095  # above the white level: clipped to 1
+        data[1, 1] = data[2, 0] = 0  # below black (read noise): clipped to 0
+        fake = _fake_raw(data, pattern, blacks, white=4000)
+        norm = np.clip((data - black) / (4000 - black), 0, 1)
         paper = {}
         for dy in (0, 1):
             for dx in (0, 1):
                 sample = data[dy::8, dx::8].astype(float)
                 lo = blacks[colours[dy, dx]]
-                paper[(dy, dx)] = np.clip((np.quantile(sample, 0.9) - lo) / (4095 - lo), 0, 1)
+                paper[(dy, dx)] = np.clip((np.quantile(sample, 0.9) - lo) / (4000 - lo), 0, 1)
         ref = min(paper.values())
         balanced = norm.copy()
         for (dy, dx), value in paper.items():
-            balanced[dy::2, dx::2] *= ref / value
+            # 3 x 3: one photosite per position, one of them below black: no paper level.
+            balanced[dy::2, dx::2] *= ref / value if ref > 0.02 else 1.0
         k = [0.25, 0.5, 0.25]
         want = correlate1d(
             correlate1d(balanced, k, axis=1, mode="mirror"), k, axis=0, mode="mirror"
@@ -68,6 +71,27 @@ def test_balanced_route_on_every_bayer_phase_equals_a_whole_frame_reference(tmp_
         found = _bayer.balanced_grey(fake, tmp_path / "fake.dng")
         assert found.dtype == np.float32 and found.shape == data.shape
         np.testing.assert_allclose(found, want, rtol=0, atol=2e-6)
+        assert 0.0 <= found.min() and found.max() <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("name", "shape"),
+    [("RAW_CANON_D30_SRGB.CRW", (1448, 2176)), ("RAW_KODAK_DC50.KDC", (512, 768)),
+     ("imageio_Blackmagic.dng", (2176, 4128))],
+)  # fmt: skip
+def test_real_raw_balanced_route_stays_in_range_and_follows_the_linear_grey(
+    shared_data, name, shape
+):
+    # The Blackmagic DNG holds 8704 photosites below black: unclipped, they read < 0.
+    path = shared_data / "raw" / name
+    assert path.is_file(), f"{path} is missing from the shared data"
+    balanced = read_frame(path, "balanced")
+    assert_frame(balanced, shape)
+    linear = read_frame(path, "linear")
+    # Colour photographs, not grey prints: the two greys differ in weights, not content
+    # (correlation 0.995 to 0.999 measured).
+    r = np.corrcoef(balanced[1:-1, 1:-1].ravel(), linear[1:-1, 1:-1].ravel())[0, 1]
+    assert r > 0.99
 
 
 def test_a_nearly_black_frame_is_filtered_without_balancing(tmp_path):

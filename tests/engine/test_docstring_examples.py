@@ -11,19 +11,25 @@ import pytest
 import napari_paperstrain.engine as engine
 
 MODULES = sorted(m.name for m in pkgutil.iter_modules(engine.__path__))
+_FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
 
-def _run(name: str) -> doctest.TestResults:
+def _examples(name: str) -> int:
     module = importlib.import_module(f"{engine.__name__}.{name}")
-    flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
-    return doctest.testmod(module, optionflags=flags, verbose=False, report=True)
+    return sum(len(test.examples) for test in doctest.DocTestFinder().find(module))
 
 
-@pytest.mark.parametrize("name", MODULES)
+#: The modules whose docstrings hold examples; each is run, and must run some.
+WITH_EXAMPLES = [name for name in MODULES if _examples(name)]
+
+
+@pytest.mark.parametrize("name", WITH_EXAMPLES)
 def test_examples_of_each_engine_module(name):
-    assert _run(name).failed == 0
+    module = importlib.import_module(f"{engine.__name__}.{name}")
+    result = doctest.testmod(module, optionflags=_FLAGS, verbose=False, report=True)
+    assert result.attempted == _examples(name) > 0 and result.failed == 0
 
 
-def test_the_tracker_example_is_run():
-    """Guards against the examples silently not being collected."""
-    assert _run("tracker").attempted >= 3
+def test_the_pipeline_and_tracker_examples_are_collected():
+    """Guards against the examples silently not being found (a module renamed, say)."""
+    assert {"pipeline", "tracker"} <= set(WITH_EXAMPLES)

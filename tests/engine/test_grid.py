@@ -181,3 +181,24 @@ def test_a_fibre_beside_an_undetected_dot_is_not_taken_for_it():
     # its dot; the fibre's own maxima, once taken, were 6 and 10 px off.
     assert np.all(err[a.valid] < 0.15 * spec.pitch_px)
     assert (~a.valid).sum() <= 4
+
+
+@pytest.mark.parametrize(("offset", "taken"), [(0.15, True), (0.35, False), (0.6, False)])
+def test_a_maximum_off_a_dotless_node_is_taken_only_close_to_it(offset, taken):
+    # A clean 10 x 8 grid (0.05 px of jitter) whose node (4, 3) lost its dot, with one
+    # maximum (a fibre) `offset` pitches off that node. Once the nodes are refitted the
+    # dots sit within 0.2 pitch of them (six robust sigmas, at least 0.2 pitch), so a
+    # maximum 0.35 pitch off is a fibre, not the dot; 0.6 pitch is past the half-pitch
+    # seed radius too. Close by, it is the dot.
+    pitch = 20.0
+    jitter = np.random.default_rng(0).normal(0, 0.05, (10, 8, 2))
+    g = np.stack(np.meshgrid(np.arange(10.0), np.arange(8.0), indexing="ij"), -1) * pitch
+    g = g + 30 + jitter
+    flat = g.reshape(-1, 2)
+    keep = np.ones(len(flat), bool)
+    keep[4 * 8 + 3] = False
+    fibre = g[4, 3] + np.array([offset * pitch, 0.0])
+    corners = order_corners(np.array([g[0, 0], g[0, -1], g[-1, -1], g[-1, 0]]))
+    a = assign_grid(corners, np.vstack([flat[keep], fibre]), pitch)
+    assert a.valid.sum() == 79 + taken
+    assert a.missing == ([] if taken else [(4, 3)])

@@ -3,9 +3,16 @@
 import numpy as np
 import pytest
 
-from napari_paperstrain.engine.poisson import fit_poisson, fit_warning, jaw_slip, poisson_ratio
+from napari_paperstrain.engine.poisson import (
+    fit_poisson,
+    fit_warning,
+    jaw_slip,
+    poisson_ratio,
+    strain_profiles,
+)
 from napari_paperstrain.engine.strain import (
     local_strains,
+    mean_strains,
     scale_from_grid,
     strain_tensor,
     to_mm,
@@ -117,6 +124,46 @@ def test_poisson_ratio_fit_recovers_a_linear_law():
     fit = fit_poisson(sy, nu, 0.3)
     assert fit.frames[0] == np.argmax(sy >= 0.3 * 0.04)
     assert abs(fit.intercept - 0.3) < 1e-12 and abs(fit.slope + 2.0) < 1e-9
+    assert fit.r_squared == pytest.approx(1.0, abs=1e-12) and fit.intercept_stderr < 1e-9
+
+
+def test_poisson_fit_quality_matches_numpy_polyfit():
+    # nu = 0.3 - 2 Sy plus seeded noise: R^2 and the intercept's standard error as
+    # numpy's independent least squares gives them.
+    sy = np.linspace(0.0, 0.04, 31)
+    nu = 0.3 - 2.0 * sy + np.random.default_rng(7).normal(0, 0.01, sy.size)
+    fit = fit_poisson(sy, nu, 0.3)
+    x, y = sy[fit.frames], nu[fit.frames]
+    coef, cov = np.polyfit(x, y, 1, cov="unscaled")
+    resid = y - np.polyval(coef, x)
+    stderr = np.sqrt(cov[1, 1] * np.sum(resid**2) / (len(x) - 2))
+    r2 = 1 - np.sum(resid**2) / np.sum((y - y.mean()) ** 2)
+    assert fit.intercept == pytest.approx(coef[1], rel=1e-9)
+    assert fit.intercept_stderr == pytest.approx(stderr, rel=1e-6)
+    assert fit.r_squared == pytest.approx(r2, rel=1e-9) and 0 < fit.r_squared < 1
+
+
+def test_strain_profiles_are_row_means_at_their_distance_from_the_bottom_row():
+    # Frame 1 stretched 3 % along y: distances stay those of frame 0 (the bottom row at
+    # 0, the top at (R - 1) pitches), each row's profile is the mean of its strains.
+    g = _grid(n_rows=9, n_cols=7)
+    positions = np.stack([g, _move(g, [[1.03, 0], [0, 1.0]])])
+    field = np.zeros((2, 9, 7))
+    field[1] = 0.03
+    field[1, 4, :3] = np.nan  # a row half without values still has a mean
+    field[1, 6] = np.nan  # one without any has none
+    field[1, 2, 0] = 0.05
+    distance, profile = strain_profiles(field, positions)
+    np.testing.assert_allclose(distance, 8.0 - np.arange(9), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(profile[0], 0.0, atol=0)
+    assert np.isnan(profile[1, 6]) and profile[1, 4] == pytest.approx(0.03, abs=1e-15)
+    assert profile[1, 2] == pytest.approx((0.05 + 6 * 0.03) / 7, abs=1e-15)
+
+
+def test_a_frame_without_any_strain_has_no_mean_strain():
+    field = np.full((3, 4, 5), 0.01)
+    field[1] = np.nan
+    np.testing.assert_array_equal(np.isnan(mean_strains(field)), [False, True, False])
 
 
 def test_a_rigid_motion_gives_no_poisson_fit_and_says_why():

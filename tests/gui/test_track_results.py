@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -86,7 +87,12 @@ def test_plots_follow_the_frame_and_export(tracking_widget, qtbot, tmp_path):
         "summary.json",
     ]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert json.dumps(summary).find(f"{a.fit.intercept:.6f}"[:6]) >= 0
+    assert summary["poisson_fit"]["nu0"] == pytest.approx(a.fit.intercept, rel=1e-12)
+    with open(tmp_path / "out" / "markers.csv") as f:
+        rows = list(csv.DictReader(f))
+    last = [x for x in rows if x["frame"] == str(a.n_frames - 1)]
+    got = np.array([[float(x["y_px"]), float(x["x_px"])] for x in last])
+    np.testing.assert_allclose(got, a.positions[-1].reshape(-1, 2), rtol=1e-12)
 
 
 def test_deleted_node_stays_deleted_after_retracking(tracking_widget, qtbot):
@@ -202,6 +208,7 @@ def test_a_frame_that_lost_every_marker_is_a_warning(tracking_widget, qtbot, mon
     stack[3] = 0.8  # a blank frame: a flash, a hand in front of the lens
     a = _track(tracking_widget, qtbot)
     assert not a.valid[3].any() and a.valid[4].all()
+    assert np.isnan(a.strain.mean_y[3]) and np.isnan(a.strain.mean_x[3])  # empty, not 0
     assert warned[0] == (
         "paperstrain: no marker was tracked in frame 3 of 7: its strains are empty; "
         "check those frames (focus, light, a jump) or the threshold"
