@@ -246,27 +246,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     a = sub.add_parser("analyze", help="track a sequence and write strains")
     a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
-    a.add_argument(
-        "--roi",
-        default=None,
-        metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3",
-        help="row,col of the 4 corner dots in the first frame, around the ROI (default: "
-        "the largest complete grid rectangle, recorded in summary.json)",
-    )
-    a.add_argument(
-        "--res",
-        type=float,
-        default=None,
-        metavar="PX_PER_MM",
-        help="resolution in px/mm (default: estimated from the grid)",
-    )
-    a.add_argument("--pitch-mm", type=float, default=1.0, help="dot pitch in mm (1.0)")
-    a.add_argument(
-        "--dot-mm",
-        type=float,
-        default=None,
-        metavar="D",
-        help="dot diameter in mm (default: estimated)",
+    _add_grid_flags(
+        a,
+        "row,col of the 4 corner dots in the first frame, around the ROI (default: the "
+        "largest complete grid rectangle, recorded in summary.json)",
     )
     a.add_argument(
         "--threshold",
@@ -320,26 +303,30 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="move this photograph instead of a generated paper (needs --roi)",
     )
-    v.add_argument(
-        "--roi",
-        default=None,
-        metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3",
-        help="row,col of the 4 corner dots of --image, around the ROI",
-    )
-    v.add_argument(
+    _add_grid_flags(v, "row,col of the 4 corner dots of --image, around the ROI", " of --image")
+    v.set_defaults(func=cmd_verify)
+    add_project_commands(sub)
+    return p
+
+
+def _add_grid_flags(parser: argparse.ArgumentParser, roi_help: str, of: str = "") -> None:
+    """``--roi``, ``--res``, ``--pitch-mm`` and ``--dot-mm`` (``of``: whose, in the help)."""
+    parser.add_argument("--roi", default=None, metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3", help=roi_help)
+    parser.add_argument(
         "--res",
         type=float,
         default=None,
         metavar="PX_PER_MM",
-        help="resolution of --image in px/mm (default: estimated from its grid)",
+        help=f"resolution{of} in px/mm (default: estimated from the grid)",
     )
-    v.add_argument("--pitch-mm", type=float, default=1.0, help="dot pitch of --image in mm (1.0)")
-    v.add_argument(
-        "--dot-mm", type=float, default=None, help="dot diameter of --image in mm (estimated)"
+    parser.add_argument("--pitch-mm", type=float, default=1.0, help=f"dot pitch{of} in mm (1.0)")
+    parser.add_argument(
+        "--dot-mm",
+        type=float,
+        default=None,
+        metavar="D",
+        help=f"dot diameter{of} in mm (default: estimated)",
     )
-    v.set_defaults(func=cmd_verify)
-    add_project_commands(sub)
-    return p
 
 
 def _at_least_two(text: str) -> int:
