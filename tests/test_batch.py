@@ -23,6 +23,9 @@ from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.project import new_project, results_dir, run_project, save_project
 
 N_FRAMES = 10
+# |nu0 - 0.25| of a project (the first 5 frames): measured 0.0002 (base_m 2) and 0.0014
+# (base_m 3) in 2026-12; ~3.5x margin over the worse.
+NU0_TOL = 0.005
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +68,8 @@ def test_batch_reports_a_broken_project_and_finishes_the_others(sequence, tmp_pa
     assert list(rows) == ["test1/p.json", "test2/p.json", "test3/p.json", "test4/p.json"]
     for name in ("test1/p.json", "test2/p.json", "test4/p.json"):
         frames, markers, nu0, status = rows[name]
-        assert (frames, markers, status) == ("5", "180", "ok") and abs(float(nu0) - 0.25) < 0.02
+        assert (frames, markers, status) == ("5", "180", "ok")
+        assert abs(float(nu0) - 0.25) < NU0_TOL, nu0
     assert rows["test3/p.json"][:3] == ["-", "-", "-"]
     assert rows["test3/p.json"][3].startswith("FAILED: frame IMG_3.tif listed in p.json not found")
     assert lines[5].startswith("3 of 4 projects done, 1 failed (")
@@ -114,7 +118,7 @@ def test_batch_on_a_local_cluster_of_two_workers(sequence, tmp_path, capsys):
     for line, path in zip(lines[1:7], paths, strict=True):
         name, frames, markers, nu0, status = line.split()
         assert name == f"{path.parent.name}/p.json" and status == "ok"
-        assert (frames, markers) == ("5", "180") and abs(float(nu0) - 0.25) < 0.02
+        assert (frames, markers) == ("5", "180") and abs(float(nu0) - 0.25) < NU0_TOL, nu0
     assert lines[7].startswith("6 of 6 projects done, 0 failed (")
     print(f"batch of 6 projects x 5 frames on 2 workers: {seconds:.1f} s")
     for p in paths:

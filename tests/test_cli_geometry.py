@@ -16,9 +16,16 @@ from napari_paperstrain.engine.synth import Motion, PaperSpec, render_frame
 from napari_paperstrain.engine.synth_camera import Camera, make_camera_sequence
 from napari_paperstrain.engine.synth_chessboard import render_chessboard
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-WEBCAM = DATA / "dot_grids" / "circles_7x7_webcam"
-CHESS = DATA / "chessboards"
+# Below the ``shared_data`` fixture's folder (the tests skip only when it is absent).
+WEBCAM = Path("dot_grids") / "circles_7x7_webcam"
+CHESS = Path("chessboards")
+
+
+def _shared_file(shared_data: Path, *parts: str | Path) -> Path:
+    """A file of the shared data; a missing one fails the test."""
+    path = shared_data.joinpath(*parts)
+    assert path.is_file(), f"{path} is missing from the shared data"
+    return path
 
 
 def _write(frames, folder: Path) -> Path:
@@ -167,22 +174,23 @@ def test_lens_calibrated_on_a_chessboard_photo(tmp_path, capsys):
     assert "the photograph is 240 x 320 px and the frames 360 x 480" in err
 
 
-@pytest.mark.skipif(not CHESS.is_dir(), reason=f"real test data not found at {CHESS}")
-def test_small_real_chessboard_warns_that_the_lens_is_extrapolated(capsys):
+def test_small_real_chessboard_warns_that_the_lens_is_extrapolated(shared_data, capsys):
+    lab = _shared_file(shared_data, CHESS, "chess_11x7_lab", "imgleft_image_00.tif")
+    left12 = _shared_file(shared_data, CHESS, "chess_9x6", "left12.jpg")
     stream = io.StringIO()
-    k = calibrated_lens(str(CHESS / "chess_11x7_lab" / "imgleft_image_00.tif"), 1.0, None, stream)
+    k = calibrated_lens(str(lab), 1.0, None, stream)
     assert len(k) == 4
     assert "(chessboard, 7 x 11 inner corners)" in capsys.readouterr().out
     assert "the calibration chessboard covers 2% of the view" in stream.getvalue()
     stream = io.StringIO()
-    calibrated_lens(str(CHESS / "chess_9x6" / "left12.jpg"), 1.0, (480, 640), stream)
+    calibrated_lens(str(left12), 1.0, (480, 640), stream)
     assert "(chessboard, 9 x 6 inner corners)" in capsys.readouterr().out
     assert stream.getvalue() == ""  # 25 % of the view
 
 
-@pytest.mark.skipif(not WEBCAM.is_dir(), reason=f"real test data not found at {WEBCAM}")
-def test_webcam_photo_with_automatic_setup_and_lens(tmp_path):
-    args = ["analyze", str(WEBCAM / "circles5.png"), "--geometry", "projective"]
+def test_webcam_photo_with_automatic_setup_and_lens(shared_data, tmp_path):
+    photo = _shared_file(shared_data, WEBCAM, "circles5.png")
+    args = ["analyze", str(photo), "--geometry", "projective"]
     summary = _run([*args, "--lens-distortion", "--base-m", "1"], tmp_path / "out")
     assert summary["roi_source"] == "proposed" and summary["roi_proposed_grid"] == [7, 7]
     assert summary["markers_found"] == 49

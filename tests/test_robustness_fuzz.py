@@ -25,12 +25,10 @@ from napari_paperstrain.project import (
     save_project,
 )
 
-#: ``../shared/data`` relative to the project root, as in conftest.py.
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-
-pytestmark = pytest.mark.skipif(
-    not SHARED_DATA.is_dir(), reason=f"real test data not found at {SHARED_DATA}"
-)
+# Below the ``shared_data`` fixture's folder: only the tests on real files use it (and
+# skip without it); the project test writes its own file.
+RAW = Path("raw")
+MACHINE = Path("testing_machine")
 
 
 def _seeds(paths: list[Path], head_lines: int | None = None) -> list[tuple[str, bytes]]:
@@ -44,19 +42,24 @@ def _seeds(paths: list[Path], head_lines: int | None = None) -> list[tuple[str, 
     return out
 
 
-RAW = SHARED_DATA / "raw"
-RAW_SEEDS = (
-    _seeds([RAW / "RAW_KODAK_DC50.KDC", RAW / "RAW_CANON_D30_SRGB.CRW"])
-    + _seeds(sorted((RAW / "broken").iterdir()))
-    if SHARED_DATA.is_dir()
-    else []
-)
-MACHINE = SHARED_DATA / "testing_machine"
-MACHINE_SEEDS = (
-    _seeds([p for p in sorted(MACHINE.rglob("*")) if p.suffix.lower() in (".csv", ".txt")], 80)
-    if SHARED_DATA.is_dir()
-    else []
-)
+def _raw_seeds(shared_data: Path) -> list[tuple[str, bytes]]:
+    """The real RAW files; a missing one fails the test."""
+    raw = shared_data / RAW
+    files = [raw / "RAW_KODAK_DC50.KDC", raw / "RAW_CANON_D30_SRGB.CRW"]
+    for path in files:
+        assert path.is_file(), f"{path} is missing from the shared data"
+    broken = raw / "broken"
+    assert broken.is_dir(), f"{broken} is missing from the shared data"
+    return _seeds(files) + _seeds(sorted(broken.iterdir()))
+
+
+def _machine_seeds(shared_data: Path) -> list[tuple[str, bytes]]:
+    """The heads of the real machine exports; none found fails the test."""
+    folder = shared_data / MACHINE
+    assert folder.is_dir(), f"{folder} is missing from the shared data"
+    paths = [p for p in sorted(folder.rglob("*")) if p.suffix.lower() in (".csv", ".txt")]
+    assert paths, f"no .csv or .txt machine export in {folder}"
+    return _seeds(paths, 80)
 
 
 @st.composite
@@ -81,20 +84,24 @@ def damaged(draw: st.DrawFn, seeds: list[tuple[str, bytes]], header: int) -> tup
     return suffix, bytes(data)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(case=damaged(RAW_SEEDS, header=4096) if RAW_SEEDS else st.nothing())
-def test_damaged_real_raw_files_give_a_frame_or_frame_error(case):
-    suffix, data = case
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / f"IMG_0001{suffix}"
-        path.write_bytes(data)
-        read_or_frame_error(path)
+def test_damaged_real_raw_files_give_a_frame_or_frame_error(shared_data):
+    # The seeds come from the shared_data fixture: Hypothesis runs inside the test.
+    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(case=damaged(_raw_seeds(shared_data), header=4096))
+    def check(case):
+        suffix, data = case
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / f"IMG_0001{suffix}"
+            path.write_bytes(data)
+            read_or_frame_error(path)
+
+    check()
 
 
 @st.composite
-def damaged_exports(draw: st.DrawFn) -> bytes:
+def damaged_exports(draw: st.DrawFn, seeds: list[tuple[str, bytes]]) -> bytes:
     """A real export's head, damaged as files are: bytes, a dropped column, text in a row."""
-    _, data = draw(damaged(MACHINE_SEEDS, header=4096))
+    _, data = draw(damaged(seeds, header=4096))
     lines = data.splitlines(keepends=True)
     if not lines:
         return data
@@ -113,15 +120,19 @@ def damaged_exports(draw: st.DrawFn) -> bytes:
     return b"".join(lines)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(data=damaged_exports() if MACHINE_SEEDS else st.nothing())
-def test_damaged_real_machine_exports_give_a_log_or_machine_error(data):
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "export.csv"
-        path.write_bytes(data)
-        log = read_or_machine_error(path)
-        if log is not None:
-            assert np.isfinite(log.time_s).all()
+def test_damaged_real_machine_exports_give_a_log_or_machine_error(shared_data):
+    # The seeds come from the shared_data fixture: Hypothesis runs inside the test.
+    @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(data=damaged_exports(_machine_seeds(shared_data)))
+    def check(data):
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / "export.csv"
+            path.write_bytes(data)
+            log = read_or_machine_error(path)
+            if log is not None:
+                assert np.isfinite(log.time_s).all()
+
+    check()
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 Tolerances are the issue's targets: std of the displacement error <= 0.002 px as the
 mean over frames and <= 0.004 px at most; noisy sequences within 1.3 x the Cramér-Rao
 bound; mean strains within 20 microstrain and Poisson's ratio within 0.005 at >= 1 %.
+Tighter regression bounds, from measured values, are commented where they are set.
 """
 
 from dataclasses import replace
@@ -14,14 +15,27 @@ from napari_paperstrain.engine import synth, verify
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import analyze
 
+# Regression bounds (px) per Table 1 case on (mean, max) std, below the issue's targets:
+# about 3x the values measured 2026-12 (5 frames, worse of x and y); where 3x would
+# exceed a target, the target is the bound.
+TABLE1_REGRESSION = {
+    "Vertical translation": (7e-5, 1.5e-4),  # measured 2.4e-5, 4.6e-5
+    "Translation at an angle": (2.5e-4, 4e-4),  # measured 8.2e-5, 1.22e-4
+    "Rotation": (0.002, 0.004),  # measured 0.00081, 0.00129: the targets
+    "Scaling in one direction": (0.002, 0.004),  # measured 0.00137, 0.00218: the targets
+    "Shear": (0.002, 0.004),  # measured 0.00088, 0.00141: the targets
+}
+
 
 @pytest.mark.parametrize(("label", "kind", "amount"), verify.CASES)
 def test_table1_noise_free(label, kind, amount):
     row = verify.run_case(label, kind, amount, n_frames=5)
     assert row.lost == 0
     assert row.markers == verify.VERIFY_SPEC.n_rows * verify.VERIFY_SPEC.n_cols
-    assert max(row.mean_std_x, row.mean_std_y) <= 0.002
-    assert max(row.max_std_x, row.max_std_y) <= 0.004
+    mean_std, max_std = max(row.mean_std_x, row.mean_std_y), max(row.max_std_x, row.max_std_y)
+    assert mean_std <= 0.002 and max_std <= 0.004  # the issue's targets
+    mean_bound, max_bound = TABLE1_REGRESSION[label]
+    assert mean_std <= mean_bound and max_std <= max_bound, f"{mean_std:.2e}, {max_std:.2e}"
 
 
 @pytest.mark.parametrize(("kind", "amount"), [("translation_angle", 15.0), ("scaling", 0.03)])
@@ -49,8 +63,9 @@ def test_tensile_demo_strains_and_poisson():
     np.testing.assert_allclose(a.strain.mean_y, seq.true_strain_y, atol=20e-6)
     np.testing.assert_allclose(a.strain.mean_x, seq.true_strain_x, atol=20e-6)
     big = seq.true_strain_y >= 0.01
+    # The issue's target; measured 0.0011 (2026-12), so it is also a 5x regression bound.
     np.testing.assert_allclose(a.poisson[big], 0.25, atol=0.005)
-    assert abs(a.fit.intercept - 0.25) < 0.01
+    assert abs(a.fit.intercept - 0.25) < 0.003  # measured 0.0008 (2026-12); ~4x margin
     # Bottom row: 0.25 * strain * pitch of slip by construction of the demo motion.
     np.testing.assert_allclose(a.slip_mm, 0.25 * seq.true_strain_y * seq.pitch_mm, atol=2e-4)
     # RES from the grid within 0.1 %, dot size estimated within 15 %.

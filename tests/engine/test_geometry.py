@@ -41,8 +41,16 @@ CAMERAS = {
 # where the scale does not change: one scale errs by only ~45 microstrain there.
 CASES = [(c, k) for c in CAMERAS for k in ("stretch", "rigid") if (c, k) != ("tilt15y", "stretch")]
 TOLERANCE = {"stretch": 50e-6, "rigid": 20e-6}
-GRIDS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "dot_grids"
-WEBCAM = GRIDS / "circles_7x7_webcam"
+#: Below the ``shared_data`` fixture's folder (the tests skip only when it is absent).
+WEBCAM = Path("dot_grids") / "circles_7x7_webcam"
+
+
+def webcam_files(shared_data: Path, *names: str) -> list[Path]:
+    """The named files of the webcam's grid photos; a missing one fails the test."""
+    paths = [shared_data / WEBCAM / name for name in names]
+    for path in paths:
+        assert path.is_file(), f"{path} is missing from the shared data"
+    return paths
 
 
 def _motions(kind: str, n: int = 4) -> list[Motion]:
@@ -182,11 +190,11 @@ def _opencv_centres(path: Path) -> np.ndarray:
 REAL = {1: (False, 0.3), 5: (True, 0.3), 13: (True, 0.6)}
 
 
-@pytest.mark.skipif(not WEBCAM.is_dir(), reason=f"real test data not found at {WEBCAM}")
 @pytest.mark.parametrize("index", sorted(REAL))
-def test_webcam_photos(index):
-    image = read_frame(WEBCAM / f"circles{index}.png")
-    ref = _opencv_centres(WEBCAM / f"circles_corners{index}.dat")
+def test_webcam_photos(shared_data, index):
+    photo, dat = webcam_files(shared_data, f"circles{index}.png", f"circles_corners{index}.dat")
+    image = read_frame(photo)
+    ref = _opencv_centres(dat)
     opencv_corners = order_corners(np.array([ref[0, 0], ref[0, -1], ref[-1, -1], ref[-1, 0]]))
     first = setup_first_frame(image, opencv_corners, Parameters(base_m=1)).assignment
     assert first.valid.all()

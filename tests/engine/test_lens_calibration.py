@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_camera import TOLERANCE, _error, _params, _sequence
-from test_geometry import CAMERAS, SPEC, WEBCAM
+from test_geometry import CAMERAS, SPEC, webcam_files
 
 from napari_paperstrain.engine.camera import calibration_grid, grid_coverage, lens_from_image
 from napari_paperstrain.engine.chessboard import PlateError
@@ -19,7 +19,7 @@ from napari_paperstrain.engine.geometry import estimate_distortion, fit_homograp
 from napari_paperstrain.engine.pipeline import analyze
 from napari_paperstrain.engine.synth_chessboard import render_chessboard
 
-CHESS = WEBCAM.parents[1] / "chessboards"
+CHESS = Path("chessboards")  # below the ``shared_data`` fixture's folder
 K1 = CAMERAS["barrel"].k1  # 1 % barrel at the image corners
 
 
@@ -58,16 +58,24 @@ def test_target_kind_is_recognised_and_bad_requests_refused():
     assert grid_coverage(np.full((3, 3, 2), 5.0), (100, 100)) == 0.0
 
 
-@pytest.mark.skipif(not CHESS.is_dir(), reason=f"real test data not found at {CHESS}")
-def test_real_chessboard_lens_carries_over_to_the_other_photos():
-    folder = CHESS / "chess_9x6"
+def _chess_files(shared_data: Path, *names: str) -> list[Path]:
+    """The named chessboard photos; a missing one fails the test."""
+    paths = [shared_data / CHESS / name for name in names]
+    for path in paths:
+        assert path.is_file(), f"{path} is missing from the shared data"
+    return paths
+
+
+def test_real_chessboard_lens_carries_over_to_the_other_photos(shared_data):
+    names = ("left01.jpg", "left12.jpg", "right01.jpg")
+    paths = _chess_files(shared_data, *(f"chess_9x6/{name}" for name in names))
     grids = {}
-    for name in ("left01.jpg", "left12.jpg", "right01.jpg"):
-        image = read_frame(folder / name)
+    for name, path in zip(names, paths, strict=True):
+        image = read_frame(path)
         grid, kind = calibration_grid(image)
         assert kind == "chessboard" and sorted(grid.shape[:2]) == [6, 9], name
         grids[name] = grid
-    shape = read_frame(folder / "left01.jpg").shape
+    shape = read_frame(paths[0]).shape
     lenses = {name: estimate_distortion(g, 1.0, shape) for name, g in grids.items()}
     # The same barrel from each photo alone (measured k1 -0.160, -0.151, -0.155 over
     # the half-diagonal): the two cameras of the pair have alike lenses.
@@ -82,12 +90,13 @@ def test_real_chessboard_lens_carries_over_to_the_other_photos():
         assert raw > raw_min and corrected < bound, f"{name}: {raw:.3f} -> {corrected:.3f}"
 
 
-@pytest.mark.skipif(not CHESS.is_dir(), reason=f"real test data not found at {CHESS}")
-def test_small_calibration_board_is_flagged_and_dot_grids_stay_dots():
-    image = read_frame(CHESS / "chess_11x7_lab" / "imgleft_image_00.tif")
+def test_small_calibration_board_is_flagged_and_dot_grids_stay_dots(shared_data):
+    (board,) = _chess_files(shared_data, "chess_11x7_lab/imgleft_image_00.tif")
+    image = read_frame(board)
     grid, kind = calibration_grid(image)
     assert kind == "chessboard" and sorted(grid.shape[:2]) == [7, 11]
     assert grid_coverage(grid, image.shape) < 0.05  # the CLI warns below 0.1
     for index in (1, 5, 13):
-        grid, kind = calibration_grid(read_frame(Path(WEBCAM) / f"circles{index}.png"))
+        (photo,) = webcam_files(shared_data, f"circles{index}.png")
+        grid, kind = calibration_grid(read_frame(photo))
         assert kind == "dots" and grid.shape[:2] == (7, 7), index

@@ -11,13 +11,13 @@ from hypothesis import strategies as st
 from _fuzz import read_or_machine_error
 from napari_paperstrain.engine.machine import MachineError, MachineLog, read_machine_log
 
-MACHINE = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "testing_machine"
+MACHINE = Path("testing_machine")  # below the ``shared_data`` fixture's folder
 
 
-def real(name: str) -> Path:
-    path = MACHINE / name
-    if not path.is_file():
-        pytest.skip(f"real machine export not found at {path} (expected ../shared/data)")
+def real(shared_data: Path, name: str) -> Path:
+    """A real machine export; a missing one fails the test."""
+    path = shared_data / MACHINE / name
+    assert path.is_file(), f"real machine export {path} is missing from the shared data"
     return path
 
 
@@ -27,8 +27,8 @@ def write(tmp_path: Path, text: str, encoding: str = "utf-8", name: str = "log.c
     return path
 
 
-def test_zwick_testxpert_film_csv():
-    log = read_machine_log(real("zwick_mts_instron/example_zwick_testxpert_film.csv"))
+def test_zwick_testxpert_film_csv(shared_data):
+    log = read_machine_log(real(shared_data, "zwick_mts_instron/example_zwick_testxpert_film.csv"))
     assert len(log) == 18876
     assert log.columns == {
         "time_s": "Prüfzeit",
@@ -50,8 +50,8 @@ def test_zwick_testxpert_film_csv():
     assert np.all(np.diff(log.time_s) > 0)
 
 
-def test_instron_steel_am1_converts_kilonewtons():
-    log = read_machine_log(real("instron_steel/am1.csv"))
+def test_instron_steel_am1_converts_kilonewtons(shared_data):
+    log = read_machine_log(real(shared_data, "instron_steel/am1.csv"))
     assert len(log) == 9320
     assert log.columns == {"time_s": "Time", "force_n": "Force", "crosshead_mm": "Displacement"}
     assert log.units["Force"] == "kN"
@@ -62,8 +62,8 @@ def test_instron_steel_am1_converts_kilonewtons():
     assert set(log.channels) == {"Tensile strain (Strain 2)", "Tensile stress"}
 
 
-def test_mts793_german_decimal_comma_and_setpoint_skipped():
-    log = read_machine_log(real("zwick_mts_instron/example4_mts793.csv"))
+def test_mts793_german_decimal_comma_and_setpoint_skipped(shared_data):
+    log = read_machine_log(real(shared_data, "zwick_mts_instron/example4_mts793.csv"))
     assert len(log) == 931
     # "Ch 1 Kraft Sollwert" is the set point, not the measured force.
     assert log.columns == {
@@ -77,8 +77,10 @@ def test_mts793_german_decimal_comma_and_setpoint_skipped():
     assert log.metadata["date"] == "18.7.2000"
 
 
-def test_instron8852_units_in_brackets():
-    log = read_machine_log(real("zwick_mts_instron/example2_instron8852_dataLogger.csv"))
+def test_instron8852_units_in_brackets(shared_data):
+    log = read_machine_log(
+        real(shared_data, "zwick_mts_instron/example2_instron8852_dataLogger.csv")
+    )
     assert len(log) == 712
     assert log.columns == {"time_s": "Zeit", "force_n": "Kraft", "crosshead_mm": "Maschine"}
     assert log.units["Kraft"] == "kN" and log.units["MX840A_0_CH 5"] == "°C"
@@ -88,8 +90,10 @@ def test_instron8852_units_in_brackets():
     assert log.header["Probe"].startswith("AWA_3_03_Rz")
 
 
-def test_zwick_txt_layout_with_doubly_encoded_names():
-    log = read_machine_log(real("zwick_txt_layout_random_values/DX56_D_FZ2_WR00_43.TXT"))
+def test_zwick_txt_layout_with_doubly_encoded_names(shared_data):
+    log = read_machine_log(
+        real(shared_data, "zwick_txt_layout_random_values/DX56_D_FZ2_WR00_43.TXT")
+    )
     assert len(log) > 5000
     assert log.columns == {
         "time_s": "Prüfzeit",

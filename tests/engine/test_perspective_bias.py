@@ -6,11 +6,9 @@ perspective bias included (:mod:`.synth_camera` renders each dot with its local 
 map and leaves the bias out).
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-from test_geometry import WEBCAM, _opencv_centres
+from test_geometry import _opencv_centres, webcam_files
 
 from napari_paperstrain.engine.dots import refine_subpixel
 from napari_paperstrain.engine.frames import read_frame
@@ -90,12 +88,11 @@ def test_no_bias_without_perspective_and_bad_input():
 WEBCAM_BIAS = {1: (False, 0.02), 5: (True, 0.15), 13: (True, 0.08)}
 
 
-@pytest.mark.skipif(not WEBCAM.is_dir(), reason=f"real test data not found at {WEBCAM}")
 @pytest.mark.parametrize("index", sorted(WEBCAM_BIAS))
-def test_perspective_bias_does_not_explain_the_webcam_residuals(index):
-    path = Path(WEBCAM) / f"circles{index}.png"
+def test_perspective_bias_does_not_explain_the_webcam_residuals(shared_data, index):
+    path, dat = webcam_files(shared_data, f"circles{index}.png", f"circles_corners{index}.dat")
     image = read_frame(path)
-    ref = _opencv_centres(WEBCAM / f"circles_corners{index}.dat")
+    ref = _opencv_centres(dat)
     found = find_grid(image)  # the automatic set-up: the whole 7 x 7 grid
     grid = found.positions
     assert grid.shape == ref.shape and np.abs(grid - ref).max() < 0.5

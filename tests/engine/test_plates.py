@@ -14,10 +14,7 @@ from napari_paperstrain.engine.chessboard import PlateError, find_chessboard_cor
 from napari_paperstrain.engine.frames import read_frame
 from napari_paperstrain.engine.plates import plate_motion, track_plate
 
-CHESS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "chessboards"
-needs_chess = pytest.mark.skipif(
-    not CHESS.is_dir(), reason=f"real chessboard photos not present ({CHESS.resolve()})"
-)
+CHESS = Path("chessboards")  # below the ``shared_data`` fixture's folder
 
 # Rendered plates are exact (synth_plates): the error is the detector's own. Measured
 # 0.0005 px mean, 0.0008 px max; 0.003 px leaves room for other BLAS and platforms.
@@ -116,6 +113,13 @@ def test_plate_motion_kinds_and_bad_kind():
         plate_motion(src, dst, "perspective")
 
 
+def _chess_file(shared_data: Path, name: str) -> Path:
+    """A real chessboard file; a missing one fails the test."""
+    path = shared_data / CHESS / name
+    assert path.is_file(), f"{path} is missing from the shared data"
+    return path
+
+
 def _opencv_corners(path: Path) -> np.ndarray:
     """(row, col) corners of an OpenCV corner file (x, y pairs in its data list)."""
     data = re.search(r"data:\s*\[(.*?)\]", path.read_text(), re.S).group(1)
@@ -123,15 +127,14 @@ def _opencv_corners(path: Path) -> np.ndarray:
     return values.reshape(-1, 2)[:, ::-1]
 
 
-@needs_chess
 @pytest.mark.parametrize(
     ("name", "pattern"),
     [("chess1", (7, 5)), ("chess4", (7, 5)), ("chess9", (21, 19))],
 )
-def test_real_boards_agree_with_opencv_reference_corners(name, pattern):
-    image = read_frame(CHESS / "chess_refs" / f"{name}.png")
+def test_real_boards_agree_with_opencv_reference_corners(shared_data, name, pattern):
+    image = read_frame(_chess_file(shared_data, f"chess_refs/{name}.png"))
     found = find_chessboard_corners(image, None, pattern).reshape(-1, 2)
-    ref = _opencv_corners(CHESS / "chess_refs" / f"chess_corners{name[5:]}.dat")
+    ref = _opencv_corners(_chess_file(shared_data, f"chess_refs/chess_corners{name[5:]}.dat"))
     assert len(found) == len(ref) == pattern[0] * pattern[1]
     dist, nearest = cKDTree(found).query(ref)
     assert len(set(nearest.tolist())) == len(ref)  # one to one
@@ -139,7 +142,6 @@ def test_real_boards_agree_with_opencv_reference_corners(name, pattern):
     assert dist.max() < 0.5
 
 
-@needs_chess
 @pytest.mark.parametrize(
     ("name", "pattern"),
     [
@@ -151,8 +153,8 @@ def test_real_boards_agree_with_opencv_reference_corners(name, pattern):
         ("chess_11x7_lab/imgright_image_07.tif", (7, 11)),
     ],
 )
-def test_all_inner_corners_of_real_boards_are_found(name, pattern):
-    found = find_chessboard_corners(read_frame(CHESS / name), None, pattern)
+def test_all_inner_corners_of_real_boards_are_found(shared_data, name, pattern):
+    found = find_chessboard_corners(read_frame(_chess_file(shared_data, name)), None, pattern)
     assert found.shape == (*pattern, 2) and np.isfinite(found).all()
     # A lattice of neighbours: every step along a row is similar to the mean step, so no
     # corner is a stray saddle (perspective changes steps by well under a half).

@@ -10,11 +10,8 @@ from napari_paperstrain.engine.frames import read_frame
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import setup_first_frame
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-GRIDS = DATA / "dot_grids" / "circles_7x7_webcam"
-pytestmark = pytest.mark.skipif(
-    not GRIDS.is_dir(), reason=f"real test data not found at {GRIDS} (only in the dev tree)"
-)
+#: Below the ``shared_data`` fixture's folder (the tests skip only when it is absent).
+GRIDS = Path("dot_grids") / "circles_7x7_webcam"
 
 
 def _opencv_centres(path: Path) -> np.ndarray:
@@ -25,10 +22,20 @@ def _opencv_centres(path: Path) -> np.ndarray:
     return xy[..., ::-1]
 
 
-@pytest.mark.parametrize("index", [1, 5, 13])
-def test_four_corner_dots_yield_all_49_dots(index):
-    image = read_frame(GRIDS / f"circles{index}.png")
-    ref = _opencv_centres(GRIDS / f"circles_corners{index}.dat")
+# Bounds (px) on the max and median distance to OpenCV's centres, measured 2026-12
+# (max / median): photo 1 0.067 / 0.026, 5 0.055 / 0.025, 13 0.257 / 0.091; about 3x on
+# 1 and 5, and 13 keeps its original 0.5 / 0.15 (already within 2x of the measured).
+BOUNDS = {1: (0.2, 0.08), 5: (0.2, 0.08), 13: (0.5, 0.15)}
+
+
+@pytest.mark.parametrize("index", sorted(BOUNDS))
+def test_four_corner_dots_yield_all_49_dots(shared_data, index):
+    grids = shared_data / GRIDS
+    photo, dat = grids / f"circles{index}.png", grids / f"circles_corners{index}.dat"
+    for path in (photo, dat):
+        assert path.is_file(), f"{path} is missing from the shared data"
+    image = read_frame(photo)
+    ref = _opencv_centres(dat)
     rng = np.random.default_rng(index)
     pitch = np.median(np.linalg.norm(np.diff(ref, axis=1), axis=-1))
     # Corners as a user clicks them: within a quarter pitch of the dot.
@@ -39,5 +46,6 @@ def test_four_corner_dots_yield_all_49_dots(index):
     assert first.assignment.valid.shape == (7, 7) and first.assignment.valid.all()
     # OpenCV orders its grid its own way: compare each dot with the nearest reference.
     d = np.linalg.norm(found.reshape(-1, 1, 2) - ref.reshape(1, -1, 2), axis=-1).min(axis=1)
-    assert d.max() < 0.5
-    assert np.median(d) <= 0.15
+    max_px, median_px = BOUNDS[index]
+    assert d.max() < max_px, f"{d.max():.3f} px"
+    assert np.median(d) <= median_px, f"{np.median(d):.3f} px"

@@ -21,8 +21,8 @@ from napari_paperstrain.engine.resolution import (
     estimate_resolution,
 )
 
-WEBCAM = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "dot_grids"
-WEBCAM = WEBCAM / "circles_7x7_webcam"
+#: Below the ``shared_data`` fixture's folder (the tests skip only when it is absent).
+WEBCAM = Path("dot_grids") / "circles_7x7_webcam"
 NO_GRID = "no periodic dot grid found"
 
 
@@ -206,19 +206,21 @@ def test_bad_inputs_raise():
 HAND_DIAMETER = {"circles1": 9.03, "circles5": 18.61, "circles13": 14.97}
 
 
-def _opencv_centres(name: str) -> np.ndarray:
-    text = (WEBCAM / f"circles_corners{name.removeprefix('circles')}.dat").read_text()
+def _opencv_centres(path: Path) -> np.ndarray:
+    text = path.read_text()
     numbers = text.split("data: [")[1].split("]")[0].replace(",", " ").split()
     return np.array(numbers, float).reshape(7, 7, 2)[..., ::-1]  # OpenCV (x, y) -> (row, col)
 
 
-def _photo(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if not (WEBCAM / f"{name}.png").exists():
-        pytest.skip(f"real data not available: {WEBCAM}")
+def _photo(shared_data: Path, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    photo = shared_data / WEBCAM / f"{name}.png"
+    dat = shared_data / WEBCAM / f"circles_corners{name.removeprefix('circles')}.dat"
+    for path in (photo, dat):
+        assert path.is_file(), f"{path} is missing from the shared data"
     from imageio.v3 import imread
 
-    img = imread(WEBCAM / f"{name}.png").astype(np.float32) / 255
-    grid = _opencv_centres(name)
+    img = imread(photo).astype(np.float32) / 255
+    grid = _opencv_centres(dat)
     pts = grid.reshape(-1, 2)
     nn = np.median(cKDTree(pts).query(pts, k=2)[0][:, 1])
     # the ROI a user would draw: the dots' hull plus half a pitch of paper
@@ -228,8 +230,8 @@ def _photo(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("name", sorted(HAND_DIAMETER))
-def test_webcam_pitch_angle_and_dot_size(name):
-    img, mask, grid = _photo(name)
+def test_webcam_pitch_angle_and_dot_size(shared_data, name):
+    img, mask, grid = _photo(shared_data, name)
     pitch, angle = estimate_pitch(img, mask)
     # Perspective makes the steps vary by up to 40 % within a photo, so the reference is
     # their mean: all 84 row and column steps between OpenCV's centres (the median

@@ -18,7 +18,6 @@ from napari_paperstrain.engine.sync import (
     read_image_time,
 )
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 TRUE_DT = 1.37  # s: image time + dt = machine time
 INTERVAL = 0.5  # s between frames
 
@@ -109,10 +108,10 @@ def test_image_without_capture_time_names_the_remedy(tmp_path):
         read_image_time(path)
 
 
-def _real(*parts: str) -> Path:
-    path = DATA.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"real camera files not found at {path} (expected ../shared/data)")
+def _real(shared_data: Path, *parts: str) -> Path:
+    """A real file or folder of the shared data; a missing one fails the test."""
+    path = shared_data.joinpath(*parts)
+    assert path.exists(), f"{path} is missing from the shared data"
     return path
 
 
@@ -120,9 +119,9 @@ def _wall(t: float) -> dt.datetime:
     return dt.datetime.fromtimestamp(t, dt.UTC).replace(tzinfo=None)
 
 
-def test_exif_times_of_the_real_dslr_jpegs_have_subseconds():
-    folder = _real("tensile", "gfrp_canon_dslr")
-    paths = [folder / f"IMG_{n:04d}.JPG" for n in (10, 60, 114)]
+def test_exif_times_of_the_real_dslr_jpegs_have_subseconds(shared_data):
+    folder = _real(shared_data, "tensile", "gfrp_canon_dslr")
+    paths = [_real(folder, f"IMG_{n:04d}.JPG") for n in (10, 60, 114)]
     first = read_image_time(paths[0])
     # DateTimeOriginal 2016:12:21 13:58:23 with SubSecTimeOriginal 13; the file's IFD0
     # DateTime, ten days later, must not be used.
@@ -142,15 +141,16 @@ def test_exif_times_of_the_real_dslr_jpegs_have_subseconds():
         (("raw", "broken", "Nikon.nef"), dt.datetime(2004, 6, 9, 16, 2, 35), 0.01),
     ],
 )
-def test_capture_times_of_real_raw_files(parts, wall, resolution):
-    found = read_image_time(_real(*parts))
+def test_capture_times_of_real_raw_files(shared_data, parts, wall, resolution):
+    found = read_image_time(_real(shared_data, *parts))
     assert _wall(found.time_s) == wall
     assert found.resolution_s == resolution
 
 
-def test_raw_without_a_date_asks_for_the_frame_interval():
+def test_raw_without_a_date_asks_for_the_frame_interval(shared_data):
+    path = _real(shared_data, "raw", "imageio_Blackmagic.dng")
     with pytest.raises(SyncError, match=r"imageio_Blackmagic\.dng: no EXIF capture time"):
-        read_image_time(_real("raw", "imageio_Blackmagic.dng"))
+        read_image_time(path)
 
 
 def _jpeg(path: Path, stamp: str, subsec: str | None = None, offset: str | None = None) -> Path:
@@ -196,11 +196,11 @@ def test_whole_second_exif_times_that_repeat_ask_for_the_interval(tmp_path):
         sequence_times(paths)
 
 
-def test_time_shift_against_the_real_zwick_log():
+def test_time_shift_against_the_real_zwick_log(shared_data):
     # Frames every second of the real film test (start, 0.675 mm/s, break at 386 s), the
     # jaw seeing 97 % of the crosshead with 5 um of noise, shifted by 1.37 s.
     film = ("testing_machine", "zwick_mts_instron", "example_zwick_testxpert_film.csv")
-    log = read_machine_log(_real(*film))
+    log = read_machine_log(_real(shared_data, *film))
     rng = np.random.default_rng(4)
     t = np.arange(-3.0, 380.0, 1.0) + rng.normal(scale=0.005, size=383)
     jaw = 0.97 * np.interp(t + TRUE_DT, log.time_s, log.crosshead_mm) + 0.1

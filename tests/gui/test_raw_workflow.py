@@ -194,13 +194,13 @@ def test_dng_sequence_every_step_through_the_widgets_equals_the_cli(
     assert plots.shown_frame == 4
     np.testing.assert_allclose(plots._prof_y.get_data()[1], third.profile_y[4])
     assert plots.save(tmp_path / "figure.png").stat().st_size > 1000
-    assert third.fit.intercept == pytest.approx(seq.poisson, abs=0.03)
+    # Measured |nu0 - 0.25| 0.00008 here (0.0004 in the first two runs), 2026-12; 5x margin.
+    assert third.fit.intercept == pytest.approx(seq.poisson, abs=0.0004)
 
 
 def _crw_copies(shared_data: Path, folder: Path, n: int) -> Path:
     source = shared_data / "raw" / CRW
-    if not source.is_file():
-        pytest.skip(f"the real Canon CRW {source} is not in the shared data")
+    assert source.is_file(), f"the real Canon CRW {source} is missing from the shared data"
     folder.mkdir()
     for i in range(n):
         shutil.copy(source, folder / f"crw_{i + 1}.CRW")

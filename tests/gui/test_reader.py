@@ -102,8 +102,7 @@ def test_frame_of_another_size_fails_clearly(demo, tmp_path):
 )
 def test_real_raw_sequence_opens_lazily(shared_data, tmp_path, name):
     source = shared_data / "raw" / name
-    if not source.is_file():
-        pytest.skip(f"{source} is not in the shared data")
+    assert source.is_file(), f"{source} is missing from the shared data"
     copies = [tmp_path / f"frame_{i}{source.suffix}" for i in range(1, 7)]
     for copy in copies:
         shutil.copy(source, copy)
