@@ -31,8 +31,13 @@ clipped to [0, 1].
     (a quantile of a quarter of its photosites), so no frame depends on another.
 ``"bayer2x2"`` (half resolution)
     Each 2x2 quad becomes one pixel: the grey weights on R, mean(G1, G2) and B. No
-    interpolation, but pixel (i, j) covers full-frame rows 2i..2i+1 and cols 2j..2j+1
-    (centre (2i + 0.5, 2j + 0.5)); an odd last row or column is dropped.
+    interpolation, but pixel (i, j) covers full-frame rows 2i..2i+1 and cols 2j..2j+1;
+    an odd last row or column is dropped. Its centre is not (2i + 0.5, 2j + 0.5): the
+    four photosites weigh unequally (R 0.21, each G 0.36, B 0.07, times the channel
+    levels), so for RGGB and a grey print it is near (2i + 0.43, 2j + 0.43), and the
+    aperture is asymmetric (an accuracy audit: 0.04 to 0.09 full-frame px of offset,
+    and 0.008 to 0.047 px of pixel locking on sharp dots). Displacements, and so
+    strains, do not see a fixed offset.
 
 Both need a flat 2x2 RGB Bayer sensor (not X-Trans, Foveon or a 4-colour filter) and raise
 :class:`~._frame_error.FrameError` otherwise. Blocks of rows keep the work in the core's
