@@ -114,3 +114,12 @@ def test_refinement_reaches_the_same_centre_from_any_start_in_the_basin():
     b, ok_b, _ = refine_subpixel(image, truth + 0.3 * radius, radius, spec.pitch_px)
     assert ok_a.all() and ok_b.all()
     np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_a_dot_template_is_built_once_per_size():
+    # Building one costs ~0.1 s (tables of the pixel integral); every frame refines with
+    # it. Not cached (a decorator once slid onto the function above), analysis ran 8x
+    # slower: 3.0 s instead of 0.37 s for the demo.
+    from napari_paperstrain.engine.subpixel import DotTemplate
+
+    assert DotTemplate.for_dot(2.6, 22.0) is DotTemplate.for_dot(2.6, 22.0)

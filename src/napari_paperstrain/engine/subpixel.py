@@ -132,7 +132,6 @@ class DotTemplate:
         return w * pc, dw * pc + w * dp, d2w * pc + 2 * dw * dp + w * d2p
 
 
-@functools.lru_cache(maxsize=32)
 def template_support(radius_px: float, pitch_px: float) -> tuple[float, float]:
     """How far the sub-pixel template reaches from a dot's centre, and how far it would.
 
@@ -158,6 +157,7 @@ def template_support(radius_px: float, pitch_px: float) -> tuple[float, float]:
     return used, wanted
 
 
+@functools.lru_cache(maxsize=32)
 def _template(radius_px: float, pitch_px: float) -> DotTemplate:
     edge = 0.8 + 0.1 * radius_px
     support, _ = template_support(radius_px, pitch_px)
