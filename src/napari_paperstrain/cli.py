@@ -135,11 +135,7 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
-    out = Path(args.out)
-    try:
-        check_target(out)  # so does an output folder that cannot be written
-    except ValueError as exc:
-        raise UsageError(f"--out: {exc}") from None
+    out = _checked_out(args.out)  # so does an output folder that cannot be written
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
@@ -164,15 +160,21 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def _checked_out(path: str) -> Path:
+    """``--out``, refused before any work unless it can be written as a whole."""
+    out = Path(path)
+    try:
+        check_target(out)
+    except ValueError as exc:
+        raise UsageError(f"--out: {exc}") from None
+    return out
+
+
 def cmd_demo(args) -> int:
     from .engine import synth
 
     t0 = time.perf_counter()
-    out = Path(args.out)
-    try:
-        check_target(out)  # the default, ./paperstrain-demo, may be a folder of the user's
-    except ValueError as exc:
-        raise UsageError(f"--out: {exc}") from None
+    out = _checked_out(args.out)  # the default, ./paperstrain-demo, may be the user's
     seq = synth.demo_sequence()
     if not args.quiet:
         rows, cols = seq.frames[0].shape

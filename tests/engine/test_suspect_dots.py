@@ -15,7 +15,7 @@ from napari_paperstrain.engine import synth
 from napari_paperstrain.engine.grid import Corrections
 from napari_paperstrain.engine.params import Parameters
 from napari_paperstrain.engine.pipeline import analyze, setup_first_frame
-from napari_paperstrain.engine.quality import suspect_dots
+from napari_paperstrain.engine.quality import suspect_dots, suspect_unplaced
 from napari_paperstrain.engine.results import analysis_warnings
 
 
@@ -70,6 +70,10 @@ def test_suspect_dots_rule():
     got = suspect_dots(asym, valid)
     assert np.argwhere(got).tolist() == [[1, 1]]  # 0.04 < 0.05: the floor
     assert not suspect_dots(asym, np.zeros_like(valid)).any()
+    # A node the user placed by hand is not named again; no asymmetry, no suspect.
+    assert not suspect_unplaced(asym, valid, [(1, 1)]).any()
+    assert suspect_unplaced(asym, valid).tolist() == got.tolist()
+    assert not suspect_unplaced(None, valid).any()
 
 
 def test_crowded_dots_are_a_warning():

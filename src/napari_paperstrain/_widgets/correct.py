@@ -24,7 +24,7 @@ from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
 from ..engine.grid import Corrections, GridAssignment
-from ..engine.quality import suspect_dots
+from ..engine.quality import suspect_unplaced
 from ._state import GRID_LAYER, ROLE_KEY, AnalysisState, same_layer, upsert_layer
 
 if TYPE_CHECKING:
@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 __all__ = ["EMPTY_LAYER", "SUSPECT_LAYER", "CorrectWidget", "edits_to_corrections"]
 
 EMPTY_LAYER = "Empty nodes (frame 0)"
-#: Rings around the frame-0 dots a fibre probably crosses (engine ``suspect_dots``):
+#: Rings around the frame-0 dots a fibre probably crosses (engine ``suspect_unplaced``):
 #: tracking cannot flag them, so the user is shown them where they can delete them.
 SUSPECT_LAYER = "Suspect dots (frame 0)"
 _MOVE_TOLERANCE_PX = 0.05  # below this a "move" is a click without a drag
@@ -240,7 +240,7 @@ class CorrectWidget(QWidget):
             }
         )
         empty = a.nodes[~a.valid]
-        suspect = a.positions[self._suspect(first, forced)]
+        suspect = a.positions[suspect_unplaced(first.asymmetry, a.valid, forced)]
         pts = a.positions[a.valid]
         if ndim == 3:
             on_frame_0 = (np.column_stack([np.zeros(len(q)), q]) for q in (pts, empty, suspect))
@@ -296,16 +296,6 @@ class CorrectWidget(QWidget):
                 self._layer.events.data.disconnect(self._on_edit)
             layer.events.data.connect(self._on_edit)
             self._layer = layer
-
-    @staticmethod
-    def _suspect(first: FirstFrame, forced: set[tuple[int, int]]) -> np.ndarray:
-        """(R, C) bool: the dots to ring, less those the user placed by hand."""
-        if first.asymmetry is None:
-            return np.zeros(first.assignment.valid.shape, bool)
-        suspect = suspect_dots(first.asymmetry, first.assignment.valid)
-        for node in forced:
-            suspect[node] = False
-        return suspect
 
     def _on_edit(self, event) -> None:
         action = getattr(event, "action", None)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .pipeline import Analysis
 from .poisson import fit_warning
-from .quality import first_break, suspect_dots
+from .quality import first_break, suspect_unplaced
 from .subpixel import template_support
 from .tracker import MarkerFlag, TrackReport
 
@@ -216,16 +216,13 @@ def empty_frames_warning(analysis: Analysis) -> str | None:
 def suspect_first_dots(analysis: Analysis) -> list[tuple[int, int]]:
     """(grid_row, grid_col) of the first frame's dots a fibre probably crosses.
 
-    :func:`~.quality.suspect_dots` of the first frame's asymmetry, less the nodes the
-    user placed by hand (they looked at those). Empty for a first frame set up without
-    its asymmetry.
+    :func:`~.quality.suspect_unplaced` of the first frame and the corrections (napari
+    rings the same dots).
     """
     first = analysis.first
-    if first.asymmetry is None:
-        return []
-    suspect = suspect_dots(first.asymmetry, first.assignment.valid)
-    placed = {(r, c) for r, c, _, _ in analysis.corrections.forced}
-    return [(int(r), int(c)) for r, c in np.argwhere(suspect) if (r, c) not in placed]
+    placed = [(r, c) for r, c, _, _ in analysis.corrections.forced]
+    suspect = suspect_unplaced(first.asymmetry, first.assignment.valid, placed)
+    return [(int(r), int(c)) for r, c in np.argwhere(suspect)]
 
 
 def suspect_dots_warning(analysis: Analysis) -> str | None:

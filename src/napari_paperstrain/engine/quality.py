@@ -22,6 +22,8 @@ Three checks used by :mod:`.track_search`, each a function:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 __all__ = [
@@ -31,6 +33,7 @@ __all__ = [
     "link_excess",
     "outlier_nodes",
     "suspect_dots",
+    "suspect_unplaced",
 ]
 
 #: A first-frame dot this many times as asymmetric as the grid's median is suspect ...
@@ -147,6 +150,35 @@ def suspect_dots(asymmetry: np.ndarray, valid: np.ndarray) -> np.ndarray:
         return np.zeros(asym.shape, bool)
     limit = max(SUSPECT_FACTOR * float(np.median(asym[ok])), SUSPECT_MIN_ASYMMETRY)
     return ok & (np.where(ok, asym, 0.0) > limit)
+
+
+def suspect_unplaced(
+    asymmetry: np.ndarray | None,
+    valid: np.ndarray,
+    placed: Iterable[tuple[int, int]] = (),
+) -> np.ndarray:
+    """:func:`suspect_dots` less the nodes the user placed by hand (they looked at those).
+
+    Parameters
+    ----------
+    asymmetry : ndarray of shape (R, C) or None
+        The first frame's ``FirstFrame.asymmetry``; None (a first frame set up without
+        it) gives no suspect.
+    valid : ndarray of shape (R, C), bool
+        The nodes that have a dot.
+    placed : iterable of (grid_row, grid_col)
+        The forced nodes of the corrections.
+
+    Returns
+    -------
+    ndarray of shape (R, C), bool
+    """
+    if asymmetry is None:
+        return np.zeros(np.shape(valid), bool)
+    suspect = suspect_dots(asymmetry, valid)
+    for node in placed:
+        suspect[tuple(node)] = False
+    return suspect
 
 
 def link_excess(
