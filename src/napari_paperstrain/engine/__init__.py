@@ -15,7 +15,8 @@ them, the entry point first.
 3. dots: :mod:`.dots` -- the eq. 3 dot filter and local maxima; :mod:`.subpixel` --
    sub-pixel dot centres (Newton on the continuous template correlation, not the
    paper's paraboloid)
-4. grid: :mod:`.grid` -- the ROI quadrilateral and the first-frame grid assignment
+4. grid: :mod:`.grid` -- the ROI quadrilateral and the first-frame grid assignment,
+   with the user's :mod:`.corrections`
    (:mod:`.geometry`'s ``assign_projective`` instead with ``geometry="projective"``)
 5. tracking, every later frame: :mod:`.tracker` (:class:`~.tracker.Tracker`, the entry
    point: prediction, memory, flags), :mod:`.track_fast` (the fast path) with
