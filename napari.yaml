@@ -6,13 +6,13 @@ display_name: Paper strain
 contributions:
   commands:
     - id: napari-paperstrain.get_reader
-      python_name: napari_paperstrain._reader:napari_get_reader
+      python_name: napari_paperstrain.gui._reader:napari_get_reader
       title: Open a dot-grid frame sequence (images or camera RAW)
     - id: napari-paperstrain.demo_tensile_test
-      python_name: napari_paperstrain._sample_data:demo_tensile_test
+      python_name: napari_paperstrain.gui._sample_data:demo_tensile_test
       title: Load the synthetic demo tensile test
     - id: napari-paperstrain.analysis_widget
-      python_name: napari_paperstrain._widgets.analysis_widget:PaperStrainWidget
+      python_name: napari_paperstrain.gui._qt.analysis_widget:PaperStrainWidget
       title: Paper strain analysis
   readers:
     - command: napari-paperstrain.get_reader

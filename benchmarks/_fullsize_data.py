@@ -1,10 +1,10 @@
 """Generated full-size frames for ``bench_fullsize.py``: rendered once, cached as DNG.
 
 A 6240 x 4160 frame at 174 px/mm takes several seconds to render, so each frame of the
-sequence is rendered once (:mod:`napari_paperstrain.engine.synth`, exact dot centres),
+sequence is rendered once (:mod:`napari_paperstrain.engine.synth._paper`, exact dot centres),
 mosaicked into an RGGB Bayer pattern with unequal channel gains (a camera without white
 balance), quantised to 12 bits and written as an uncompressed CFA DNG that LibRaw reads.
-Both RAW routes of :func:`~napari_paperstrain.engine.frames.read_frame` then run on the
+Both RAW routes of :func:`~napari_paperstrain.engine.io._frames.read_frame` then run on the
 very frame whose truth is known, and rawpy's decode time is that of the same frame.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 from napari_paperstrain.engine import synth
 
 # Re-exported: the DNG writer lives in the package, shared with the GUI tests.
-from napari_paperstrain.engine.synth_raw import GAINS, write_dng
+from napari_paperstrain.engine.synth import GAINS, write_dng
 
 __all__ = ["FullSizeSequence", "full_sequence", "full_spec", "write_dng"]
 
@@ -63,7 +63,7 @@ def full_sequence(n_frames: int, strain: float = 0.01, cache: Path | None = None
     for i, motion in enumerate(motions):
         path = folder / f"frame_{i:03d}.dng"
         if not path.exists():
-            scene = scene or synth._draw_scene(spec)
+            scene = scene or synth.draw_scene(spec)
             tmp = path.with_suffix(".part")
             write_dng(tmp, synth.render_frame(spec, motion, i, scene))
             tmp.replace(path)

@@ -12,9 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from napari_paperstrain.engine.frames import FrameSequence
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import iter_analyze
+from napari_paperstrain.engine import Parameters, iter_analyze
+from napari_paperstrain.engine.io import FrameSequence
 
 
 def rss_run(n_frames: int, paths: list[Path], corners, res, dot_mm) -> dict:

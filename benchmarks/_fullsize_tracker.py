@@ -21,11 +21,14 @@ import time
 
 import numpy as np
 
-from napari_paperstrain.engine import tracker as tracker_module
-from napari_paperstrain.engine.quality import dot_asymmetry
-from napari_paperstrain.engine.registration import fit_affine, texture_similarity
-from napari_paperstrain.engine.track_fast import local_texture_similarity
-from napari_paperstrain.engine.tracker import Tracker
+import napari_paperstrain.engine.track._tracker as tracker_module
+from napari_paperstrain.engine.track import (
+    Tracker,
+    dot_asymmetry,
+    fit_affine,
+    local_texture_similarity,
+    texture_similarity,
+)
 
 
 def _tracker(first, frame0, pitch_mm, missing=None):

@@ -19,8 +19,7 @@ import numpy as np
 import tifffile
 
 from napari_paperstrain.cli import main as cli
-from napari_paperstrain.engine import synth
-from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine import Parameters, synth
 from napari_paperstrain.project import new_project, results_dir, save_project
 
 

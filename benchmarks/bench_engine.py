@@ -16,9 +16,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from napari_paperstrain.engine import synth
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import iter_analyze
+from napari_paperstrain.engine import Parameters, iter_analyze, synth
 
 
 def main() -> None:

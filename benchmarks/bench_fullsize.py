@@ -36,24 +36,18 @@ import _fullsize_memory
 import _fullsize_rivals
 import _fullsize_tracker
 
-from napari_paperstrain.engine import _bayer, _decode
-from napari_paperstrain.engine.dots import (
+import napari_paperstrain.engine.io._bayer as _bayer
+import napari_paperstrain.engine.io._decode as _decode
+from napari_paperstrain.engine import Parameters, iter_analyze, measure, setup_first_frame
+from napari_paperstrain.engine.detect import (
     dot_kernel,
     filter_at,
     filter_dots,
     find_maxima,
     refine_subpixel,
 )
-from napari_paperstrain.engine.frames import FrameSequence, read_frame
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import (
-    analyze_tracks,
-    iter_analyze,
-    setup_first_frame,
-)
-from napari_paperstrain.engine.track_confirm import refine_confirmed
-from napari_paperstrain.engine.track_search import match_frame
-from napari_paperstrain.engine.tracker import Tracker
+from napari_paperstrain.engine.io import FrameSequence, read_frame
+from napari_paperstrain.engine.track import Tracker, match_frame, refine_confirmed
 
 # The pipeline's per-frame tracking, as iter_analyze runs it.
 STEP = "Tracker.step, all markers (fast)"
@@ -146,7 +140,7 @@ def engine_steps(frames, corners, truth, res, dot_mm) -> dict:
         steps.setdefault("search: match_frame total", []).append(t)
         positions[i], valid[i], strength[i] = tracker.step(frame)
     fallbacks = tracker.report.paths.count("search")
-    t_strain, _ = _clock(analyze_tracks, positions, valid, strength, first, params)
+    t_strain, _ = _clock(measure, positions, valid, strength, first, params)
     # Best of the tracked frames, like the decode's best of three: on a shared machine the
     # other users only ever add time.
     out = {k: float(np.min(v)) for k, v in steps.items()}

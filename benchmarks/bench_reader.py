@@ -96,7 +96,7 @@ def measure_open(folder: Path, preview: bool) -> dict:
     """In this process: show a viewer, open ``folder``, scroll; optionally tune a preview."""
     import napari
 
-    from napari_paperstrain.engine.frames import list_frames, read_frame
+    from napari_paperstrain.engine.io import list_frames, read_frame
 
     paths = list_frames(folder)
     t0 = time.perf_counter()
@@ -155,7 +155,7 @@ def measure_open(folder: Path, preview: bool) -> dict:
 def _measure_preview(viewer, layer, stall: _StallMeter) -> dict:
     from qtpy.QtWidgets import QApplication
 
-    from napari_paperstrain._widgets._state import MAXIMA_LAYER, ROI_LAYER, roi_layer_kwargs
+    from napari_paperstrain.gui import MAXIMA_LAYER, ROI_LAYER, roi_layer_kwargs
 
     # A 20 x 16-dot ROI in the middle of the frame; dot centres are at (k + 1/2) pitch.
     m, n = layer.data.shape[1:]
@@ -208,7 +208,7 @@ def _measure_preview(viewer, layer, stall: _StallMeter) -> dict:
 
 def write_dngs(folder: Path, n_frames: int, shape: tuple[int, int]) -> None:
     """``n_frames`` Bayer DNGs of the dot grid under fresh noise (full size: a camera's)."""
-    from napari_paperstrain.engine.synth_raw import write_dng
+    from napari_paperstrain.engine.synth import write_dng
 
     base = np.where(dot_grid(shape), 0.15, 0.8)
     rng = np.random.default_rng(0)
@@ -225,7 +225,7 @@ def measure_steps(folder: Path, prefetch: bool) -> dict:
     """
     import napari
 
-    from napari_paperstrain._reader import read_sequence
+    from napari_paperstrain.gui import read_sequence
 
     viewer = napari.Viewer(show=True, title="bench_reader steps")
     ((data, kwargs, _),) = read_sequence(folder, prefetch=prefetch)

@@ -24,17 +24,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 from PIL import Image
 
-from napari_paperstrain.engine.frames import read_frame
+from napari_paperstrain.engine import Parameters, analyze, setup_first_frame
 from napari_paperstrain.engine.geometry import (
     estimate_distortion,
+    find_grid,
     fit_homography,
     quality_report,
 )
-from napari_paperstrain.engine.lattice import find_grid
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze, setup_first_frame
-from napari_paperstrain.engine.synth import Motion, PaperSpec
-from napari_paperstrain.engine.synth_camera import Camera, make_camera_sequence
+from napari_paperstrain.engine.io import read_frame
+from napari_paperstrain.engine.synth import Camera, Motion, PaperSpec, make_camera_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 WEBCAM = ROOT.parent / "shared" / "data" / "dot_grids" / "circles_7x7_webcam"

@@ -38,12 +38,15 @@ from scipy.optimize import least_squares
 from skimage.measure import EllipseModel
 from skimage.morphology import disk
 
-from napari_paperstrain.engine.frames import read_frame
-from napari_paperstrain.engine.geometry import estimate_distortion
-from napari_paperstrain.engine.homography import _apply, _dlt, _nodes_mm
-from napari_paperstrain.engine.lattice import find_grid
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import setup_first_frame
+from napari_paperstrain.engine import Parameters, setup_first_frame
+from napari_paperstrain.engine.geometry import (
+    apply_homography,
+    dlt,
+    estimate_distortion,
+    find_grid,
+    nodes_mm,
+)
+from napari_paperstrain.engine.io import read_frame
 
 ROOT = Path(__file__).resolve().parents[1]
 WEBCAM = ROOT.parent / "shared" / "data" / "dot_grids" / "circles_7x7_webcam"
@@ -100,20 +103,20 @@ FRAME = Frame()
 def _view(lens: dict, model: str, h8: np.ndarray, qn: np.ndarray) -> np.ndarray:
     """Observed px of the normalised plane nodes ``qn`` through homography and lens."""
     c = np.array([lens["cy"], lens["cx"]])
-    n = _apply(np.append(h8, 1.0).reshape(3, 3), qn) - c
+    n = apply_homography(np.append(h8, 1.0).reshape(3, 3), qn) - c
     d = _brown(n, lens) if model == "brown" else _division(n, lens)
     return (d + c) * FRAME.scale + FRAME.centre
 
 
 def _start(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Normalised plane nodes and the normalised DLT homography (8 numbers) of a grid."""
-    q = _nodes_mm(grid.shape[:2], 1.0).reshape(-1, 2)
+    q = nodes_mm(grid.shape[:2], 1.0).reshape(-1, 2)
     qc, qs = q.mean(axis=0), np.abs(q - q.mean(axis=0)).max()
     tq = np.array([[1 / qs, 0, -qc[0] / qs], [0, 1 / qs, -qc[1] / qs], [0, 0, 1]])
     c, s = FRAME.centre, FRAME.scale
     tp = np.array([[1 / s, 0, -c[0] / s], [0, 1 / s, -c[1] / s], [0, 0, 1]])
-    h = tp @ _dlt(q, grid.reshape(-1, 2)) @ np.linalg.inv(tq)
-    return _apply(tq, q), (h / h[2, 2]).ravel()[:8]
+    h = tp @ dlt(q, grid.reshape(-1, 2)) @ np.linalg.inv(tq)
+    return apply_homography(tq, q), (h / h[2, 2]).ravel()[:8]
 
 
 @dataclass

@@ -19,7 +19,16 @@ the rotation acts as one more lens term, not as a motion of the camera.
 from __future__ import annotations
 
 import numpy as np
-from lens_models import ENGINE, FRAME, NAMES, _apply, _brown, _start, fit_lens, webcam_grid
+from lens_models import (
+    ENGINE,
+    FRAME,
+    NAMES,
+    _brown,
+    _start,
+    apply_homography,
+    fit_lens,
+    webcam_grid,
+)
 from scipy.optimize import least_squares
 
 from napari_paperstrain.engine.geometry import estimate_distortion
@@ -40,7 +49,7 @@ def fit_rolling(
 
     def view(x: np.ndarray) -> np.ndarray:
         k = lens or dict(dict.fromkeys(NAMES, 0.0), **dict(zip(ENGINE, x[:n_lens], strict=True)))
-        u = _apply(np.append(x[n_lens : n_lens + 8], 1.0).reshape(3, 3), qn)
+        u = apply_homography(np.append(x[n_lens : n_lens + 8], 1.0).reshape(3, 3), qn)
         w = np.zeros(3)
         w[3 - axes :] = x[n_lens + 8 :]
         tau = u[:, 0] * FRAME.scale / FRAME.shape[0]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from napari_paperstrain.engine.frames import FrameError
+from napari_paperstrain.engine import FrameError
 
 
 def write_tiffs(frames: Iterable[np.ndarray], folder: Path, name: str = "IMG_{}.tif") -> Path:

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from hypothesis import strategies as st
 
-from napari_paperstrain.engine.frames import FrameError, read_frame
-from napari_paperstrain.engine.machine import MachineError, MachineLog, read_machine_log
+from napari_paperstrain.engine import FrameError, MachineError
+from napari_paperstrain.engine.io import MachineLog, read_frame, read_machine_log
 from napari_paperstrain.project import FrameChangedWarning, Project, ProjectError, load_project
 
 

@@ -1,7 +1,7 @@
 """The generated rig test of the project tests: frames between two plates and a machine log.
 
 A test held two frames, then strained 1 %, between two plates, seen by a camera that
-drifts and turns (:func:`~napari_paperstrain.engine.synth_plates.rig_sequence`); the
+drifts and turns (:func:`~napari_paperstrain.engine.synth._plates.rig_sequence`); the
 machine's plain-CSV log has a clock running :data:`DT` s ahead of the images.
 """
 
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+import napari_paperstrain.engine.synth._plates as sp
 from _frames import write_tiffs
-from napari_paperstrain.engine import synth_plates as sp
 
 DT, INTERVAL, START, SPEED = 1.37, 1.0, 3.0, 0.0125  # s, s, s, mm/s
 STIFFNESS = 900.0  # N per mm of crosshead

@@ -17,9 +17,7 @@ import numpy as np
 import pytest
 
 from _frames import write_tiffs
-from napari_paperstrain._results_dir import DONE_FILE, RESULT_FILES, read_done
-from napari_paperstrain.engine import synth
-from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine import Parameters, synth
 from napari_paperstrain.project import (
     ProjectError,
     load_project,
@@ -30,6 +28,7 @@ from napari_paperstrain.project import (
     run_project,
     save_project,
 )
+from napari_paperstrain.workflow import DONE_FILE, RESULT_FILES, read_done
 
 
 @pytest.fixture(scope="module")

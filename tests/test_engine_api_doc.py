@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "engine_api.md"
-_MODULE = re.compile(r"(\w+)\.py")
+_MODULE = re.compile(r"([\w/]+)\.py")
 _CALL = re.compile(r"`((?:\w+\.)?\w+)\(([^)`]*)\)`")
 _FIELDS = re.compile(r"`(\w+)`: fields ((?:`\w+`,?\s*)+)")
 
@@ -35,8 +35,9 @@ def _items() -> list[tuple[str, str]]:
             continue
         if not head.startswith("- "):
             continue
-        own = re.match(r"- (\w+)\.py:", block)
-        out.append((own.group(1) if own else module, " ".join(block.split())))
+        own = re.match(r"- ([\w/]+)\.py:", block)
+        name = own.group(1) if own else module
+        out.append((name and name.replace("/", "."), " ".join(block.split())))
     return out
 
 

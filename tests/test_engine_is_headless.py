@@ -25,8 +25,8 @@ def test_engine_sources_import_no_gui_package():
 
 def test_importing_the_engine_and_cli_loads_no_gui_module():
     code = (
-        "import sys, napari_paperstrain.cli, napari_paperstrain.engine.pipeline, "
-        "napari_paperstrain.engine.verify, napari_paperstrain.engine.frames\n"
+        "import sys, napari_paperstrain.cli._main, napari_paperstrain.engine._pipeline, "
+        "napari_paperstrain.engine.synth._verify, napari_paperstrain.engine.io._frames\n"
         f"bad = [m for m in sys.modules if m.split('.')[0] in {FORBIDDEN!r}]\n"
         "print(','.join(bad))"
     )

@@ -12,18 +12,17 @@ import numpy as np
 import pytest
 import tifffile
 
+import napari_paperstrain.engine.synth._events as synth_events
 from napari_paperstrain import cli
-from napari_paperstrain.engine import synth_events
-from napari_paperstrain.engine.frames import open_sequence
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze
-from napari_paperstrain.engine.results import (
+from napari_paperstrain.engine import Parameters, analyze
+from napari_paperstrain.engine.io import (
     MARKER_COLUMNS,
     marker_flags,
+    open_sequence,
     read_tracking,
     write_results,
 )
-from napari_paperstrain.engine.tracker import MarkerFlag
+from napari_paperstrain.engine.track import MarkerFlag
 
 # The columns issue 2 fixed, in their order: ``flags`` may only come after them.
 CONTRACT_COLUMNS = (
@@ -190,8 +189,8 @@ def test_stderr_is_restored_after_a_damaged_raw(shared_data, tmp_path, capfd):
     """What is written to fd 2 after (and beside) a decode still reaches the user."""
     import os
 
-    from napari_paperstrain.engine._decode import libraw_quiet
-    from napari_paperstrain.engine.frames import FrameError, read_frame
+    from napari_paperstrain.engine import FrameError
+    from napari_paperstrain.engine.io import libraw_quiet, read_frame
 
     path = _damaged_raws(shared_data, tmp_path)[-1]
     with pytest.raises(FrameError):

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 import tifffile
 
+import napari_paperstrain.engine.synth._events as synth_events
 from napari_paperstrain import cli
-from napari_paperstrain.engine import synth, synth_events
-from napari_paperstrain.engine.numbering import numbering_gaps
+from napari_paperstrain.engine import synth
+from napari_paperstrain.engine.io import numbering_gaps
 
 BROKEN_RAW = ("CanonRaw.cr2", "CanonRaw.cr3", "CanonRaw.crw", "DNG.dng", "Nikon.nef")
 

@@ -1,7 +1,7 @@
 """Property tests on damaged *real* files: the documented error, never another exception.
 
-The fuzz tests beside each reader (tests/engine/test_frames.py, tests/test_project.py,
-tests/engine/test_machine.py) damage small files the tests write themselves. These
+The fuzz tests beside each reader (tests/engine/io/test_frames.py, tests/project/test_project.py,
+tests/engine/io/test_machine.py) damage small files the tests write themselves. These
 start from what users really have: camera RAW files (whose parsers, in LibRaw, are the
 most fragile code we call), real testing-machine exports, and a saved project, damaged
 byte by byte. The readers must return a valid result or raise their own one-line error
@@ -18,12 +18,8 @@ from hypothesis import strategies as st
 
 from _frames import write_tiffs
 from _fuzz import load_or_project_error, read_or_frame_error, read_or_machine_error
-from napari_paperstrain.engine import synth
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.project import (
-    new_project,
-    save_project,
-)
+from napari_paperstrain.engine import Parameters, synth
+from napari_paperstrain.project import new_project, save_project
 
 # Below the ``shared_data`` fixture's folder: only the tests on real files use it (and
 # skip without it); the project test writes its own file.

@@ -11,9 +11,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from napari_paperstrain.engine import synth, verify
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze
+import napari_paperstrain.engine.synth._verify as verify
+from napari_paperstrain.engine import Parameters, analyze, synth
 
 # Regression bounds (px) per Table 1 case on (mean, max) std, below the targets:
 # about 3x the values measured 2026-12 (5 frames, worse of x and y); where 3x would

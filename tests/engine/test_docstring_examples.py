@@ -10,7 +10,10 @@ import pytest
 
 import napari_paperstrain.engine as engine
 
-MODULES = sorted(m.name for m in pkgutil.iter_modules(engine.__path__))
+MODULES = sorted(
+    m.name.removeprefix(f"{engine.__name__}.")
+    for m in pkgutil.walk_packages(engine.__path__, prefix=f"{engine.__name__}.")
+)
 _FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
 
@@ -32,4 +35,4 @@ def test_examples_of_each_engine_module(name):
 
 def test_the_pipeline_and_tracker_examples_are_collected():
     """Guards against the examples silently not being found (a module renamed, say)."""
-    assert {"pipeline", "tracker"} <= set(WITH_EXAMPLES)
+    assert {"_pipeline", "track._tracker"} <= set(WITH_EXAMPLES)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
 
 def open_widget(make_napari_viewer, folder: Path | None = None) -> PaperStrainWidget:

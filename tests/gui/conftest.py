@@ -62,7 +62,7 @@ def demo_viewer(make_napari_viewer, demo):
 @pytest.fixture
 def analysis_widget(demo_viewer):
     """The docked analysis widget on the demo viewer."""
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     widget = PaperStrainWidget(demo_viewer)
     demo_viewer.window.add_dock_widget(widget, name="Paper strain analysis")
@@ -72,8 +72,8 @@ def analysis_widget(demo_viewer):
 @pytest.fixture
 def tracking_widget(make_napari_viewer, short_demo):
     """The analysis widget on a viewer holding the 7-frame demo and its ROI corners."""
-    from napari_paperstrain._widgets._state import ROI_LAYER, roi_layer_kwargs
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui import ROI_LAYER, roi_layer_kwargs
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     viewer = make_napari_viewer()
     viewer.add_image(np.stack(short_demo.frames), name="short demo", contrast_limits=[0, 1])

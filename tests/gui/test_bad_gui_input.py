@@ -15,14 +15,10 @@ import pytest
 import tifffile
 from napari.utils.notifications import NotificationSeverity, notification_manager
 
-from napari_paperstrain._widgets._state import (
-    MAXIMA_LAYER,
-    ROI_LAYER,
-    LayerFrames,
-    roi_layer_kwargs,
-)
-from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
-from napari_paperstrain.engine.frames import FrameError, read_frame
+from napari_paperstrain.engine import FrameError
+from napari_paperstrain.engine.io import read_frame
+from napari_paperstrain.gui import MAXIMA_LAYER, ROI_LAYER, LayerFrames, roi_layer_kwargs
+from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
 pytestmark = pytest.mark.gui
 

@@ -15,7 +15,7 @@ import pytest
 
 SCRIPT = """
 import napari
-from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
 viewer = napari.Viewer(show=False)
 viewer.open_sample("napari-paperstrain", "demo_tensile_test")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from napari_paperstrain._widgets.results import STRAIN_LAYERS, grid_affine
+from napari_paperstrain.gui._qt.results import STRAIN_LAYERS, grid_affine
 
 pytestmark = pytest.mark.gui
 

@@ -7,10 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import ROI_LAYER, roi_layer_kwargs
-from napari_paperstrain._widgets.geometry import NO_GRID_TEXT
-from napari_paperstrain.engine.synth import Motion, PaperSpec
-from napari_paperstrain.engine.synth_camera import Camera, make_camera_sequence
+from napari_paperstrain.engine.synth import Camera, Motion, PaperSpec, make_camera_sequence
+from napari_paperstrain.gui import ROI_LAYER, roi_layer_kwargs
+from napari_paperstrain.gui._qt.geometry import NO_GRID_TEXT
 
 pytestmark = pytest.mark.gui
 TIMEOUT_MS = 60000
@@ -84,7 +83,7 @@ def test_geometry_set_elsewhere_is_shown_and_kept(tracking_widget, qtbot):
 
 
 def test_tilted_view_warns_with_one_scale_and_not_with_the_homography(make_napari_viewer, qtbot):
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     spec = PaperSpec(texture=0.0, noise_sigma=0.002, seed=3)  # 12 x 16 dots, 24 px/mm
     seq = make_camera_sequence(spec, Camera(tilt_x_deg=15.0), [Motion()])

@@ -2,7 +2,7 @@
 
 A generated rig test (held, then 1 % strain at 0.0125 mm/s) between two plates, seen by a
 drifting camera, and a plain-CSV machine log whose clock runs 1.37 s ahead of the images,
-as in tests/test_cli_machine.py. The plates and the log are applied through the analysis
+as in tests/cli/test_cli_machine.py. The plates and the log are applied through the analysis
 dock; the plotted data are compared with the engine's.
 """
 
@@ -11,17 +11,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import TRACKED_LAYER, AnalysisState
-from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
-from napari_paperstrain._widgets.machine_plots import MachinePlotsWidget
-from napari_paperstrain._widgets.plates import FIXED_LAYER, MOVING_LAYER
-from napari_paperstrain.engine import synth_plates as sp
-from napari_paperstrain.engine.local_strain import NodeChoice, local_curves, max_strain_node
-from napari_paperstrain.engine.machine import read_machine_log
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze
-from napari_paperstrain.engine.rig import run_rig
-from napari_paperstrain.engine.sync import force_at, machine_at
+import napari_paperstrain.engine.synth._plates as sp
+from napari_paperstrain.engine import Parameters, analyze
+from napari_paperstrain.engine.io import read_machine_log
+from napari_paperstrain.engine.rig import force_at, machine_at, run_rig
+from napari_paperstrain.engine.strain import NodeChoice, local_curves, max_strain_node
+from napari_paperstrain.gui import TRACKED_LAYER, AnalysisState
+from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+from napari_paperstrain.gui._qt.machine_plots import MachinePlotsWidget
+from napari_paperstrain.gui._qt.plates import FIXED_LAYER, MOVING_LAYER
 
 pytestmark = pytest.mark.gui
 
@@ -221,7 +219,7 @@ def test_local_strain_of_a_chosen_node_against_force_follows_the_frame(
     _assert_node_drawn(plots, rig, (3, 3), force)  # the centre by default, with the means
     assert {"sy", "sx", "break", "local0_eyy", "local0_exx"} <= set(plots.curves)
     # The generated strain is uniform: any node's eyy is the truth (25 microstrain, as
-    # tests/test_cli_machine.py), the force its frame's.
+    # tests/cli/test_cli_machine.py), the force its frame's.
     np.testing.assert_allclose(plots.local_curve.strains["eyy"], seq.true_strain_y, atol=25e-6)
 
     # The spin boxes choose the node (one redraw per change).

@@ -5,19 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import TRACKED_LAYER, TRACKS_LAYER
-from napari_paperstrain._widgets.track import (
+import napari_paperstrain.engine.synth._events as synth_events
+from napari_paperstrain.engine import Parameters, analyze
+from napari_paperstrain.engine.io import marker_flags
+from napari_paperstrain.engine.track import MarkerFlag
+from napari_paperstrain.gui import TRACKED_LAYER, TRACKS_LAYER
+from napari_paperstrain.gui._qt.track import (
     DISTRUSTED_COLOUR,
     INVALID_COLOUR,
     RECOVERED_COLOUR,
     VALID_COLOUR,
     marker_points,
 )
-from napari_paperstrain.engine import synth_events
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze
-from napari_paperstrain.engine.results import marker_flags
-from napari_paperstrain.engine.tracker import MarkerFlag
 
 pytestmark = pytest.mark.gui
 

@@ -5,16 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import AnalysisState
-from napari_paperstrain._widgets.plates import (
+import napari_paperstrain.engine.synth._plates as sp
+from napari_paperstrain.engine import Parameters, analyze
+from napari_paperstrain.gui import AnalysisState
+from napari_paperstrain.gui._qt.plates import (
     CORNERS_LAYER,
     FIXED_LAYER,
     MOVING_LAYER,
     PlatesWidget,
 )
-from napari_paperstrain.engine import synth_plates as sp
-from napari_paperstrain.engine.params import Parameters
-from napari_paperstrain.engine.pipeline import analyze
 
 pytestmark = pytest.mark.gui
 
@@ -92,10 +91,10 @@ def test_plates_drawn_before_tracking_are_followed_in_the_same_pass(
     make_napari_viewer, qtbot, monkeypatch
 ):
     """Regions drawn before "Track all frames": Apply to results reads no frame again."""
-    from napari_paperstrain._rig_options import apply_rig
-    from napari_paperstrain._widgets._state import ROI_LAYER, roi_layer_kwargs
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
-    from napari_paperstrain.engine import rig as rig_module
+    import napari_paperstrain.engine.rig._apply as rig_module
+    from napari_paperstrain.gui import ROI_LAYER, roi_layer_kwargs
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.workflow import apply_rig
 
     seq = sp.rig_sequence(np.linspace(0.0, 0.01, 4))
     viewer = make_napari_viewer()

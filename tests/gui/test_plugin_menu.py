@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from napari_paperstrain._widgets._state import ROI_LAYER
+from napari_paperstrain.gui import ROI_LAYER
 
 pytestmark = pytest.mark.gui
 PLUGIN, WIDGET = "napari-paperstrain", "Paper strain analysis"

@@ -19,9 +19,9 @@ from _project_widget import open_widget, save
 
 from _frames import write_tiffs
 from _results import assert_same_results
-from napari_paperstrain._reader import FRAME_PATHS_KEY
-from napari_paperstrain._widgets import project as project_widget
-from napari_paperstrain._widgets._state import (
+from napari_paperstrain.cli import main
+from napari_paperstrain.gui import (
+    FRAME_PATHS_KEY,
     GRID_LAYER,
     ROI_LAYER,
     ROI_SHAPE_LAYER,
@@ -29,10 +29,10 @@ from napari_paperstrain._widgets._state import (
     TRACKS_LAYER,
     roi_layer_kwargs,
 )
-from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
-from napari_paperstrain._widgets.correct import EMPTY_LAYER
-from napari_paperstrain._widgets.results import STRAIN_LAYERS
-from napari_paperstrain.cli import main
+from napari_paperstrain.gui._qt import project as project_widget
+from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+from napari_paperstrain.gui._qt.correct import EMPTY_LAYER
+from napari_paperstrain.gui._qt.results import STRAIN_LAYERS
 from napari_paperstrain.project import load_project, results_current, results_dir
 
 pytestmark = pytest.mark.gui

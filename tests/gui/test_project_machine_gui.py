@@ -15,12 +15,11 @@ import pytest
 from _project_widget import open_widget, save
 
 from _rig_lab import DT
-from napari_paperstrain._rig_options import RigOptions
-from napari_paperstrain._widgets._state import ROI_LAYER
-from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
-from napari_paperstrain._widgets.plates import FIXED_LAYER, MOVING_LAYER
 from napari_paperstrain.cli import main
-from napari_paperstrain.engine.params import Parameters
+from napari_paperstrain.engine import Parameters
+from napari_paperstrain.gui import ROI_LAYER
+from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+from napari_paperstrain.gui._qt.plates import FIXED_LAYER, MOVING_LAYER
 from napari_paperstrain.project import (
     load_project,
     new_project,
@@ -30,6 +29,7 @@ from napari_paperstrain.project import (
     rig_record,
     save_project,
 )
+from napari_paperstrain.workflow import RigOptions
 
 pytestmark = pytest.mark.gui
 

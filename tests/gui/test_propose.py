@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import ROI_LAYER
-from napari_paperstrain._widgets.propose import add_propose_button
 from napari_paperstrain.engine.grid import order_corners
+from napari_paperstrain.gui import ROI_LAYER
+from napari_paperstrain.gui._qt.propose import add_propose_button
 
 pytestmark = pytest.mark.gui
 
 
 def test_propose_button_puts_the_grid_corners_in_the_roi(make_napari_viewer, qtbot, short_demo):
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     viewer = make_napari_viewer()
     viewer.add_image(np.stack(short_demo.frames), name="frames", contrast_limits=[0, 1])
@@ -29,7 +29,7 @@ def test_propose_button_puts_the_grid_corners_in_the_roi(make_napari_viewer, qtb
 
 
 def test_propose_on_a_blank_frame_says_why(make_napari_viewer, qtbot):
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     viewer = make_napari_viewer()
     viewer.add_image(np.full((3, 120, 160), 0.8, np.float32), name="blank")

@@ -1,7 +1,7 @@
 """Every step of the plugin on camera RAW files, against the command line on the same files.
 
 The RAW photos in ``../shared/data/raw`` hold no dot grid, so the workflow runs on a
-generated tensile test written as Bayer DNGs (:func:`~napari_paperstrain.engine.synth_raw.
+generated tensile test written as Bayer DNGs (:func:`~napari_paperstrain.engine.synth._raw.
 write_dng`): LibRaw demosaics them exactly as it would a camera's. The real Canon CRW
 then shows that a folder of real RAW files opens as a lazy stack, and that the ROI step
 says in one line that there is no grid on it, instead of a traceback.
@@ -18,19 +18,18 @@ import numpy as np
 import pytest
 from napari.utils.notifications import NotificationSeverity, notification_manager
 
-from napari_paperstrain._widgets._state import (
+from napari_paperstrain.cli import main
+from napari_paperstrain.engine.grid import order_corners
+from napari_paperstrain.engine.io import read_frame
+from napari_paperstrain.engine.synth import demo_sequence, write_dng
+from napari_paperstrain.gui import (
     GRID_LAYER,
     MAXIMA_LAYER,
     ROI_LAYER,
     ROI_SHAPE_LAYER,
     TRACKED_LAYER,
 )
-from napari_paperstrain._widgets.results import STRAIN_LAYERS
-from napari_paperstrain.cli import main
-from napari_paperstrain.engine.frames import read_frame
-from napari_paperstrain.engine.grid import order_corners
-from napari_paperstrain.engine.synth import demo_sequence
-from napari_paperstrain.engine.synth_raw import write_dng
+from napari_paperstrain.gui._qt.results import STRAIN_LAYERS
 
 pytestmark = pytest.mark.gui
 
@@ -50,7 +49,7 @@ def dng_test(tmp_path_factory):
 
 
 def _dock(viewer):
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     widget = PaperStrainWidget(viewer)
     viewer.window.add_dock_widget(widget, name="Paper strain analysis")
@@ -212,7 +211,7 @@ def test_real_crw_folder_opens_lazily_and_the_roi_step_says_no_grid(
 ):
     # shared_data first: its skip must come before napari's viewer fixture is set up,
     # whose teardown needs the call phase to have run.
-    from napari_paperstrain._frame_cache import cache_of
+    from napari_paperstrain.gui import cache_of
 
     folder = tmp_path / "crw"
     source = _crw_copies(shared_data, folder, 4)

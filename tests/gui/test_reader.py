@@ -12,13 +12,15 @@ import numpy as np
 import pytest
 from npe2 import PluginManifest
 
-from napari_paperstrain._frame_cache import EXTRA_FRAMES, CacheStats, PrefetchCache, cache_of
-from napari_paperstrain._reader import FRAME_PATHS_KEY, napari_get_reader
-from napari_paperstrain.engine.frames import (
-    IMAGE_EXTENSIONS,
-    RAW_EXTENSIONS,
-    FrameError,
-    read_frame,
+from napari_paperstrain.engine import FrameError
+from napari_paperstrain.engine.io import IMAGE_EXTENSIONS, RAW_EXTENSIONS, read_frame
+from napari_paperstrain.gui import (
+    EXTRA_FRAMES,
+    FRAME_PATHS_KEY,
+    CacheStats,
+    PrefetchCache,
+    cache_of,
+    napari_get_reader,
 )
 
 pytestmark = pytest.mark.gui

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import ROI_LAYER, ROI_SHAPE_LAYER
 from napari_paperstrain.engine.grid import order_corners
+from napari_paperstrain.gui import ROI_LAYER, ROI_SHAPE_LAYER
 
 pytestmark = pytest.mark.gui
 
@@ -20,7 +20,7 @@ def test_sample_data_opens_stack_and_corners(demo_viewer, demo):
 
 
 def test_corners_in_any_order_give_the_ordered_quadrilateral(make_napari_viewer, demo):
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     viewer = make_napari_viewer()
     viewer.add_image(np.stack(demo.frames), name="frames")

@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from napari_paperstrain._widgets._state import AXIS_LABELS, TRACKED_LAYER, TRACKS_LAYER
-from napari_paperstrain._widgets.results import STRAIN_LAYERS
-from napari_paperstrain.engine.pipeline import analyze
+from napari_paperstrain.engine import analyze
+from napari_paperstrain.gui import AXIS_LABELS, TRACKED_LAYER, TRACKS_LAYER
+from napari_paperstrain.gui._qt.results import STRAIN_LAYERS
 
 pytestmark = pytest.mark.gui
 
@@ -131,9 +131,9 @@ def test_tracking_a_folder_opened_by_the_reader(make_napari_viewer, short_demo, 
     """The whole flow on files: open the folder, click the corners, track, export."""
     import tifffile
 
-    from napari_paperstrain._widgets._state import ROI_LAYER
-    from napari_paperstrain._widgets.analysis_widget import PaperStrainWidget
-    from napari_paperstrain.engine.frames import open_sequence
+    from napari_paperstrain.engine.io import open_sequence
+    from napari_paperstrain.gui import ROI_LAYER
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
 
     for i, frame in enumerate(short_demo.frames):
         tifffile.imwrite(tmp_path / f"IMG_{i + 1}.tif", frame)
@@ -172,7 +172,7 @@ def test_tracking_error_is_one_readable_line(tracking_widget, qtbot):
 
 
 def test_a_poisson_fit_on_one_frame_warns_in_napari(tracking_widget, qtbot, monkeypatch):
-    from napari_paperstrain._widgets import track as track_module
+    from napari_paperstrain.gui._qt import track as track_module
 
     warned = []
     monkeypatch.setattr(track_module, "show_warning", warned.append)
@@ -200,7 +200,7 @@ def test_choosing_other_frames_takes_the_results_off_screen(tracking_widget, qtb
 
 
 def test_a_frame_that_lost_every_marker_is_a_warning(tracking_widget, qtbot, monkeypatch):
-    from napari_paperstrain._widgets import track as track_module
+    from napari_paperstrain.gui._qt import track as track_module
 
     warned = []
     monkeypatch.setattr(track_module, "show_warning", warned.append)
@@ -219,7 +219,7 @@ def test_a_frame_that_lost_every_marker_is_a_warning(tracking_widget, qtbot, mon
 def test_results_of_frames_closed_during_the_run_are_not_drawn(
     tracking_widget, qtbot, monkeypatch
 ):
-    from napari_paperstrain._widgets import track as track_module
+    from napari_paperstrain.gui._qt import track as track_module
 
     viewer, state = tracking_widget.viewer, tracking_widget.state
     qtbot.waitUntil(lambda: state.first is not None, timeout=10000)

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from napari.layers.base import ActionType
 
-from napari_paperstrain._widgets._state import GRID_LAYER, MAXIMA_LAYER, ROI_LAYER
-from napari_paperstrain._widgets.correct import SUSPECT_LAYER, edits_to_corrections
-from napari_paperstrain.engine.dots import detect_dots
+from napari_paperstrain.engine import setup_first_frame
+from napari_paperstrain.engine.detect import detect_dots
 from napari_paperstrain.engine.grid import Corrections, GridAssignment
-from napari_paperstrain.engine.pipeline import setup_first_frame
-from napari_paperstrain.engine.quality import suspect_dots
+from napari_paperstrain.engine.track import suspect_dots
+from napari_paperstrain.gui import GRID_LAYER, MAXIMA_LAYER, ROI_LAYER
+from napari_paperstrain.gui._qt.correct import SUSPECT_LAYER, edits_to_corrections
 
 pytestmark = pytest.mark.gui
 
@@ -208,7 +208,7 @@ def _delete_node(widget, node) -> None:
 def test_corrections_are_dropped_when_the_roi_moves_to_other_dots(
     analysis_widget, qtbot, monkeypatch
 ):
-    from napari_paperstrain._widgets import correct as correct_module
+    from napari_paperstrain.gui._qt import correct as correct_module
 
     warned = []
     monkeypatch.setattr(correct_module, "show_warning", warned.append)
@@ -276,7 +276,7 @@ def test_deleting_every_grid_point_and_resetting(analysis_widget, qtbot):
 
 
 def test_engine_messages_name_the_controls_not_the_flags(analysis_widget, qtbot):
-    from napari_paperstrain._widgets._messages import in_gui_terms
+    from napari_paperstrain.gui import in_gui_terms
 
     assert in_gui_terms("res_px_per_mm (--res) must be a number; give --res/--dot-mm") == (
         '"RES (px/mm)" must be a number; give "RES (px/mm)" / "Dot size (mm)"'

@@ -1,35 +1,31 @@
-"""The measurement engine: from pixels to strain, one module per step of the method.
+"""The measurement engine: from pixels to strain, one subpackage per step of the method.
 
-Read the modules in this order to follow one frame from pixels to Poisson's ratio
-(Pełczyński, Szewczyk & Bieńkowska, sections 2.2-2.3). The steps are the README's
-(its step table); within a step, the modules are listed in the order a frame reaches
-them, the entry point first.
+Open the subpackages in this order to follow one frame from pixels to Poisson's ratio
+(Pełczyński, Szewczyk & Bieńkowska, sections 2.2-2.3); each ``__init__`` lists its
+public names.
 
-1. frames: :mod:`.frames` (:mod:`._decode`, :mod:`._bayer` for camera RAW) -- files to
-   a float32 grey image in [0, 1]; :func:`~.frames.prefetch` decodes the next frame in
-   a thread
-2. resolution: :mod:`.roi` (the corners inside the frame, the ROI mask),
-   :mod:`.corner_pitch` (:func:`~.corner_pitch.resolution_from_roi`, the entry point),
-   :mod:`.resolution` (the spectral pitch and the dot diameter) -- RES (px/mm) and dot
-   size from the first frame's ROI
-3. dots: :mod:`.dots` -- the eq. 3 dot filter and local maxima; :mod:`.subpixel` --
-   sub-pixel dot centres (Newton on the continuous template correlation, not the
-   paper's paraboloid)
-4. grid: :mod:`.grid` -- the ROI quadrilateral and the first-frame grid assignment,
-   with the user's :mod:`.corrections`
-   (:mod:`.geometry`'s ``assign_projective`` instead with ``geometry="projective"``)
-5. tracking, every later frame: :mod:`.tracker` (:class:`~.tracker.Tracker`, the entry
-   point: prediction, memory, flags), :mod:`.track_fast` (the fast path) with
-   :mod:`.track_confirm` (refining the confirmed nodes), :mod:`.track_search` (the full search
-   of one frame, the fallback) with :mod:`.registration` (whole-grid re-registration
-   after a jump), :mod:`.quality` (asymmetric and inconsistent dots, the break) and
-   :mod:`.track_report` (the flags and the report)
-6. strain: :mod:`.strain` -- mm coordinates, displacements, local and mean strains
-   (eqs. 1, 4-8); :mod:`.camera` instead with ``geometry="projective"``
-7. Poisson: :mod:`.poisson` -- Poisson's ratio (eq. 9), its fit, jaw slip, profiles
-8. pipeline and files: :mod:`.pipeline` chains steps 2 to 7 over a sequence, with
-   progress; :mod:`.results` (with :mod:`._results_tracking`) writes the CSV / JSON /
-   NPZ files of an analysis
+1. :mod:`.io` -- image and camera RAW files to a float32 grey image in [0, 1]; the
+   testing machine's log; the result files of an analysis.
+2. :mod:`.detect` -- the ROI of four corner dots, the resolution RES (px/mm) and dot
+   size, the eq. 3 dot filter, local maxima and sub-pixel dot centres.
+3. :mod:`.grid` -- each node of the theoretical grid takes its nearest dot; the user's
+   corrections (nodes deleted or placed by hand).
+4. :mod:`.track` -- every later frame matched to the previous grid: the tracker, its
+   fast and full paths, whole-grid registration, and whether a marker is trusted.
+5. :mod:`.geometry` -- the camera's view of the grid: homography, lens distortion, the
+   pixel-to-mm mapping, the automatic ROI (used with ``geometry="projective"``).
+6. :mod:`.strain` -- mm coordinates, displacements, local and mean strains (eqs. 1,
+   4-8), Poisson's ratio (eq. 9) and its fit, jaw slip, profiles, local curves.
+7. :mod:`.rig` -- the test rig of section 2.5: chessboard plates, camera motion,
+   image times and their synchronisation with the machine's log, tensile properties.
+
+:mod:`.synth` renders sequences with known motion and reproduces the paper's Table 1;
+it is apart from the method and nothing in steps 1-7 imports it.
+
+The names here are what a user calls: :func:`analyze` runs steps 2-6 over a sequence
+(:func:`iter_analyze` does the same as a generator that yields progress), made of
+:func:`setup_first_frame` (frame 0), the :class:`~.track.Tracker` (each later frame)
+and :func:`measure` (tracked positions to an :class:`Analysis`).
 
 Coordinates are (row, col) = (y, x) px of the full frame, as float64. Integer
 coordinates are pixel centres, as in napari: pixel ``(i, j)`` covers ``i - 0.5`` to
@@ -38,13 +34,57 @@ lies in ``0 <= row <= M - 1`` and ``0 <= col <= N - 1``. The ROI corners, the su
 centres, the ``y_px``/``x_px`` columns of ``markers.csv`` and the napari layers all use
 this convention, which is why they agree without any half-pixel shift.
 
-:mod:`.synth` and :mod:`.verify` generate sequences with known motion and reproduce
-the paper's Table 1. The test rig of section 2.5: :mod:`.chessboard` and :mod:`.plates`
-(reference plates, camera motion), :mod:`.machine` and :mod:`.sync` (the machine's log,
-image times, the time shift), :mod:`.tensile` (ISO 1924-2), chained by :mod:`.rig`;
-:mod:`.synth_plates` renders plates; :mod:`.local_strain` follows chosen grid nodes' local
-strains against the machine's force.
-:mod:`.geometry` and :mod:`.camera` measure the camera's view of the
-grid (tilt, lens, automatic ROI) and, with ``Parameters(geometry="projective")``, replace
-step 6's single scale by the grid's homography. Nothing here imports Qt, napari or magicgui.
+Nothing here imports Qt, napari or magicgui.
 """
+
+from napari_paperstrain.engine._errors import (
+    FileError,
+    FrameError,
+    LocalStrainError,
+    MachineError,
+    PaperStrainError,
+    PlateError,
+    RigError,
+    SyncError,
+    TensileError,
+)
+from napari_paperstrain.engine._params import (
+    DOT_MM,
+    GEOMETRIES,
+    PITCH_MM,
+    RES_PX_PER_MM,
+    DotGeometry,
+    Parameters,
+)
+
+from napari_paperstrain.engine._analysis import Analysis, FirstFrame  # isort: skip
+from napari_paperstrain.engine._pipeline import (  # isort: skip
+    analyze,
+    iter_analyze,
+    measure,
+    setup_first_frame,
+)
+
+__all__ = [
+    "DOT_MM",
+    "GEOMETRIES",
+    "PITCH_MM",
+    "RES_PX_PER_MM",
+    "Analysis",
+    "DotGeometry",
+    "FileError",
+    "FirstFrame",
+    "FrameError",
+    "LocalStrainError",
+    "MachineError",
+    "PaperStrainError",
+    "Parameters",
+    "PlateError",
+    "RigError",
+    "SyncError",
+    "TensileError",
+    "analyze",
+    "iter_analyze",
+    "measure",
+    "setup_first_frame",
+]

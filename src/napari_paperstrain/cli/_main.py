@@ -1,0 +1,378 @@
+"""The ``paperstrain`` command line: analyze, verify, demo.
+
+The flags, file names and CSV columns of ``analyze`` are a contract other tools rely
+on; see :mod:`napari_paperstrain.engine.io._results` for the files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+from tqdm import tqdm
+
+from napari_paperstrain.cli._geometry import (
+    add_geometry_arguments,
+    calibrated_lens,
+    choose_corners,
+    report_geometry,
+)
+from napari_paperstrain.cli._project import add_project_commands
+from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
+from napari_paperstrain.engine import Analysis, FrameError, Parameters, iter_analyze
+from napari_paperstrain.engine.io import (
+    STDERR_LOCK,
+    analysis_warnings,
+    atomic_write,
+    break_frame,
+    numbering_gaps,
+    open_sequence,
+    write_results,
+)
+from napari_paperstrain.engine.strain import local_curves
+from napari_paperstrain.workflow import (
+    apply_machine,
+    check_rig_inputs,
+    check_target,
+    plate_tracker,
+    replace_dir,
+    write_machine_results,
+)
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """Bad input: reported as one line on stderr with exit status 2."""
+
+
+def parse_roi(text: str) -> np.ndarray:
+    """``Y0,X0,Y1,X1,Y2,X2,Y3,X3`` to a (4, 2) array of (row, col)."""
+    try:
+        values = [float(v) for v in text.replace(";", ",").split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(
+            f"--roi {text!r}: not numbers; give 8 comma-separated pixel values "
+            "Y0,X0,Y1,X1,Y2,X2,Y3,X3 (row, col of the four corner dots)"
+        ) from None
+    if len(values) != 8:
+        raise UsageError(
+            f"--roi needs 8 values (row, col of 4 corner dots), got {len(values)}; "
+            "example: --roi 40,52,40,310,402,310,402,52"
+        )
+    return np.array(values).reshape(4, 2)
+
+
+def _run_with_progress(
+    frames, corners, params, label: str, quiet: bool = False, on_frame=None
+) -> Analysis:
+    gen = iter_analyze(frames, corners, params, on_frame=on_frame)
+    with tqdm(
+        total=len(frames), desc=label, unit="frame", file=sys.stderr, disable=quiet, leave=False
+    ) as bar:
+        while True:
+            try:
+                done, _ = next(gen)
+            except StopIteration as stop:
+                return stop.value
+            bar.update(done - bar.n)
+
+
+def print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> None:
+    fit = a.fit
+    for note in analysis_warnings(a):
+        print(f"paperstrain {command}: warning: {note}", file=sys.stderr)
+    print(
+        f"frames {a.n_frames}, grid {a.grid_shape[0]} x {a.grid_shape[1]} dots, "
+        f"{int(a.valid[0].sum())} found in frame 0, {int(a.valid[-1].sum())} valid in the last"
+    )
+    broke = break_frame(a)
+    if broke is not None:
+        print(
+            f"the sample broke (or the grid was lost for good) at frame {broke}: strains "
+            f"hold up to frame {broke - 1} (summary.json break_frame)"
+        )
+    print(
+        f"RES {a.scale_px_per_mm:.3f} px/mm (detection {a.first.res_px_per_mm:.3f}), "
+        f"dot {a.first.dot_mm:.3f} mm, threshold {a.first.threshold:.4g}"
+    )
+    print(
+        f"final mean strains: Sx {a.strain.mean_x[-1]:+.6f}, Sy {a.strain.mean_y[-1]:+.6f}, "
+        f"nu {a.poisson[-1]:.4f}"
+    )
+    if np.isfinite(fit.intercept):
+        print(
+            f"Poisson fit over {len(fit.frames)} frames: nu0 = {fit.intercept:.4f} "
+            f"(slope {fit.slope:+.3f}, R^2 {fit.r_squared:.3f})"
+        )
+    if out is not None:
+        print(f"results in {out}")
+
+
+def _warn_numbering_gaps(paths) -> None:
+    """One stderr line when the file numbers jump: a frame is missing in the middle."""
+    gaps = numbering_gaps(paths)
+    if gaps:
+        before, after, missing = gaps[0]
+        more = f" (and {len(gaps) - 1} more gaps)" if len(gaps) > 1 else ""
+        print(
+            f"paperstrain analyze: warning: {missing} frame(s) missing between {before.name} "
+            f"and {after.name}{more}; frame indices follow the files present",
+            file=sys.stderr,
+        )
+
+
+def cmd_analyze(args) -> int:
+    try:
+        source = args.frames if len(args.frames) > 1 else args.frames[0]
+        frames = open_sequence(source, args.raw_route)
+    except FrameError as exc:
+        raise UsageError(str(exc)) from None
+    _warn_numbering_gaps(frames.paths)
+    try:
+        params = Parameters(
+            args.res,
+            args.pitch_mm,
+            args.dot_mm,
+            args.threshold,
+            args.base_m,
+            args.min_strain_fraction,
+            geometry=args.geometry,
+            lens_distortion=args.lens_distortion,
+            lens_coefficients=calibrated_lens(
+                args.lens_from, args.pitch_mm, frames.frame_shape if args.lens_from else None
+            ),
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
+    out = _checked_out(args.out)  # so does an output folder that cannot be written
+    corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
+    options = rig_options(args)
+    log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
+    plates = plate_tracker(options, len(frames))  # followed as the frames are read
+    on_frame = None if plates is None else plates.step
+    analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet, on_frame)
+    # Camera motion out, before writing.
+    analysis, rig = apply_machine(options, frames, analysis, plates, log)
+    if nodes is not None:  # a node outside the grid fails before any file is written
+        local_curves(analysis, nodes)
+    record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
+
+    def fill(folder: Path) -> None:
+        write_results(analysis, folder, [p.name for p in frames.paths])
+        write_machine_results(rig, folder, local_nodes=nodes)
+        report_geometry(analysis, folder, record)
+
+    # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
+    # mix of two runs, and no file of an earlier run with other options stays behind.
+    replace_dir(out, fill)
+    print_summary(analysis, out)
+    return 0
+
+
+def _checked_out(path: str) -> Path:
+    """``--out``, refused before any work unless it can be written as a whole."""
+    out = Path(path)
+    try:
+        check_target(out)
+    except ValueError as exc:
+        raise UsageError(f"--out: {exc}") from None
+    return out
+
+
+def cmd_demo(args) -> int:
+    from napari_paperstrain.engine import synth
+
+    t0 = time.perf_counter()
+    out = _checked_out(args.out)  # the default, ./paperstrain-demo, may be the user's
+    seq = synth.demo_sequence()
+    if not args.quiet:
+        rows, cols = seq.frames[0].shape
+        print(
+            f"generated a {len(seq.frames)}-frame tensile sequence ({rows} x {cols} px, rows "
+            f"x cols; strain 0 to 4 %, Poisson's ratio {seq.poisson}) in "
+            f"{time.perf_counter() - t0:.1f} s"
+        )
+    params = Parameters(pitch_mm=seq.pitch_mm)
+    a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet)
+    names = [f"demo_{i:03d}" for i in range(len(seq.frames))]
+    replace_dir(out, lambda folder: write_results(a, folder, names))
+    print_summary(a, out, "demo")
+    err_y = np.abs(a.strain.mean_y - seq.true_strain_y).max()
+    err_x = np.abs(a.strain.mean_x - seq.true_strain_x).max()
+    big = np.abs(seq.true_strain_y) >= 0.01
+    nu_err = np.abs(a.poisson[big] - seq.poisson).max()
+    print("measured vs truth:")
+    print(f"  RES        {a.scale_px_per_mm:9.4f} px/mm  truth {seq.res_px_per_mm:.4f}")
+    print(f"  dot        {a.first.dot_mm:9.4f} mm     truth {seq.dot_mm:.4f}")
+    print(f"  Sy (last)  {a.strain.mean_y[-1]:+9.6f}      truth {seq.true_strain_y[-1]:+.6f}")
+    print(f"  Sx (last)  {a.strain.mean_x[-1]:+9.6f}      truth {seq.true_strain_x[-1]:+.6f}")
+    print(f"  nu0 (fit)  {a.fit.intercept:9.4f}        truth {seq.poisson:.4f}")
+    print(
+        f"  max |Sy error| {err_y * 1e6:.1f} microstrain, max |Sx error| {err_x * 1e6:.1f}, "
+        f"max |nu error| where Sy >= 1 %: {nu_err:.4f}"
+    )
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    import napari_paperstrain.engine.synth._verify as verify
+
+    t0 = time.perf_counter()
+    if args.image:
+        if not args.roi:
+            raise UsageError("verify --image needs --roi (the 4 corner dots of the image)")
+        from napari_paperstrain.engine.io import read_frame
+
+        image = read_frame(args.image)
+        params = Parameters(args.res, args.pitch_mm, args.dot_mm)
+        rows = verify.table1_from_image(image, parse_roi(args.roi), params, args.frames)
+    else:
+        rows = verify.table1(n_frames=args.frames)
+    print(
+        "Std of marker displacement error (px), as Table 1 of the paper; CRB = error / "
+        "Cramer-Rao bound of one marker's displacement between two frames"
+    )
+    print(verify.format_table(rows))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "table1.txt", (verify.format_table(rows) + "\n").encode())
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line, as every other error of the command."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="paperstrain",
+        description="Paper strain and Poisson's ratio from photographs of a printed dot grid.",
+    )
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    a = sub.add_parser("analyze", help="track a sequence and write strains")
+    a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
+    _add_grid_flags(
+        a,
+        "row,col of the 4 corner dots in the first frame, around the ROI (default: the "
+        "largest complete grid rectangle, recorded in summary.json)",
+    )
+    a.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        metavar="T",
+        help="threshold on the filtered image (default: automatic)",
+    )
+    a.add_argument(
+        "--base-m", type=int, default=2, metavar="M", help="strain base of 2M pitches (2)"
+    )
+    a.add_argument(
+        "--min-strain-fraction",
+        type=float,
+        default=0.3,
+        help="Poisson fit over frames with |Sy| >= this * max |Sy| (0.3)",
+    )
+    a.add_argument(
+        "--raw-route",
+        choices=("auto", "linear", "mosaic", "balanced"),
+        default="auto",
+        help="camera RAW to grey: LibRaw's bilinear demosaic (linear); the same filter "
+        "applied to the Bayer mosaic directly, equal to 2.5e-5 and 3 times faster to read "
+        "(mosaic); the photosites balanced on the paper and one binomial filter, free of "
+        "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
+        "auto (default): balanced where mosaic gives the first frame as linear does, "
+        "linear otherwise (mosaic and balanced: Bayer sensors only)",
+    )
+    a.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_machine_arguments(a)
+    add_geometry_arguments(a)
+    a.set_defaults(func=cmd_analyze)
+    d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")
+    d.add_argument(
+        "--out",
+        default="paperstrain-demo",
+        metavar="DIR",
+        help="output folder (./paperstrain-demo)",
+    )
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.set_defaults(func=cmd_demo)
+    v = sub.add_parser("verify", help="reproduce Table 1 of the paper on generated sequences")
+    v.add_argument(
+        "--out", default=None, metavar="DIR", help="also write the table to DIR/table1.txt"
+    )
+    v.add_argument("--frames", type=_at_least_two, default=6, help="frames per sequence (6)")
+    v.add_argument(
+        "--image",
+        default=None,
+        metavar="FILE",
+        help="move this photograph instead of a generated paper (needs --roi)",
+    )
+    _add_grid_flags(v, "row,col of the 4 corner dots of --image, around the ROI", " of --image")
+    v.set_defaults(func=cmd_verify)
+    add_project_commands(sub)
+    return p
+
+
+def _add_grid_flags(parser: argparse.ArgumentParser, roi_help: str, of: str = "") -> None:
+    """``--roi``, ``--res``, ``--pitch-mm`` and ``--dot-mm`` (``of``: whose, in the help)."""
+    parser.add_argument("--roi", default=None, metavar="Y0,X0,Y1,X1,Y2,X2,Y3,X3", help=roi_help)
+    parser.add_argument(
+        "--res",
+        type=float,
+        default=None,
+        metavar="PX_PER_MM",
+        help=f"resolution{of} in px/mm (default: estimated from the grid)",
+    )
+    parser.add_argument("--pitch-mm", type=float, default=1.0, help=f"dot pitch{of} in mm (1.0)")
+    parser.add_argument(
+        "--dot-mm",
+        type=float,
+        default=None,
+        metavar="D",
+        help=f"dot diameter{of} in mm (default: estimated)",
+    )
+
+
+def _at_least_two(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of frames, 2 or more")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``paperstrain`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (UsageError, FrameError, ValueError, OSError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        # Under the lock: a RAW frame decoding in the prefetch thread meanwhile has fd 2
+        # pointed at the null device (LibRaw's own messages), which would swallow the line.
+        with STDERR_LOCK:
+            print(f"paperstrain {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"paperstrain {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

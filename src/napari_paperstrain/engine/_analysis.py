@@ -1,0 +1,123 @@
+"""What the method produces: the first frame's set-up and the analysis of a sequence.
+
+:class:`FirstFrame` is what frame 0 fixes for the whole sequence (made by
+:func:`~napari_paperstrain.engine.setup_first_frame`); :class:`Analysis` is the result
+of a sequence (made by :func:`~napari_paperstrain.engine.measure`). They are apart from
+the orchestrator so that the readers of an analysis (the result files, the rig, the
+local strains) do not import the steps that make one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from napari_paperstrain.engine._params import Parameters
+from napari_paperstrain.engine.grid import Corrections, GridAssignment
+
+if TYPE_CHECKING:
+    from napari_paperstrain.engine.geometry import PlaneMapping
+    from napari_paperstrain.engine.strain import PoissonFit, StrainResult
+    from napari_paperstrain.engine.track import TrackReport
+
+__all__ = ["Analysis", "FirstFrame"]
+
+
+@dataclass(frozen=True)
+class FirstFrame:
+    """What the first frame fixes for the whole sequence.
+
+    Made by :func:`setup_first_frame`; :meth:`~.tracker.Tracker.from_first_frame` and
+    :func:`measure` read it.
+
+    Attributes
+    ----------
+    corners : ndarray of shape (4, 2)
+        The four ROI corners (row, col) px, ordered top-left, top-right, bottom-right,
+        bottom-left (:func:`~.grid.order_corners`) and snapped onto their detected dots'
+        sub-pixel centres. ``corners[0]`` is the origin of the mm coordinates (single
+        scale; the projective geometry measures from grid node (0, 0)).
+    res_px_per_mm : float
+        RES, px per mm of the sample: the given ``Parameters.res_px_per_mm``, or the
+        detection RES estimated from the ROI (:func:`~.corner_pitch.resolution_from_roi`).
+        Without a given RES, :func:`measure` takes its mm scale from the first
+        frame's assigned grid (:func:`~.strain.scale_from_grid`) instead, which differs
+        slightly (by about 0.04 % on the demo).
+    dot_mm : float
+        Dot diameter in mm: the given one, or estimated and clipped to 0.08 to 0.65 pitch.
+    threshold : float
+        The threshold on the dot-filtered image used in the first frame (and by the
+        tracker afterwards).
+    assignment : GridAssignment
+        The first-frame grid: ``positions`` (R, C, 2) px, ``valid`` (R, C) and the
+        theoretical ``nodes`` (:class:`~.grid.GridAssignment`), corrections applied.
+    strength : ndarray of shape (R, C)
+        Each valid node's dot strength (correlation depth, see
+        :func:`~.subpixel.refine_subpixel`); NaN at nodes without a dot.
+    res_estimated, dot_estimated : bool
+        Whether RES and the dot size were estimated (not given in the parameters).
+    _pitch_mm : float
+        The grid pitch in mm (``Parameters.pitch_mm``), used by :attr:`pitch_px`. A
+        public field despite its leading underscore; default 1.0.
+    image_shape : tuple of int (rows, cols), optional
+        Shape of the first frame; the projective mapping (:func:`~.camera.fit_mapping`)
+        needs it. None only for a FirstFrame built by hand.
+    asymmetry : ndarray of shape (R, C), optional
+        Each dot's :func:`~.quality.dot_asymmetry` (NaN without a dot): a fibre across a
+        dot from the first frame on shows here (:func:`~.quality.suspect_dots`), never
+        in the tracking's flags.
+    """
+
+    corners: np.ndarray
+    res_px_per_mm: float
+    dot_mm: float
+    threshold: float
+    assignment: GridAssignment
+    strength: np.ndarray
+    res_estimated: bool
+    dot_estimated: bool
+
+    @property
+    def pitch_px(self) -> float:
+        """Grid pitch in px of the first frame."""
+        return self.res_px_per_mm * self._pitch_mm
+
+    _pitch_mm: float = 1.0
+    image_shape: tuple[int, int] | None = None
+    asymmetry: np.ndarray | None = None
+
+
+@dataclass
+class Analysis:
+    """The result of a whole sequence."""
+
+    params: Parameters
+    first: FirstFrame
+    positions: np.ndarray
+    valid: np.ndarray
+    strength: np.ndarray
+    scale_px_per_mm: float
+    strain: StrainResult
+    poisson: np.ndarray
+    fit: PoissonFit
+    slip_mm: np.ndarray
+    profile_distance_mm: np.ndarray
+    profile_y: np.ndarray
+    profile_x: np.ndarray
+    corrections: Corrections = field(default_factory=Corrections)
+    #: Pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
+    mapping: PlaneMapping | None = None
+    #: What tracking flagged: gaps, re-registered frames, the break (:mod:`.tracker`).
+    tracking: TrackReport | None = None
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames analysed."""
+        return self.positions.shape[0]
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """The dot grid's (n_rows, n_cols)."""
+        return self.positions.shape[1:3]

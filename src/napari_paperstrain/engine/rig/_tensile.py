@@ -1,0 +1,239 @@
+"""Tensile properties as PN-EN ISO 1924-2 reports them, from synchronised force and strain.
+
+Inputs are per frame: the machine force at the frame (:func:`.sync.force_at`) and the optical
+mean strain in the tensile direction (``mean_strain_y``, a fraction, zero at the first frame).
+With ``b`` the width, ``d`` the thickness and ``l`` the clamp length (initial test length):
+
+- tensile strength ``F_max / b`` in kN/m (N/mm);
+- break: by default the point of maximum force, as paper testers evaluate ISO 1924-2 (and as
+  testXpert's "Dehnung bei Fmax"); ``break_drop=f`` takes instead the last sample before the
+  force first falls below ``f * F_max`` after its maximum (the rupture);
+- stretch at break ``100 * strain[break]`` (%) from the optical strain, and
+  ``100 * (crosshead[break] - crosshead[0]) / l`` from the crosshead when it is given;
+- tensile energy absorption ``TEA = integral(F d(delta)) / (b l)`` in J/m^2 up to the break
+  (trapezoidal rule). Optically the elongation is ``delta = strain * l``: the measured region's
+  strain is taken for the whole free length (the gauge length is the clamp length), so ``l``
+  cancels and ``TEA = 1000 * integral(F d strain) / b`` (N/mm to J/m^2). Energy spent before the
+  first frame (the pre-load) is not included;
+- tensile stiffness: the maximum slope of ``F / b`` against strain (kN/m), a least-squares line
+  over every ``window`` consecutive samples up to the break; modulus = stiffness / ``d`` (MPa,
+  since kN/m / mm = MPa);
+- with the grammage ``g``: tensile index ``1000 * strength / g`` (N m/g), TEA index ``TEA / g``
+  (J/g) and tensile stiffness index ``stiffness / g`` (kN m/g = MN m/kg).
+
+Samples where the force or strain (or the crosshead) is NaN, e.g. frames outside the machine
+log, are left out; indices refer to the arrays as given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from napari_paperstrain.engine._errors import TensileError
+
+
+@dataclass(frozen=True)
+class TensileProperties:
+    """ISO 1924-2 results of one test (None where an input needed for it was not given).
+
+    Attributes
+    ----------
+    max_force_n, tensile_strength_kn_m : float
+        Maximum force and tensile strength (force per width).
+    tensile_strength_mpa : float or None
+        Maximum stress, needs the thickness.
+    break_index : int
+        Index (into the inputs) of the sample taken as the break.
+    stretch_at_break_pct, stretch_at_break_crosshead_pct : float, float or None
+        Optical and crosshead stretch at break (%).
+    elongation_at_break_mm : float or None
+        ``strain[break] * clamp length``.
+    tea_j_m2, tea_crosshead_j_m2 : float, float or None
+        Tensile energy absorption from the optical strain and from the crosshead.
+    tensile_stiffness_kn_m : float
+        Maximum slope of force/width against strain.
+    stiffness_window : tuple of int
+        ``(first, last)`` input indices of the window where that slope was found.
+    modulus_mpa : float or None
+        Tensile stiffness / thickness.
+    tensile_index_nm_g, tea_index_j_g, stiffness_index_knm_g : float or None
+        Divided by the grammage.
+    """
+
+    max_force_n: float
+    tensile_strength_kn_m: float
+    tensile_strength_mpa: float | None
+    break_index: int
+    stretch_at_break_pct: float
+    stretch_at_break_crosshead_pct: float | None
+    elongation_at_break_mm: float | None
+    tea_j_m2: float
+    tea_crosshead_j_m2: float | None
+    tensile_stiffness_kn_m: float
+    stiffness_window: tuple[int, int]
+    modulus_mpa: float | None
+    tensile_index_nm_g: float | None
+    tea_index_j_g: float | None
+    stiffness_index_knm_g: float | None
+
+
+def tensile_stress_mpa(
+    force_n: np.ndarray | float, width_mm: float, thickness_mm: float
+) -> np.ndarray:
+    """Engineering stress ``F / (b d)`` in MPa (N/mm^2) on the initial cross-section.
+
+    Parameters
+    ----------
+    force_n : array_like
+        Force in N.
+    width_mm, thickness_mm : float
+        Positive.
+
+    Returns
+    -------
+    ndarray
+        Stress in MPa, the shape of ``force_n``.
+    """
+    _positive(width=width_mm, thickness=thickness_mm)
+    return np.asarray(force_n, dtype=np.float64) / (width_mm * thickness_mm)
+
+
+def _positive(**values: float | None) -> None:
+    for name, value in values.items():
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise TensileError(f"{name} {value!r} is not a positive number; check the inputs")
+
+
+def _trapz(y: np.ndarray, x: np.ndarray) -> float:
+    return float(np.sum((y[1:] + y[:-1]) * np.diff(x)) / 2) if len(y) > 1 else 0.0
+
+
+def max_sliding_slope(x: np.ndarray, y: np.ndarray, window: int) -> tuple[float, int]:
+    """The largest least-squares slope of y on x over ``window`` consecutive samples.
+
+    Parameters
+    ----------
+    x, y : ndarray (n,)
+        The samples, in order (e.g. strain and force).
+    window : int
+        At least 2, at most n.
+
+    Returns
+    -------
+    slope : float
+        NaN when x does not vary within any window.
+    first : int
+        Index of the window's first sample.
+    """
+    # Centred cumulative sums: each window's slope in O(1) without losing precision.
+    xc, yc = x - x.mean(), y - y.mean()
+    sums = [np.concatenate(([0.0], np.cumsum(v))) for v in (xc, yc, xc * xc, xc * yc)]
+    sx, sy, sxx, sxy = (s[window:] - s[:-window] for s in sums)
+    den = window * sxx - sx * sx
+    tiny = 1e-12 * max(float(np.max(np.abs(den), initial=0.0)), 1e-300)
+    slope = np.where(den > tiny, (window * sxy - sx * sy) / np.where(den > tiny, den, 1), np.nan)
+    if np.isnan(slope).all():
+        return float("nan"), 0
+    first = int(np.nanargmax(slope))
+    return float(slope[first]), first
+
+
+def tensile_properties(
+    force_n: np.ndarray,
+    strain: np.ndarray,
+    width_mm: float,
+    thickness_mm: float | None = None,
+    clamp_length_mm: float | None = None,
+    *,
+    crosshead_mm: np.ndarray | None = None,
+    window: int | None = None,
+    break_drop: float | None = None,
+    grammage_g_m2: float | None = None,
+) -> TensileProperties:
+    """Tensile strength, stretch, TEA, stiffness and modulus (definitions: module docstring).
+
+    Parameters
+    ----------
+    force_n, strain : ndarray (n,)
+        Force per frame (N) and optical strain in the tensile direction (fraction).
+    width_mm : float
+        Specimen width in mm.
+    thickness_mm : float, optional
+        For the modulus and the stress.
+    clamp_length_mm : float, optional
+        Initial test length, for the crosshead stretch and TEA and the elongation.
+    crosshead_mm : ndarray (n,), optional
+        Crosshead travel at the same samples (any zero: its first sample is the start).
+    window : int, optional
+        Samples per stiffness line; default max(5, a tenth of the samples up to the break).
+    break_drop : float, optional
+        In (0, 1): take the break where the force falls below this fraction of its maximum.
+    grammage_g_m2 : float, optional
+        For the indices.
+
+    Returns
+    -------
+    TensileProperties
+
+    Raises
+    ------
+    TensileError
+        Inconsistent lengths, fewer than 3 usable samples, no positive force, or bad sizes.
+    """
+    _positive(width=width_mm, thickness=thickness_mm, clamp_length=clamp_length_mm)
+    _positive(grammage=grammage_g_m2)
+    force, eps = np.asarray(force_n, np.float64), np.asarray(strain, np.float64)
+    cross = None if crosshead_mm is None else np.asarray(crosshead_mm, np.float64)
+    shapes = [a.shape for a in (force, eps, cross) if a is not None]
+    if force.ndim != 1 or len(set(shapes)) > 1:
+        raise TensileError(
+            f"force, strain (and crosshead) shapes {shapes}: give 1-D, equal lengths"
+        )
+    keep = np.isfinite(force) & np.isfinite(eps) & (True if cross is None else np.isfinite(cross))
+    index = np.flatnonzero(keep)
+    if len(index) < 3:
+        raise TensileError(f"only {len(index)} samples have both force and strain; need 3 or more")
+    force, eps = force[keep], eps[keep]
+    peak = int(np.argmax(force))
+    if force[peak] <= 0:
+        raise TensileError("the force is never positive; check the sign and the synchronisation")
+    brk = peak
+    if break_drop is not None:
+        if not 0 < break_drop < 1:
+            raise TensileError(f"break_drop {break_drop!r} is not a fraction in (0, 1)")
+        below = np.flatnonzero(force[peak:] < break_drop * force[peak])
+        brk = peak + int(below[0]) - 1 if len(below) else len(force) - 1
+    per_width = force[: brk + 1] / width_mm  # N/mm = kN/m
+    n_fit = brk + 1
+    w = int(window) if window is not None else max(5, n_fit // 10)
+    w = min(max(w, 2), n_fit)
+    stiffness, first = max_sliding_slope(eps[:n_fit], per_width, w) if n_fit >= 2 else (np.nan, 0)
+    tea = 1000.0 * _trapz(force[: brk + 1], eps[: brk + 1]) / width_mm
+    strength = float(force[peak] / width_mm)
+    stretch_x = tea_x = None
+    if cross is not None and clamp_length_mm is not None:
+        travel = cross[keep] - cross[keep][0]
+        stretch_x = float(100.0 * travel[brk] / clamp_length_mm)
+        tea_x = 1000.0 * _trapz(force[: brk + 1], travel[: brk + 1]) / (width_mm * clamp_length_mm)
+    g = grammage_g_m2
+    return TensileProperties(
+        max_force_n=float(force[peak]),
+        tensile_strength_kn_m=strength,
+        tensile_strength_mpa=None if thickness_mm is None else strength / thickness_mm,
+        break_index=int(index[brk]),
+        stretch_at_break_pct=float(100.0 * eps[brk]),
+        stretch_at_break_crosshead_pct=stretch_x,
+        elongation_at_break_mm=None
+        if clamp_length_mm is None
+        else float(eps[brk] * clamp_length_mm),
+        tea_j_m2=tea,
+        tea_crosshead_j_m2=tea_x,
+        tensile_stiffness_kn_m=float(stiffness),
+        stiffness_window=(int(index[first]), int(index[first + w - 1])),
+        modulus_mpa=None if thickness_mm is None else float(stiffness) / thickness_mm,
+        tensile_index_nm_g=None if g is None else 1000.0 * strength / g,
+        tea_index_j_g=None if g is None else tea / g,
+        stiffness_index_knm_g=None if g is None else float(stiffness) / g,
+    )

@@ -1,0 +1,62 @@
+"""Steps 6 and 7: millimetres, displacements, strains and Poisson's ratio.
+
+:class:`StrainResult` holds mm positions, displacements (eq. 5), local strains over a
+base of 2m pitches (eqs. 6-8) and the mean strains Sx, Sy; :func:`poisson_ratio` is eq. 9
+and :func:`fit_poisson` its linear fit against strain (Fig. 6); :func:`jaw_slip` and
+:func:`strain_profiles` (Fig. 5); :func:`local_curves` follows chosen nodes' local
+strains for the force plots.
+"""
+
+from napari_paperstrain.engine.strain._local import (
+    COMPONENTS,
+    DEFAULT_NODES,
+    LocalCurve,
+    NodeChoice,
+    centre_node,
+    local_curves,
+    local_strain,
+    max_strain_node,
+    strain_fields,
+)
+from napari_paperstrain.engine.strain._poisson import (
+    PoissonFit,
+    fit_poisson,
+    fit_warning,
+    jaw_slip,
+    poisson_ratio,
+    strain_profiles,
+)
+from napari_paperstrain.engine.strain._strain import (
+    StrainResult,
+    displacements,
+    local_strains,
+    mean_strains,
+    scale_from_grid,
+    strain_tensor,
+    to_mm,
+)
+
+__all__ = [
+    "COMPONENTS",
+    "DEFAULT_NODES",
+    "LocalCurve",
+    "NodeChoice",
+    "PoissonFit",
+    "StrainResult",
+    "centre_node",
+    "displacements",
+    "fit_poisson",
+    "fit_warning",
+    "jaw_slip",
+    "local_curves",
+    "local_strain",
+    "local_strains",
+    "max_strain_node",
+    "mean_strains",
+    "poisson_ratio",
+    "scale_from_grid",
+    "strain_fields",
+    "strain_profiles",
+    "strain_tensor",
+    "to_mm",
+]

@@ -1,0 +1,357 @@
+"""Step 3: correct the frame-0 grid by editing its points; edits become ``Corrections``.
+
+The "Grid (frame 0)" Points layer shows one point per node that has a dot, with the
+node's ``grid_row`` and ``grid_col`` as features. The user edits it with napari's tools:
+
+* a deleted point (a fibre or smudge taken for a dot) deletes its node;
+* a moved point forces its node to the new place (within half a pitch of the node);
+* an added point forces the nearest node that has no dot.
+
+The corrections accumulate on the shared state and are used by every later preview and
+tracking run, so they survive re-tracking with other parameters.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+from napari.layers import Points
+from napari.layers.base import ActionType
+from napari.utils.notifications import show_error, show_warning
+from qtpy.QtCore import QTimer
+from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
+
+from napari_paperstrain.engine.grid import Corrections, GridAssignment
+from napari_paperstrain.engine.track import suspect_unplaced
+from napari_paperstrain.gui._state import (
+    GRID_LAYER,
+    ROLE_KEY,
+    AnalysisState,
+    same_layer,
+    upsert_layer,
+)
+
+if TYPE_CHECKING:
+    import napari
+
+    from napari_paperstrain.engine import FirstFrame
+
+__all__ = ["EMPTY_LAYER", "SUSPECT_LAYER", "CorrectWidget", "edits_to_corrections"]
+
+EMPTY_LAYER = "Empty nodes (frame 0)"
+#: Rings around the frame-0 dots a fibre probably crosses (engine ``suspect_unplaced``):
+#: tracking cannot flag them, so the user is shown them where they can delete them.
+SUSPECT_LAYER = "Suspect dots (frame 0)"
+_MOVE_TOLERANCE_PX = 0.05  # below this a "move" is a click without a drag
+
+
+def _dot_taken(
+    point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
+) -> tuple[int, int] | None:
+    """The other node whose dot ``point`` lies on (within a quarter pitch), or None."""
+    others = assignment.valid.copy()
+    others[node] = False
+    if not others.any():
+        return None
+    dist = np.hypot(*(assignment.positions[others] - point).T)
+    k = int(np.argmin(dist))
+    if dist[k] > 0.25 * pitch_px:
+        return None
+    r, c = np.argwhere(others)[k]
+    return int(r), int(c)
+
+
+def _bad_move(
+    point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
+) -> str | None:
+    """Why the point of ``node`` cannot be dropped at ``point``, or None if it can."""
+    where = f"grid point ({node[0]}, {node[1]}) was dropped"
+    taken = _dot_taken(point, node, assignment, pitch_px)
+    if taken is not None:
+        # Two nodes on one dot: both would track it, and the strain between them is 0.
+        return (
+            f"{where} on the dot of grid point ({taken[0]}, {taken[1]}); drag it onto its "
+            "own dot, or delete it"
+        )
+    offset = float(np.hypot(*(point - assignment.nodes[node])))
+    if offset > 0.5 * pitch_px:
+        # The engine refuses it too: a dot that far from its node belongs to no node.
+        return (
+            f"{where} {offset:.1f} px from its node, more than half a pitch "
+            f"({0.5 * pitch_px:.1f} px); drag it onto its own dot, or delete it"
+        )
+    return None
+
+
+def edits_to_corrections(
+    assignment: GridAssignment,
+    points: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    previous: Corrections,
+    pitch_px: float,
+) -> tuple[Corrections, list[str]]:
+    """Translate the edited grid points into corrections, on top of ``previous``.
+
+    Parameters
+    ----------
+    assignment : GridAssignment
+        The frame-0 grid the points were drawn from.
+    points : ndarray (K, 2)
+        The layer's points (row, col) after editing.
+    rows, cols : ndarray (K,) of int
+        Their node, -1 for points the user added.
+    previous : Corrections
+        The corrections the assignment already includes.
+    pitch_px : float
+        Grid pitch: an added point must lie within half of it from an empty node.
+
+    Returns
+    -------
+    corrections : Corrections
+    problems : list of str
+        One line per added point that could not be given a node, and per point dragged
+        onto another node's dot or beyond half a pitch from its node (left where it was).
+    """
+    deleted = dict.fromkeys(previous.deleted)
+    forced = {(r, c): (y, x) for r, c, y, x in previous.forced}
+    valid, pos = assignment.valid, assignment.positions
+    n_rows, n_cols = valid.shape
+    present: set[tuple[int, int]] = set()
+    added = []
+    problems: list[str] = []
+    for p, r, c in zip(np.asarray(points, float), rows, cols, strict=True):
+        node = (int(r), int(c))
+        if not (0 <= node[0] < n_rows and 0 <= node[1] < n_cols) or node in present:
+            added.append(p)
+            continue
+        present.add(node)
+        if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
+            continue
+        problem = _bad_move(p, node, assignment, pitch_px)
+        if problem:
+            problems.append(problem)
+            continue
+        forced[node] = (float(p[0]), float(p[1]))
+        deleted.pop(node, None)
+    for node in map(tuple, np.argwhere(valid)):
+        node = (int(node[0]), int(node[1]))
+        if node not in present:
+            deleted[node] = None
+            forced.pop(node, None)
+    nodes = assignment.nodes.reshape(-1, 2)
+    for p in added:
+        free = np.array([(r, c) not in present for r, c in np.ndindex(n_rows, n_cols)])
+        dist = np.where(free, np.hypot(*(nodes - p).T), np.inf)
+        k = int(np.argmin(dist))
+        if not dist[k] <= 0.5 * pitch_px:
+            problems.append(
+                f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is not within half a "
+                "pitch of an empty grid node; add points only on missing dots inside the ROI"
+            )
+            continue
+        node = (k // n_cols, k % n_cols)
+        taken = _dot_taken(p, node, assignment, pitch_px)
+        if taken is not None:
+            problems.append(
+                f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is on the dot of grid "
+                f"point ({taken[0]}, {taken[1]}); add points only on missing dots"
+            )
+            continue
+        present.add(node)
+        forced[node] = (float(p[0]), float(p[1]))
+        deleted.pop(node, None)
+    corrections = Corrections(
+        deleted=tuple(sorted(deleted)),
+        forced=tuple((r, c, y, x) for (r, c), (y, x) in sorted(forced.items())),
+    )
+    return corrections, problems
+
+
+class CorrectWidget(QWidget):
+    """Draws the editable frame-0 grid and turns the user's edits into corrections.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    state : AnalysisState
+    """
+
+    def __init__(self, viewer: napari.viewer.Viewer, state: AnalysisState) -> None:
+        super().__init__()
+        self.viewer = viewer
+        self.state = state
+        self._drawing = False
+        self._layer: Points | None = None
+
+        self.edit_button = QPushButton("Edit grid")
+        self.edit_button.setToolTip(
+            "Frame 0: delete a point on a fibre, add a missed dot, or drag a point onto its dot"
+        )
+        self.reset_button = QPushButton("Reset corrections")
+        self.status = QLabel("No corrections.")
+        self.status.setWordWrap(True)
+        row = QHBoxLayout()
+        row.addWidget(self.edit_button)
+        row.addWidget(self.reset_button)
+        layout = QVBoxLayout(self)
+        layout.addLayout(row)
+        layout.addWidget(self.status)
+
+        self.edit_button.clicked.connect(self.start_editing)
+        self.reset_button.clicked.connect(lambda: self.state.set_corrections(Corrections()))
+        state.first_changed.connect(self.draw)
+        state.corrections_changed.connect(self._show_count)
+        state.corrections_dropped.connect(self._dropped)
+
+    def grid_layer(self) -> Points | None:
+        """The editable grid layer, once a preview has drawn it."""
+        if self._layer is not None and self._layer in self.viewer.layers:
+            return self._layer
+        return None
+
+    def start_editing(self) -> None:
+        """Select the grid layer on frame 0, ready for deleting, adding and dragging."""
+        layer = self.grid_layer()
+        if layer is None:
+            show_error("no grid to edit yet; set the ROI and let the preview run")
+            return
+        if self.state.frame_ndim == 3:
+            step = list(self.viewer.dims.current_step)
+            step[len(step) - 3] = 0
+            self.viewer.dims.current_step = tuple(step)
+        self.viewer.layers.selection.active = layer
+        layer.mode = "select"
+
+    def draw(self, first: FirstFrame | None) -> None:
+        """Redraw the grid and empty-node layers from a new frame-0 assignment."""
+        ndim = self.state.frame_ndim
+        if first is None:
+            for name in (GRID_LAYER, EMPTY_LAYER, SUSPECT_LAYER):
+                if name in self.viewer.layers:
+                    self.viewer.layers[name].data = np.empty((0, ndim))
+            return
+        a = first.assignment
+        rc = np.argwhere(a.valid)
+        forced = {(r, c) for r, c, _, _ in self.state.corrections.forced}
+        features = pd.DataFrame(
+            {
+                "grid_row": rc[:, 0],
+                "grid_col": rc[:, 1],
+                # bool even when empty: a float column (every node deleted) makes napari's
+                # colour cycle look up NaN.
+                "forced": np.array([(int(r), int(c)) in forced for r, c in rc], bool),
+            }
+        )
+        empty = a.nodes[~a.valid]
+        suspect = a.positions[suspect_unplaced(first.asymmetry, a.valid, forced)]
+        pts = a.positions[a.valid]
+        if ndim == 3:
+            on_frame_0 = (np.column_stack([np.zeros(len(q)), q]) for q in (pts, empty, suspect))
+            pts, empty, suspect = on_frame_0
+        size = 0.45 * first.pitch_px
+        self._drawing = True
+        try:
+            layer = upsert_layer(
+                self.viewer,
+                GRID_LAYER,
+                "points",
+                pts.reshape(-1, ndim),
+                ndim=ndim,
+                features=features,
+                size=size,
+                face_color="transparent",
+                border_color="forced",
+                border_color_cycle=["lime", "orange"],
+                border_width=0.2,
+                metadata={ROLE_KEY: "grid"},
+                refresh=("border_color",),
+            )
+            # New points are the user's additions: no node yet.
+            layer.feature_defaults = {"grid_row": -1, "grid_col": -1, "forced": True}
+            upsert_layer(
+                self.viewer,
+                EMPTY_LAYER,
+                "points",
+                empty.reshape(-1, ndim),
+                ndim=ndim,
+                size=0.4 * size,
+                symbol="x",
+                face_color="red",
+                border_width=0,
+                metadata={ROLE_KEY: "empty"},
+            )
+            upsert_layer(
+                self.viewer,
+                SUSPECT_LAYER,
+                "points",
+                suspect.reshape(-1, ndim),
+                ndim=ndim,
+                size=1.6 * size,
+                face_color="transparent",
+                border_color="magenta",
+                border_width=0.12,
+                metadata={ROLE_KEY: "suspect"},
+            )
+        finally:
+            self._drawing = False
+        if not same_layer(layer, self._layer):
+            if self._layer is not None:
+                self._layer.events.data.disconnect(self._on_edit)
+            layer.events.data.connect(self._on_edit)
+            self._layer = layer
+
+    def _on_edit(self, event) -> None:
+        action = getattr(event, "action", None)
+        if self._drawing or action not in (
+            ActionType.ADDED,
+            ActionType.REMOVED,
+            ActionType.CHANGED,
+        ):
+            return
+        self.apply_edits()
+
+    def apply_edits(self) -> Corrections:
+        """Compare the grid layer with the assignment and update the shared corrections.
+
+        Returns
+        -------
+        Corrections
+            The corrections now on the state.
+        """
+        first, layer = self.state.first, self.grid_layer()
+        if first is None or layer is None:
+            return self.state.corrections
+        feats = layer.features
+        corrections, problems = edits_to_corrections(
+            first.assignment,
+            layer.data[:, -2:],
+            feats["grid_row"].to_numpy(int),
+            feats["grid_col"].to_numpy(int),
+            self.state.corrections,
+            first.pitch_px,
+        )
+        for message in problems:
+            show_error(message)
+        if corrections != self.state.corrections:
+            self.state.set_corrections(corrections)  # the preview redraws the grid
+        elif problems:
+            # Nothing changed: put the rejected point away, after napari's own handler.
+            QTimer.singleShot(0, lambda: self.draw(self.state.first))
+        return self.state.corrections
+
+    def _show_count(self, corrections: Corrections) -> None:
+        if corrections.is_empty():
+            self.status.setText("No corrections.")
+        else:
+            self.status.setText(
+                f"Corrections: {len(corrections.deleted)} node(s) deleted, "
+                f"{len(corrections.forced)} placed by hand (kept for every re-run)."
+            )
+
+    def _dropped(self, reason: str) -> None:
+        message = f"paperstrain: {reason}"
+        self.status.setText(message)
+        show_warning(message)

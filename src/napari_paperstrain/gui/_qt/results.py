@@ -1,0 +1,212 @@
+"""Step 5: strain maps over the frames, the summary, and the export of the results.
+
+A strain map is an (F, R, C) image with one pixel per grid node. Its affine maps pixel
+(r, c) onto the dot of node (r, c): the least-squares affine fit of the nodes' positions
+in the frame shown, so the map sits on the dots even on a rotated or sheared grid, and
+follows the specimen as it stretches.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from napari.utils.notifications import show_error, show_info
+from qtpy.QtWidgets import QFileDialog, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
+
+from napari_paperstrain.gui._reader import FRAME_PATHS_KEY
+from napari_paperstrain.gui._state import (
+    ROLE_KEY,
+    AnalysisState,
+    remove_result_layers,
+    upsert_layer,
+)
+
+if TYPE_CHECKING:
+    import napari
+
+    from napari_paperstrain.engine import Analysis
+
+__all__ = ["STRAIN_LAYERS", "ResultsWidget", "grid_affine", "strain_fields"]
+
+#: Layer name -> what it shows.
+STRAIN_LAYERS = {
+    "eps_x": "local strain across the tensile direction (eq. 8)",
+    "eps_y": "local strain along the tensile direction (eq. 8)",
+    "exy": "tensor shear strain",
+}
+
+
+def strain_fields(analysis: Analysis) -> dict[str, np.ndarray]:
+    """The (F, R, C) fields shown as strain maps, by layer name."""
+    s = analysis.strain
+    return {"eps_x": s.eps_x, "eps_y": s.eps_y, "exy": s.tensor["exy"]}
+
+
+def grid_affine(positions: np.ndarray, valid: np.ndarray, stack: bool = True) -> np.ndarray:
+    """Affine matrix taking grid index (r, c) to the pixel (row, col) of the node's dot.
+
+    Parameters
+    ----------
+    positions : ndarray (R, C, 2)
+        Dot positions of one frame (NaN where lost).
+    valid : ndarray (R, C) bool
+    stack : bool
+        Return the 4x4 matrix of an (F, R, C) layer (frame axis unchanged), else 3x3.
+
+    Returns
+    -------
+    ndarray
+        Homogeneous affine matrix for napari's ``affine``.
+    """
+    good = valid & np.isfinite(positions).all(axis=-1)
+    rc = np.argwhere(good).astype(float)
+    if len(rc) < 3:
+        raise ValueError("too few tracked dots to place the strain map on the frame")
+    design = np.column_stack([rc, np.ones(len(rc))])
+    coef, *_ = np.linalg.lstsq(design, positions[good], rcond=None)
+    m2 = np.eye(3)
+    m2[:2, :2] = coef[:2].T
+    m2[:2, 2] = coef[2]
+    if not stack:
+        return m2
+    m3 = np.eye(4)
+    m3[1:, 1:] = m2
+    return m3
+
+
+def _limit(field: np.ndarray) -> float:
+    finite = np.abs(field[np.isfinite(field)])
+    if finite.size == 0:
+        return 1e-3
+    # A lost dot can give one wild value; the 99.5th percentile keeps the colours usable.
+    return float(max(np.percentile(finite, 99.5), 1e-6))
+
+
+class ResultsWidget(QWidget):
+    """Adds the strain maps when an analysis arrives; exports results and figures.
+
+    Parameters
+    ----------
+    viewer : napari.viewer.Viewer
+    state : AnalysisState
+    save_figure : callable, optional
+        ``save_figure(path)`` writes the plots (PNG or SVG by suffix).
+    """
+
+    def __init__(
+        self, viewer: napari.viewer.Viewer, state: AnalysisState, save_figure=None
+    ) -> None:
+        super().__init__()
+        self.viewer = viewer
+        self.state = state
+        self._save_figure = save_figure
+
+        self.summary = QLabel("No results yet: track the frames first.")
+        self.summary.setWordWrap(True)
+        self.export_button = QPushButton("Export results...")
+        self.figure_button = QPushButton("Save figure...")
+        self.export_button.setEnabled(False)
+        self.figure_button.setEnabled(False)
+        row = QHBoxLayout()
+        row.addWidget(self.export_button)
+        row.addWidget(self.figure_button)
+        layout = QVBoxLayout(self)
+        layout.addWidget(self.summary)
+        layout.addLayout(row)
+
+        self.export_button.clicked.connect(self._ask_export)
+        self.figure_button.clicked.connect(self._ask_figure)
+        state.analysis_changed.connect(self.show_analysis)
+        viewer.dims.events.current_step.connect(self._follow_frame)
+
+    def show_analysis(self, analysis: Analysis | None) -> None:
+        """Add or update the strain-map layers and the summary."""
+        has = analysis is not None
+        self.export_button.setEnabled(has)
+        self.figure_button.setEnabled(has and self._save_figure is not None)
+        if analysis is None:
+            # No analysis (other frames chosen, a project without results): none shown.
+            remove_result_layers(self.viewer)
+            self.summary.setText("No results yet: track the frames first.")
+            return
+        stack = self.state.frame_ndim == 3
+        try:
+            affine = grid_affine(analysis.positions[0], analysis.valid[0], stack)
+        except ValueError as exc:
+            show_error(str(exc))
+            return
+        for name, field in strain_fields(analysis).items():
+            data = field if stack else field[0]
+            lim = _limit(field)
+            layer = upsert_layer(
+                self.viewer,
+                name,
+                "image",
+                data,
+                colormap="coolwarm",
+                contrast_limits=[-lim, lim],
+                opacity=0.6,
+                interpolation2d="nearest",
+                affine=affine,
+                visible=name == "eps_y",
+                refresh=("contrast_limits",),
+                metadata={ROLE_KEY: "strain", "description": STRAIN_LAYERS[name]},
+            )
+            layer.affine = affine
+        fit = analysis.fit
+        self.summary.setText(
+            f"nu0 = {fit.intercept:.4f} ± {fit.intercept_stderr:.4f} (R² {fit.r_squared:.3f}, "
+            f"{len(fit.frames)} frames in the fit); max |Sy| = "
+            f"{np.nanmax(np.abs(analysis.strain.mean_y)):.4f}; RES "
+            f"{analysis.first.res_px_per_mm:.3f} px/mm"
+        )
+        self._follow_frame()
+
+    def _follow_frame(self, event=None) -> None:
+        a = self.state.analysis
+        if a is None or self.state.frame_ndim != 3:
+            return
+        f = min(self.state.current_frame(), a.n_frames - 1)
+        try:
+            affine = grid_affine(a.positions[f], a.valid[f])
+        except ValueError:
+            return  # the dots of this frame were lost: keep the last placement
+        for name in STRAIN_LAYERS:
+            if name in self.viewer.layers:
+                self.viewer.layers[name].affine = affine
+
+    def export_results(self, folder: str | Path) -> dict[str, Path]:
+        """Write markers.csv, strain.csv, summary.json and fields.npz into ``folder``."""
+        from napari_paperstrain.engine.io import write_results
+
+        a = self.state.analysis
+        if a is None:
+            raise ValueError("nothing to export: track the frames first")
+        layer = self.state.image_layer
+        paths = layer.metadata.get(FRAME_PATHS_KEY) if layer is not None else None
+        names = [Path(p).name for p in paths] if paths and len(paths) == a.n_frames else None
+        return write_results(a, folder, names)
+
+    def _ask_export(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Export results to folder")
+        if not folder:
+            return
+        try:
+            written = self.export_results(folder)
+        except (OSError, ValueError) as exc:
+            show_error(f"Export failed: {' '.join(str(exc).split())}")
+            return
+        show_info(f"paperstrain: wrote {len(written)} files to {folder}")
+
+    def _ask_figure(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(
+            self, "Save figure", "paperstrain.png", "PNG (*.png);;SVG (*.svg)"
+        )
+        if not path or self._save_figure is None:
+            return
+        try:
+            self._save_figure(path)
+        except (OSError, ValueError) as exc:
+            show_error(f"Saving the figure failed: {' '.join(str(exc).split())}")

@@ -1,0 +1,65 @@
+"""Projects: an annotated analysis saved in one JSON file, opened again, rerun headless.
+
+:func:`new_project`, :func:`save_project` and :func:`load_project` read and write the
+schema (:class:`Project`); :func:`run_project` reruns one through the workflow and
+writes its results folder; :func:`results_current` says whether that folder is still
+the project's.
+"""
+
+from napari_paperstrain.project._files import verify_frames
+from napari_paperstrain.project._rig import rig_options, rig_record
+from napari_paperstrain.project._rig_restore import restore_rig
+from napari_paperstrain.project._schema import (
+    SCHEMA_VERSION,
+    CorrectionsRecord,
+    FrameChangedWarning,
+    FrameRecord,
+    LogColumns,
+    Project,
+    ProjectError,
+    RigRecord,
+    file_sha256,
+    format_project,
+    parse_project,
+    stored_path,
+)
+from napari_paperstrain.project._store import (
+    load_project,
+    load_results,
+    new_project,
+    results_current,
+    results_dir,
+    run_project,
+    save_project,
+    save_results,
+)
+from napari_paperstrain.project._view import LayerLook, ViewRecord
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "CorrectionsRecord",
+    "FrameChangedWarning",
+    "FrameRecord",
+    "LayerLook",
+    "LogColumns",
+    "Project",
+    "ProjectError",
+    "RigRecord",
+    "ViewRecord",
+    "file_sha256",
+    "format_project",
+    "load_project",
+    "load_results",
+    "new_project",
+    "parse_project",
+    "restore_rig",
+    "results_current",
+    "results_dir",
+    "rig_options",
+    "rig_record",
+    "run_project",
+    "save_project",
+    "save_results",
+    "stored_path",
+    "verify_frames",
+]

@@ -1,0 +1,71 @@
+"""The one run sequence that the command line, projects and napari share.
+
+Check the rig's inputs, track the sequence with the plates followed, remove the camera's
+motion, measure, apply the machine's log (:func:`run_analysis`), and write the results
+folder as a whole (:func:`replace_dir`), so that every shell gives the same files by
+construction.
+"""
+
+from napari_paperstrain.workflow._results_dir import (
+    DONE_FILE,
+    RESULT_FILES,
+    check_replaceable,
+    check_target,
+    default_mode,
+    one_line,
+    read_done,
+    replace_dir,
+    write_done,
+)
+from napari_paperstrain.workflow._rig import (
+    MachineOptionError,
+    RigOptions,
+    apply_machine,
+    apply_rig,
+    check_rig_inputs,
+    plate_tracker,
+)
+from napari_paperstrain.workflow._rig_plots import (
+    LOCAL_DRAWN,
+    draw_force,
+    draw_sync,
+    has_force,
+    has_stress,
+    has_sync,
+    jaw_as_crosshead,
+    write_plots,
+)
+from napari_paperstrain.workflow._rig_results import (
+    LOCAL_COLUMNS,
+    MACHINE_FILES,
+    write_machine_results,
+)
+
+__all__ = [
+    "DONE_FILE",
+    "LOCAL_COLUMNS",
+    "LOCAL_DRAWN",
+    "MACHINE_FILES",
+    "RESULT_FILES",
+    "MachineOptionError",
+    "RigOptions",
+    "apply_machine",
+    "apply_rig",
+    "check_replaceable",
+    "check_rig_inputs",
+    "check_target",
+    "default_mode",
+    "draw_force",
+    "draw_sync",
+    "has_force",
+    "has_stress",
+    "has_sync",
+    "jaw_as_crosshead",
+    "one_line",
+    "plate_tracker",
+    "read_done",
+    "replace_dir",
+    "write_done",
+    "write_machine_results",
+    "write_plots",
+]

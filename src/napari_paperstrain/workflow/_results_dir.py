@@ -1,0 +1,195 @@
+"""A results folder written as a whole: no reader ever sees a partial set of result files.
+
+The files are written into a temporary folder beside the target and renamed into place. An
+old results folder is renamed aside first, the new one renamed in, then the old one removed:
+killed at any moment, this leaves either the old or the new folder under the target name
+(or, between the two renames, none: the results are then simply recomputed), plus at most
+a hidden leftover that the next write of that target removes. ``done.json``, written last
+inside the temporary folder, records what the results were computed from.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from napari_paperstrain.engine.io import atomic_write
+from napari_paperstrain.workflow._rig_results import MACHINE_FILES
+
+__all__ = [
+    "DONE_FILE",
+    "check_replaceable",
+    "check_target",
+    "default_mode",
+    "one_line",
+    "read_done",
+    "replace_dir",
+    "write_done",
+]
+
+DONE_FILE = "done.json"
+#: The files of every results folder.
+RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
+#: What may be replaced without asking: a folder holding only these (or nothing). The
+#: plate and machine files are results too: a project with plates writes them.
+REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES)
+_LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every line break (as :meth:`str.splitlines` sees them) made a space."""
+    return _LINE_BREAKS.sub(" ", str(text)).strip()
+
+
+def default_mode(folder: bool = False) -> int:
+    """The mode a new file (or folder) gets from the umask; mkstemp/mkdtemp give 0o600/0o700."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return (0o777 if folder else 0o666) & ~mask
+
+
+def _fsync_dir(folder: Path) -> None:
+    # A rename is durable only once its folder is synced (POSIX; a no-op on Windows).
+    if os.name != "posix":
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _is_leftover(entry: Path, target: Path) -> bool:
+    name = entry.name
+    return name.startswith(f".{target.name}.") and name.endswith((".tmp", ".old"))
+
+
+def remove_leftovers(target: Path) -> None:
+    """Remove the temporary and old folders a killed write of ``target`` left beside it.
+
+    Assumes one writer per target at a time (two runs of one project at once are not
+    supported: each would remove the other's temporary folder).
+    """
+    if not target.parent.is_dir():
+        return
+    for entry in target.parent.iterdir():
+        if _is_leftover(entry, target) and entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def check_replaceable(target: Path) -> None:
+    """Raise ValueError if ``target`` exists and is not a writable folder of result files only."""
+    if not target.exists() and not target.is_symlink():
+        return
+    if not target.is_dir() or target.is_symlink():
+        raise ValueError(f"results folder {target} exists and is not a folder; move it away")
+    others = sorted(p.name for p in target.iterdir() if p.name not in REPLACEABLE)
+    if others:
+        raise ValueError(
+            f"results folder {target} holds other files ({others[0]}, ...), which replacing "
+            "it would delete; choose another output folder"
+        )
+    # Made read-only, the folder is one the user protects; and its files could not be
+    # removed after the rename, leaving the old results beside the new. Write bits are
+    # read as well as access, which root is always granted.
+    if not os.access(target, os.W_OK) or not target.stat().st_mode & 0o222:
+        raise ValueError(
+            f"results folder {target} is read-only; make it writable (chmod u+w) to replace "
+            "its results, or choose another output folder"
+        )
+
+
+def check_target(target: Path) -> None:
+    """Raise ValueError unless :func:`replace_dir` can write ``target``: checked up front,
+    so that a bad output folder fails before minutes of tracking, not after.
+
+    ``target`` must be replaceable (:func:`check_replaceable`), and its nearest existing
+    ancestor a folder this process can write into.
+    """
+    target = Path(os.path.abspath(target))
+    check_replaceable(target)
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"results folder {target}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"results folder {target}: {parent} is not writable; choose another output folder"
+        )
+
+
+def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
+    """Create ``target`` as a whole: ``fill(folder)`` writes into a temporary folder.
+
+    Raises
+    ------
+    ValueError
+        If ``target`` exists and holds anything but result files (it would be deleted).
+    """
+    target = Path(os.path.abspath(target))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    check_replaceable(target)
+    remove_leftovers(target)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    os.chmod(tmp, default_mode(folder=True))
+    old = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.old")
+    try:
+        fill(tmp)
+        _fsync_dir(tmp)
+        if target.exists():
+            os.rename(target, old)
+        try:
+            os.rename(tmp, target)
+        except BaseException:
+            if old.exists() and not target.exists():
+                os.rename(old, target)  # put the previous results back
+            raise
+        _fsync_dir(target.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_done(folder: Path, record: dict, files: Iterable[Path]) -> None:
+    """Write ``done.json``: ``record`` plus the size and SHA-256 of each result file."""
+    files = [Path(p) for p in files]
+    sizes = {p.name: p.stat().st_size for p in files}
+    digests = {p.name: _sha256(p) for p in files}
+    text = json.dumps({**record, "files": sizes, "sha256": digests}, indent=2)
+    atomic_write(folder / DONE_FILE, text.encode())
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def read_done(folder: Path) -> dict | None:
+    """``done.json`` of a complete results folder, or None if absent, unreadable or the
+    files it lists are missing, of another size or, when it records their SHA-256 (older
+    folders record sizes only), of other content."""
+    folder = Path(folder)
+    try:
+        done = json.loads((folder / DONE_FILE).read_text())
+        sizes = done["files"]
+        if not all((folder / n).stat().st_size == s for n, s in sizes.items()):
+            return None
+        # A file damaged in place (a disk error, an editor saving over it) keeps its size.
+        digests = done.get("sha256", {})
+        if not all(_sha256(folder / n) == h for n, h in digests.items()):
+            return None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return done if isinstance(done, dict) else None
