@@ -115,7 +115,7 @@ def test_plates_drawn_before_tracking_are_followed_in_the_same_pass(
         assert widget.track.start() is not None
     qtbot.waitUntil(lambda: widget.track.worker is None, timeout=10000)
     assert state.plate_pass.for_run(plates.options(), state.tracked) is not None
-    two_pass = apply_rig(seq.frames, state.tracked, plates.options())[1]
+    two_pass = apply_rig(seq.frames, state.tracked.tracks, plates.options())[1]
 
     def read_again(*args, **kwargs):
         raise AssertionError("the frames were read again for the plates")

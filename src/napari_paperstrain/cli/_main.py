@@ -23,9 +23,10 @@ from napari_paperstrain.cli._geometry import (
 )
 from napari_paperstrain.cli._project import add_project_commands
 from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
-from napari_paperstrain.engine import Analysis, FrameError, Parameters, iter_analyze
+from napari_paperstrain.engine import Analysis, FrameError, Parameters
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
+    MachineLog,
     analysis_warnings,
     atomic_write,
     break_frame,
@@ -35,12 +36,14 @@ from napari_paperstrain.engine.io import (
 )
 from napari_paperstrain.engine.strain import local_curves
 from napari_paperstrain.workflow import (
-    apply_machine,
+    RigOptions,
+    RunResult,
     check_rig_inputs,
     check_target,
-    plate_tracker,
+    drain,
+    iter_run,
     replace_dir,
-    write_machine_results,
+    write_run,
 )
 
 __all__ = ["main"]
@@ -68,18 +71,20 @@ def parse_roi(text: str) -> np.ndarray:
 
 
 def _run_with_progress(
-    frames, corners, params, label: str, quiet: bool = False, on_frame=None
-) -> Analysis:
-    gen = iter_analyze(frames, corners, params, on_frame=on_frame)
+    frames,
+    corners,
+    params,
+    label: str,
+    quiet: bool = False,
+    *,
+    rig: RigOptions | None = None,
+    log: MachineLog | None = None,
+) -> RunResult:
+    gen = iter_run(frames, corners, params, rig=rig, log=log)
     with tqdm(
         total=len(frames), desc=label, unit="frame", file=sys.stderr, disable=quiet, leave=False
     ) as bar:
-        while True:
-            try:
-                done, _ = next(gen)
-            except StopIteration as stop:
-                return stop.value
-            bar.update(done - bar.n)
+        return drain(gen, lambda done, _: bar.update(done - bar.n))
 
 
 def print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> None:
@@ -154,18 +159,14 @@ def cmd_analyze(args) -> int:
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
-    plates = plate_tracker(options, len(frames))  # followed as the frames are read
-    on_frame = None if plates is None else plates.step
-    analysis = _run_with_progress(frames, corners, params, "analyze", args.quiet, on_frame)
-    # Camera motion out, before writing.
-    analysis, rig = apply_machine(options, frames, analysis, plates, log)
+    run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
+    analysis = run.analysis
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
 
     def fill(folder: Path) -> None:
-        write_results(analysis, folder, [p.name for p in frames.paths])
-        write_machine_results(rig, folder, local_nodes=nodes)
+        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes)
         report_geometry(analysis, folder, record)
 
     # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
@@ -199,7 +200,7 @@ def cmd_demo(args) -> int:
             f"{time.perf_counter() - t0:.1f} s"
         )
     params = Parameters(pitch_mm=seq.pitch_mm)
-    a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet)
+    a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet).analysis
     names = [f"demo_{i:03d}" for i in range(len(seq.frames))]
     replace_dir(out, lambda folder: write_results(a, folder, names))
     print_summary(a, out, "demo")

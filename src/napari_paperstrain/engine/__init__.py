@@ -24,8 +24,9 @@ it is apart from the method and nothing in steps 1-7 imports it.
 
 The names here are what a user calls: :func:`analyze` runs steps 2-6 over a sequence
 (:func:`iter_analyze` does the same as a generator that yields progress), made of
-:func:`setup_first_frame` (frame 0), the :class:`~.track.Tracker` (each later frame)
-and :func:`measure` (tracked positions to an :class:`Analysis`).
+:func:`setup_first_frame` (frame 0), :func:`iter_track` (each later frame, with the
+:class:`~.track.Tracker`, giving :class:`Tracks`) and :func:`measure` (tracks to an
+:class:`Analysis`).
 
 Coordinates are (row, col) = (y, x) px of the full frame, as float64. Integer
 coordinates are pixel centres, as in napari: pixel ``(i, j)`` covers ``i - 0.5`` to
@@ -57,10 +58,11 @@ from napari_paperstrain.engine._params import (
     Parameters,
 )
 
-from napari_paperstrain.engine._analysis import Analysis, FirstFrame  # isort: skip
+from napari_paperstrain.engine._analysis import Analysis, FirstFrame, Tracks  # isort: skip
 from napari_paperstrain.engine._pipeline import (  # isort: skip
     analyze,
     iter_analyze,
+    iter_track,
     measure,
     setup_first_frame,
 )
@@ -83,8 +85,10 @@ __all__ = [
     "RigError",
     "SyncError",
     "TensileError",
+    "Tracks",
     "analyze",
     "iter_analyze",
+    "iter_track",
     "measure",
     "setup_first_frame",
 ]

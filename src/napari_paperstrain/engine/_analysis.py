@@ -1,8 +1,10 @@
 """What the method produces: the first frame's set-up and the analysis of a sequence.
 
 :class:`FirstFrame` is what frame 0 fixes for the whole sequence (made by
-:func:`~napari_paperstrain.engine.setup_first_frame`); :class:`Analysis` is the result
-of a sequence (made by :func:`~napari_paperstrain.engine.measure`). They are apart from
+:func:`~napari_paperstrain.engine.setup_first_frame`); :class:`Tracks` is where each
+grid node was found in every frame (made by :func:`~napari_paperstrain.engine.iter_track`);
+:class:`Analysis` is what the tracks measure (made by
+:func:`~napari_paperstrain.engine.measure`). They are apart from
 the orchestrator so that the readers of an analysis (the result files, the rig, the
 local strains) do not import the steps that make one.
 """
@@ -22,7 +24,7 @@ if TYPE_CHECKING:
     from napari_paperstrain.engine.strain import PoissonFit, StrainResult
     from napari_paperstrain.engine.track import TrackReport
 
-__all__ = ["Analysis", "FirstFrame"]
+__all__ = ["Analysis", "FirstFrame", "Tracks"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,48 @@ class FirstFrame:
     asymmetry: np.ndarray | None = None
 
 
+@dataclass(frozen=True, eq=False)
+class Tracks:
+    """Where each grid node was found in every frame: what tracking gives, before measuring.
+
+    Made by :func:`~napari_paperstrain.engine.iter_track`; the rig's compensation
+    (:func:`~napari_paperstrain.engine.rig.compensate_tracks`) gives new tracks with the
+    camera's motion removed; :func:`~napari_paperstrain.engine.measure` turns tracks into
+    an :class:`Analysis`.
+
+    Attributes
+    ----------
+    first : FirstFrame
+        The first frame's set-up.
+    params : Parameters
+        The parameters the sequence was tracked with.
+    positions : ndarray of shape (F, R, C, 2)
+        Dot centres (row, col) px of the full frame, per frame and grid node; NaN where a
+        node was not found.
+    valid : ndarray of shape (F, R, C), bool
+        Whether each position is a trusted marker.
+    strength : ndarray of shape (F, R, C)
+        Each dot's strength (correlation depth).
+    corrections : Corrections
+        The user's corrections of the first-frame grid, as applied.
+    report : TrackReport or None
+        What tracking flagged: gaps, re-registered frames, the break.
+    """
+
+    first: FirstFrame
+    params: Parameters
+    positions: np.ndarray
+    valid: np.ndarray
+    strength: np.ndarray
+    corrections: Corrections = field(default_factory=Corrections)
+    report: TrackReport | None = None
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames tracked."""
+        return self.positions.shape[0]
+
+
 @dataclass
 class Analysis:
     """The result of a whole sequence."""
@@ -121,3 +165,17 @@ class Analysis:
     def grid_shape(self) -> tuple[int, int]:
         """The dot grid's (n_rows, n_cols)."""
         return self.positions.shape[1:3]
+
+    @property
+    def tracks(self) -> Tracks:
+        """The tracks this analysis measured, to measure them again (another base, the
+        camera's motion removed) without tracking again."""
+        return Tracks(
+            first=self.first,
+            params=self.params,
+            positions=self.positions,
+            valid=self.valid,
+            strength=self.strength,
+            corrections=self.corrections,
+            report=self.tracking,
+        )

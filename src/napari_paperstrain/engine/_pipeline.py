@@ -1,16 +1,19 @@
 """The method chained over a sequence: first frame, tracking, analysis.
 
-:func:`iter_analyze` is a generator so that callers own the progress display: the CLI
-drives a text progress bar with it, the napari plugin a ``thread_worker``.
+:func:`setup_first_frame` (steps 2-4 on frame 0), :func:`iter_track` (step 5 on every
+later frame) and :func:`measure` (steps 6-7); :func:`iter_analyze` chains them. The
+generators yield progress so that callers own its display: the CLI drives a text
+progress bar with them, the napari plugin a ``thread_worker``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Generator, Sequence
+from dataclasses import replace
 
 import numpy as np
 
-from napari_paperstrain.engine._analysis import Analysis, FirstFrame
+from napari_paperstrain.engine._analysis import Analysis, FirstFrame, Tracks
 from napari_paperstrain.engine._params import Parameters
 from napari_paperstrain.engine.detect import (
     check_corners_inside,
@@ -43,7 +46,7 @@ from napari_paperstrain.engine.strain import (
 )
 from napari_paperstrain.engine.track import Tracker, dot_asymmetry
 
-__all__ = ["analyze", "iter_analyze", "measure", "setup_first_frame"]
+__all__ = ["analyze", "iter_analyze", "iter_track", "measure", "setup_first_frame"]
 
 
 def setup_first_frame(
@@ -151,18 +154,11 @@ def setup_first_frame(
     )
 
 
-def measure(
-    positions: np.ndarray,
-    valid: np.ndarray,
-    strength: np.ndarray,
-    first: FirstFrame,
-    params: Parameters,
-    corrections: Corrections | None = None,
-) -> Analysis:
+def measure(tracks: Tracks, *, base_m: int | None = None) -> Analysis:
     """Steps 6 and 7 on tracked positions: mm, displacements, strains, Poisson's ratio.
 
-    The README's steps 6 (strain) and 7 (Poisson), run by :func:`iter_analyze` after
-    tracking, or on positions read back from a results folder. Invalid nodes are set to
+    Run by :func:`iter_analyze` after :func:`iter_track`, on tracks with the camera's
+    motion removed, or on positions read back from a results folder. Invalid nodes are set to
     NaN first. The mm scale is ``params.res_px_per_mm`` when given, else the first
     frame's grid spacing over the pitch (:func:`~.strain.scale_from_grid`), with the
     origin at ``first.corners[0]``; with ``params.geometry == "projective"`` the grid's
@@ -170,25 +166,20 @@ def measure(
 
     Parameters
     ----------
-    positions : ndarray of shape (F, R, C, 2)
-        Tracked dot centres (row, col) px of the full frame, per frame and grid node.
-    valid : ndarray of shape (F, R, C), bool
-        Whether each position is a trusted marker; the others are ignored.
-    strength : ndarray of shape (F, R, C)
-        Dot strengths, kept in the result as given.
-    first : FirstFrame
-        The first frame's setup (its corners give the mm origin, its ``image_shape`` the
-        projective mapping's frame).
-    params : Parameters
-        Uses ``res_px_per_mm``, ``pitch_mm``, ``geometry`` (with ``lens_distortion`` and
-        ``lens_coefficients``), ``base_m`` and ``min_strain_fraction``.
-    corrections : Corrections, optional
-        Kept in the result (for the output files); not applied again.
+    tracks : Tracks
+        Tracked dot centres (row, col) px, their validity and strengths, the first
+        frame's set-up (its corners give the mm origin, its ``image_shape`` the projective
+        mapping's frame) and the parameters: ``res_px_per_mm``, ``pitch_mm``,
+        ``geometry`` (with ``lens_distortion`` and ``lens_coefficients``), ``base_m`` and
+        ``min_strain_fraction`` are used.
+    base_m : int, optional
+        The strain base (2m pitches) instead of ``tracks.params.base_m``: strains over
+        another base with no tracking again (the analysis's parameters record it).
 
     Returns
     -------
     Analysis
-        Without ``tracking`` (:func:`iter_analyze` sets it from the tracker's report).
+        With the tracks' report as its ``tracking``.
 
     Raises
     ------
@@ -197,7 +188,11 @@ def measure(
         projective geometry, too few first-frame dots for a homography (6), or a
         calibrated lens and no ``first.image_shape``.
     """
-    pos = np.where(valid[..., None], positions, np.nan)
+    params = tracks.params
+    if base_m is not None and base_m != params.base_m:
+        params = replace(params, base_m=base_m)
+    first, valid = tracks.first, tracks.valid
+    pos = np.where(valid[..., None], tracks.positions, np.nan)
     scale = params.res_px_per_mm or scale_from_grid(pos[0], params.pitch_mm)
     mapping = None
     if params.geometry == "projective":
@@ -215,7 +210,7 @@ def measure(
         first=first,
         positions=pos,
         valid=valid,
-        strength=strength,
+        strength=tracks.strength,
         scale_px_per_mm=float(scale),
         strain=strain,
         poisson=nu,
@@ -224,19 +219,24 @@ def measure(
         profile_distance_mm=distance,
         profile_y=prof_y,
         profile_x=prof_x,
-        corrections=corrections or Corrections(),
+        corrections=tracks.corrections,
         mapping=mapping,
+        tracking=tracks.report,
     )
 
 
-def iter_analyze(
+def iter_track(
     frames: Sequence[np.ndarray],
     corners: np.ndarray,
     params: Parameters = Parameters(),
     corrections: Corrections | None = None,
+    *,
     on_frame: Callable[[int, np.ndarray], None] | None = None,
-) -> Generator[tuple[int, int], None, Analysis]:
-    """Analyse a sequence, yielding ``(frames_done, n_frames)`` after each frame.
+) -> Generator[tuple[int, int], None, Tracks]:
+    """Steps 2 to 5 over a sequence: frame 0 set up, every later frame tracked.
+
+    Yields ``(frames_done, n_frames)`` after each frame, so that callers own the progress
+    display.
 
     Parameters
     ----------
@@ -256,14 +256,15 @@ def iter_analyze(
 
     Returns
     -------
-    Analysis
-        As the generator's return value (``StopIteration.value``); see :func:`analyze`.
+    Tracks
+        As the generator's return value (``StopIteration.value``); :func:`measure` turns
+        them into an :class:`Analysis`.
 
     Raises
     ------
     ValueError
         No frames, no grid node left to track, a frame of another size than the first,
-        or any error of :func:`setup_first_frame` or :func:`measure`.
+        or any error of :func:`setup_first_frame`.
     FrameError
         A frame of a :class:`~.frames.FrameSequence` that cannot be read, at that frame.
     """
@@ -308,9 +309,42 @@ def iter_analyze(
             on_frame(i, frame)
         del frame
         yield i + 1, n
-    analysis = measure(positions, valid, strength, first, params, corrections)
-    analysis.tracking = tracker.close()
-    return analysis
+    return Tracks(
+        first=first,
+        params=params,
+        positions=positions,
+        valid=valid,
+        strength=strength,
+        corrections=corrections or Corrections(),
+        report=tracker.close(),
+    )
+
+
+def iter_analyze(
+    frames: Sequence[np.ndarray],
+    corners: np.ndarray,
+    params: Parameters = Parameters(),
+    corrections: Corrections | None = None,
+    on_frame: Callable[[int, np.ndarray], None] | None = None,
+) -> Generator[tuple[int, int], None, Analysis]:
+    """Analyse a sequence, yielding ``(frames_done, n_frames)`` after each frame.
+
+    :func:`iter_track`, then :func:`measure`: the method from the first frame's pixels to
+    Poisson's ratio, with no test rig (the workflow's ``run_analysis`` adds the plates
+    and the machine's log between the two).
+
+    Parameters
+    ----------
+    frames, corners, params, corrections, on_frame
+        As :func:`iter_track`.
+
+    Returns
+    -------
+    Analysis
+        As the generator's return value (``StopIteration.value``); see :func:`analyze`.
+    """
+    tracks = yield from iter_track(frames, corners, params, corrections, on_frame=on_frame)
+    return measure(tracks)
 
 
 def analyze(

@@ -3,7 +3,7 @@
 ``paperstrain analyze`` follows the plates in the frames it reads for the markers; in
 napari the plates are applied after the tracking, which used to read every frame again.
 When plate regions are drawn before "Track all frames", :class:`PlatePass` follows them
-during the tracking (``iter_analyze``'s ``on_frame``), and the plates step reuses the
+during the tracking (``iter_run``'s ``on_frame``), and the plates step reuses the
 result as long as the regions and the board size are those it was made with. A plate
 that cannot be followed (a region with no board) does not stop the tracking: the pass is
 dropped, and applying the plates reads the frames again and reports the error then.
@@ -50,7 +50,7 @@ class PlatePass:
         return self.tracker is not None
 
     def step(self, f: int, image: np.ndarray) -> None:
-        """``iter_analyze``'s ``on_frame``: follow the plates in frame ``f``."""
+        """``iter_run``'s ``on_frame``: follow the plates in frame ``f``."""
         if self.tracker is None or self.error is not None:
             return
         try:

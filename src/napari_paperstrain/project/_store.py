@@ -32,7 +32,7 @@ from napari_paperstrain import __version__
 from napari_paperstrain.engine import (
     Analysis,
     Parameters,
-    iter_analyze,
+    Tracks,
     measure,
     setup_first_frame,
 )
@@ -43,7 +43,6 @@ from napari_paperstrain.engine.io import (
     open_sequence,
     read_frame,
     read_tracking,
-    write_results,
 )
 from napari_paperstrain.engine.rig import RigResult
 from napari_paperstrain.project._files import verify_frames
@@ -62,16 +61,16 @@ from napari_paperstrain.project._schema import (
     stored_path,
 )
 from napari_paperstrain.workflow import (
-    apply_rig,
+    RunResult,
     check_rig_inputs,
     check_target,
     default_mode,
     one_line,
-    plate_tracker,
     read_done,
     replace_dir,
+    run_analysis,
     write_done,
-    write_machine_results,
+    write_run,
 )
 
 __all__ = [
@@ -271,20 +270,16 @@ def run_project(
     corners = np.array(project.roi_corners)
     options = rig_options(project)
     log = check_rig_inputs(options, len(frames))  # before the work, as the target
-    plates = plate_tracker(options, len(frames))  # followed as the frames are read
-    on_frame = None if plates is None else plates.step
-    gen = iter_analyze(frames, corners, project.parameters(), project.corrections(), on_frame)
-    while True:
-        try:
-            done, total = next(gen)
-        except StopIteration as stop:
-            analysis: Analysis = stop.value
-            break
-        if progress is not None:
-            progress(done, total)
-    rig = None
-    if options is not None and options.applies():  # as analyze: after tracking, before writing
-        analysis, rig = apply_rig(frames, analysis, options, frames.paths, plates, log)
+    run = run_analysis(
+        frames,
+        corners,
+        project.parameters(),
+        corrections=project.corrections(),
+        rig=options,
+        log=log,
+        progress=progress,
+    )
+    analysis, rig = run.analysis, run.rig
     save_results(project, analysis, target, rig)
     return analysis
 
@@ -338,9 +333,8 @@ def save_results(
     names = [p.name for p in project.frame_paths()]
 
     def fill(folder: Path) -> None:
-        files = list(write_results(analysis, folder, names).values())
-        files += write_machine_results(rig, folder, quiet=True, command="run")
-        write_done(folder, record, dict.fromkeys(files))  # strain.csv listed once
+        files = write_run(folder, RunResult(analysis, rig), names, quiet=True, command="run")
+        write_done(folder, record, dict.fromkeys(files))
 
     replace_dir(target, fill)
     return target
@@ -374,12 +368,12 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
             "fit the project's frames and grid; run the project again"
         )
     strength = _read_strength(folder / "markers.csv", valid.shape)
-    analysis = measure(positions, valid, strength, first, params, corrections)
     try:  # the flags, gaps and re-registrations: written again byte for byte
-        analysis.tracking = read_tracking(folder, valid.shape)
+        report = read_tracking(folder, valid.shape)
     except ValueError as exc:
         raise ProjectError(f"results folder {folder}: {exc}; run the project again") from None
-    return analysis
+    tracks = Tracks(first, params, positions, valid, strength, corrections, report)
+    return measure(tracks)
 
 
 def _read_strength(path: Path, shape: tuple[int, ...]) -> np.ndarray:

@@ -20,26 +20,16 @@ from napari_paperstrain.workflow._results_dir import (
 from napari_paperstrain.workflow._rig import (
     MachineOptionError,
     RigOptions,
-    apply_machine,
     apply_rig,
     check_rig_inputs,
     plate_tracker,
-)
-from napari_paperstrain.workflow._rig_plots import (
-    LOCAL_DRAWN,
-    draw_force,
-    draw_sync,
-    has_force,
-    has_stress,
-    has_sync,
-    jaw_as_crosshead,
-    write_plots,
 )
 from napari_paperstrain.workflow._rig_results import (
     LOCAL_COLUMNS,
     MACHINE_FILES,
     write_machine_results,
 )
+from napari_paperstrain.workflow._run import RunResult, drain, iter_run, run_analysis, write_run
 
 __all__ = [
     "DONE_FILE",
@@ -49,23 +39,42 @@ __all__ = [
     "RESULT_FILES",
     "MachineOptionError",
     "RigOptions",
-    "apply_machine",
+    "RunResult",
     "apply_rig",
     "check_replaceable",
     "check_rig_inputs",
     "check_target",
     "default_mode",
+    "drain",
     "draw_force",
     "draw_sync",
     "has_force",
     "has_stress",
     "has_sync",
+    "iter_run",
     "jaw_as_crosshead",
     "one_line",
     "plate_tracker",
     "read_done",
     "replace_dir",
+    "run_analysis",
     "write_done",
     "write_machine_results",
     "write_plots",
+    "write_run",
 ]
+
+# The plots need matplotlib, which the command line does without unless it draws them:
+# their names are imported on first use (PEP 562).
+_PLOTS = {
+    "LOCAL_DRAWN", "draw_force", "draw_sync", "has_force", "has_stress", "has_sync",
+    "jaw_as_crosshead", "write_plots",
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> object:
+    if name in _PLOTS:
+        from napari_paperstrain.workflow import _rig_plots
+
+        return getattr(_rig_plots, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,10 +4,11 @@ Shared by ``paperstrain analyze`` (its flags), ``paperstrain run`` and ``batch``
 project's rig section) and napari's plates step (its controls): one :class:`RigOptions`
 and one :func:`apply_rig` for all three.
 
-The flags (:mod:`._machine_flags`) are optional; :func:`apply_machine` runs after the
-sample's tracking and before any result is written (the camera's motion must be removed
-before displacements and strains are computed), and :func:`write_machine_results` adds
-its files once the standard ones are written. Without these flags ``analyze`` is unchanged.
+The flags (``paperstrain analyze``'s, :mod:`napari_paperstrain.cli`) are optional;
+:func:`apply_rig` runs after the sample's tracking and before it is measured (the
+camera's motion must be removed before displacements and strains are computed), and
+:func:`write_machine_results` adds its files once the standard ones are written. Without
+these flags ``analyze`` gives the standard files alone.
 
 Added to ``strain.csv`` (after the standard columns, only with the flags that give them):
 ``camera_dy_px``, ``camera_dx_px``, ``camera_rotation_deg`` (fixed plate: the camera motion
@@ -17,9 +18,9 @@ removed, at the sample's centre), ``jaw_mm`` (moving plate: its travel away from
 ``markers.csv`` are in the first frame's camera. New files: ``plates.npz`` (corners per
 frame), ``sync.json``, ``tensile.json``, ``sync.png``, ``force_strain.png`` and, with a log,
 ``local_strain_force.csv`` (the local strains of the ``--local-node`` nodes per frame, with
-the force: :data:`~._machine_results.LOCAL_COLUMNS`).
+the force: :data:`~napari_paperstrain.workflow.LOCAL_COLUMNS`).
 
-The flags become a :class:`RigOptions` (:func:`~._machine_flags.rig_options`), which
+The flags become a :class:`RigOptions` (the command line's ``rig_options``), which
 :func:`apply_rig` runs:
 ``paperstrain run`` and napari's plates step build the same options from a project or from
 their controls, so all three give the same results from the same settings.
@@ -35,13 +36,15 @@ from typing import Literal
 
 import numpy as np
 
-from napari_paperstrain.engine import Analysis
+from napari_paperstrain.engine import Analysis, Tracks, measure
 from napari_paperstrain.engine.io import MachineLog, read_machine_log
 from napari_paperstrain.engine.rig import (
     PlateTracker,
     RigResult,
+    compensate_tracks,
+    follow_plates,
     named_regions,
-    run_rig,
+    rig_result,
     sequence_times,
 )
 from napari_paperstrain.workflow._rig_results import write_machine_results
@@ -49,7 +52,6 @@ from napari_paperstrain.workflow._rig_results import write_machine_results
 __all__ = [
     "MachineOptionError",
     "RigOptions",
-    "apply_machine",
     "apply_rig",
     "plate_tracker",
     "write_machine_results",
@@ -124,33 +126,34 @@ class RigOptions:
 
 def apply_rig(
     frames: Sequence[np.ndarray],
-    analysis: Analysis,
+    tracks: Tracks,
     options: RigOptions,
     paths: Sequence[str | os.PathLike[str]] | None = None,
     plates: PlateTracker | None = None,
     log: MachineLog | None = None,
 ) -> tuple[Analysis, RigResult]:
-    """Plates, compensation and machine log as ``options`` ask (:func:`~.engine.rig.run_rig`).
+    """Plates, compensation and machine log as ``options`` ask, then the tracks measured once.
 
     Parameters
     ----------
     frames : sequence of ndarray (M, N)
-        The frames ``analysis`` was tracked in (read once more for the plates, unless
+        The frames ``tracks`` were tracked in (read once more for the plates, unless
         ``plates`` followed them during the tracking).
-    analysis : Analysis
-        The markers as tracked, with no camera motion removed yet.
+    tracks : Tracks
+        The markers as tracked, with no camera motion removed yet (an analysis's
+        :attr:`~napari_paperstrain.engine.Analysis.tracks` when it was measured already).
     options : RigOptions
     paths : sequence of path-like, optional
         The frame files, for their EXIF capture times (not needed with a frame interval).
     plates : PlateTracker, optional
-        :func:`plate_tracker`'s, fed every frame by the analysis.
+        :func:`plate_tracker`'s, fed every frame by the tracking.
     log : MachineLog, optional
         ``options``' machine log as :func:`check_rig_inputs` read it (read here if None).
 
     Returns
     -------
     analysis : Analysis
-        Camera motion removed when a fixed plate is given.
+        Measured with the camera's motion removed when a fixed plate is given.
     rig : RigResult
     """
     if log is None and options.log_path is not None:
@@ -158,21 +161,28 @@ def apply_rig(
     times = source = None
     if log is not None or options.frame_interval_s is not None:
         if options.frame_interval_s is not None:
-            paths = paths or [""] * len(frames)  # only their number counts
+            paths = paths or [""] * tracks.n_frames  # only their number counts
         times, source = sequence_times(paths, options.frame_interval_s)
-    rig = run_rig(
+    fixed, moving = follow_plates(
         frames,
-        analysis,
         fixed_region=options.fixed_region,
         moving_region=options.moving_region,
         pattern=options.pattern,
-        motion=options.motion,
+        tracks=None if plates is None else plates.tracks(),
+    )
+    camera = None if fixed is None else fixed.motions(options.motion)
+    if camera is not None:
+        tracks = compensate_tracks(tracks, camera)
+    rig = rig_result(
+        measure(tracks),
+        fixed,
+        moving,
+        camera=camera,
         square_mm=options.square_mm,
         times=times,
         time_source=source,
         log=log,
         **options.sync_settings(),
-        tracks=None if plates is None else plates.tracks(),
     )
     return rig.analysis, rig
 
@@ -197,7 +207,7 @@ def check_rig_inputs(options: RigOptions | None, n_frames: int) -> MachineLog | 
 def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | None:
     """The plates of ``options`` to follow while the sequence is analysed, or None.
 
-    Pass its ``step`` as ``iter_analyze``'s ``on_frame`` and the tracker to
+    Pass its ``step`` as ``iter_track``'s ``on_frame`` and the tracker to
     :func:`apply_rig`: the plates then cost no second read of the frames.
     """
     if options is None or not options.applies():
@@ -206,22 +216,3 @@ def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | N
     if not regions:
         return None
     return PlateTracker(list(regions.values()), options.pattern, n_frames, list(regions))
-
-
-def apply_machine(
-    options: RigOptions | None,
-    frames,
-    analysis: Analysis,
-    plates: PlateTracker | None = None,
-    log: MachineLog | None = None,
-) -> tuple[Analysis, RigResult | None]:
-    """Plates, compensation and machine log for ``analyze``, as its flags ask.
-
-    ``options``: :func:`rig_options` of the flags. Returns the analysis to write (camera
-    motion removed with ``--fixed-plate``) and the rig's result, or the analysis unchanged
-    and None when no plate or log flag is given. ``plates``: :func:`plate_tracker`'s, when
-    it followed the plates during the analysis; ``log``: :func:`check_rig_inputs`'.
-    """
-    if options is None:
-        return analysis, None
-    return apply_rig(frames, analysis, options, getattr(frames, "paths", None), plates, log)

@@ -11,8 +11,9 @@ from scipy.spatial import cKDTree
 
 import napari_paperstrain.engine.synth._plates as sp
 from napari_paperstrain.engine import PlateError
+from napari_paperstrain.engine.detect import find_chessboard_corners
 from napari_paperstrain.engine.io import read_frame
-from napari_paperstrain.engine.rig import find_chessboard_corners, plate_motion, track_plate
+from napari_paperstrain.engine.rig import plate_motion, track_plate
 
 CHESS = Path("chessboards")  # below the ``shared_data`` fixture's folder
 

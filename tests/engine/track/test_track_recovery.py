@@ -13,7 +13,7 @@ import pytest
 
 import napari_paperstrain.engine.synth._events as synth_events
 from _tracking import params_of, track_frames
-from napari_paperstrain.engine import analyze, measure, synth
+from napari_paperstrain.engine import Tracks, analyze, measure, synth
 from napari_paperstrain.engine.detect import refine_subpixel
 from napari_paperstrain.engine.io import summary
 from napari_paperstrain.engine.track import MarkerFlag, find_break, register_pattern
@@ -190,7 +190,7 @@ def test_slowly_opening_crack_is_a_break_once_a_quarter_pitch_wide():
 
 def test_summary_reports_the_break(torn):
     seq, (pos, valid, strength, report, first) = torn
-    a = measure(pos, valid, strength, first, params_of(seq))
+    a = measure(Tracks(first, params_of(seq), pos, valid, strength, report=report))
     names = [""] * len(seq.frames)
     s = summary(a, names)
     assert s["break_frame"] == 6 and s["last_valid_frame"] == 5

@@ -5,9 +5,11 @@ number of dots along each edge and RES (px/mm) follow from them
 (:func:`resolution_from_roi`, :func:`estimate_pitch`, :func:`estimate_dot_diameter`);
 the zero-DC sinc filter of eq. 3 (:func:`dot_kernel`) and its local maxima above a
 threshold find the dots (:func:`detect_dots`), and :func:`refine_subpixel` gives each
-its sub-pixel centre.
+its sub-pixel centre. The reference plates' chessboards are found by
+:func:`find_chessboard_corners`.
 """
 
+from napari_paperstrain.engine.detect._chessboard import find_chessboard_corners, refine_corners
 from napari_paperstrain.engine.detect._corner_pitch import (
     count_gaps,
     grid_contrast,
@@ -57,9 +59,11 @@ __all__ = [
     "estimate_resolution",
     "filter_at",
     "filter_dots",
+    "find_chessboard_corners",
     "find_maxima",
     "grid_contrast",
     "pitch_from_corners",
+    "refine_corners",
     "refine_subpixel",
     "resolution_from_roi",
     "roi_mask",

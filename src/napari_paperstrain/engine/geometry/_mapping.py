@@ -29,6 +29,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from napari_paperstrain.engine._errors import PlateError
 from napari_paperstrain.engine._params import Parameters
+from napari_paperstrain.engine.detect import find_chessboard_corners
 from napari_paperstrain.engine.geometry import find_grid
 from napari_paperstrain.engine.geometry._distortion import (
     Distortion,
@@ -38,7 +39,6 @@ from napari_paperstrain.engine.geometry._distortion import (
     quality_report,
 )
 from napari_paperstrain.engine.geometry._homography import image_frame
-from napari_paperstrain.engine.rig import find_chessboard_corners
 from napari_paperstrain.engine.strain import StrainResult, scale_from_grid
 
 if TYPE_CHECKING:  # the pipeline imports this module

@@ -2,10 +2,12 @@
 
 Section 2.5 of the paper: a plate with a printed chessboard on the still jaw shows the
 camera's own motion, which is removed from every marker before displacements and strains
-are computed (:func:`compensate_analysis`); a plate on the moving jaw shows the jaw's travel,
+are computed (:func:`compensate_tracks`); a plate on the moving jaw shows the jaw's travel,
 which synchronises the images with the testing machine's crosshead (Fig. 4b), so every frame
 gets the machine's force (:func:`run_rig`). This module only chains :mod:`.plates`,
-:mod:`.sync`, :mod:`.machine` and :mod:`.tensile` over an :class:`~.pipeline.Analysis`.
+:mod:`.sync`, the machine's log and :mod:`.tensile` over tracked markers:
+:func:`follow_plates`, :func:`compensate_tracks`, then, on the measured analysis,
+:func:`rig_result`; :func:`run_rig` does all three for an analysis already measured.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from napari_paperstrain.engine._analysis import Analysis
+from napari_paperstrain.engine._analysis import Analysis, Tracks
 from napari_paperstrain.engine._errors import RigError, SyncError, TensileError
 from napari_paperstrain.engine.io import MachineLog
 from napari_paperstrain.engine.rig._plates import (
@@ -45,8 +47,11 @@ __all__ = [
     "RigResult",
     "camera_drift",
     "compensate_analysis",
+    "compensate_tracks",
+    "follow_plates",
     "jaw_travel_mm",
     "named_regions",
+    "rig_result",
     "run_rig",
     "sequence_times",
     "with_machine_log",
@@ -104,8 +109,38 @@ class RigResult:
     tensile_error: str | None = None
 
 
+def compensate_tracks(tracks: Tracks, camera: Sequence) -> Tracks:
+    """The tracks with the camera's motion removed: every marker in frame 0's camera.
+
+    Parameters
+    ----------
+    tracks : Tracks
+        Markers as tracked in the images.
+    camera : sequence of transforms
+        One per frame: the fixed plate's motion from frame 0 (:meth:`.PlateTrack.motions`).
+
+    Returns
+    -------
+    Tracks
+        Positions in frame 0's camera (:func:`.plates.compensate`); a frame whose fixed
+        plate was lost has no valid marker. The tracker's flags, gaps and break are about
+        the markers, not the camera: they are kept.
+    """
+    if len(camera) != tracks.n_frames:
+        raise RigError(
+            f"{len(camera)} camera motions for {tracks.n_frames} frames; "
+            "track the fixed plate through the same frames as the sample"
+        )
+    pos = compensate(tracks.positions, list(camera))
+    valid = tracks.valid & np.isfinite(pos).all(axis=-1)
+    return replace(tracks, positions=pos, valid=valid)
+
+
 def compensate_analysis(analysis: Analysis, camera: Sequence) -> Analysis:
-    """The analysis recomputed from markers with the camera's motion removed.
+    """The analysis measured again from its markers with the camera's motion removed.
+
+    For an analysis already measured (napari applies the plates after tracking); the
+    workflow removes the camera's motion from the tracks before it measures them once.
 
     Parameters
     ----------
@@ -117,25 +152,13 @@ def compensate_analysis(analysis: Analysis, camera: Sequence) -> Analysis:
     Returns
     -------
     Analysis
-        Positions in frame 0's camera (:func:`.plates.compensate`), then mm, displacements,
-        strains and Poisson's ratio from those. A frame whose fixed plate was lost has no
-        valid marker.
+        :func:`compensate_tracks` of its tracks, then mm, displacements, strains and
+        Poisson's ratio from those.
     """
-    if len(camera) != analysis.n_frames:
-        raise RigError(
-            f"{len(camera)} camera motions for {analysis.n_frames} frames; "
-            "track the fixed plate through the same frames as the sample"
-        )
-    pos = compensate(analysis.positions, list(camera))
-    valid = analysis.valid & np.isfinite(pos).all(axis=-1)
-    a = analysis
-    # Measuring sits above the rig in the method; imported here, not at the top.
+    # Measuring is above the rig in the method (the engine's layers); imported here.
     from napari_paperstrain.engine._pipeline import measure
 
-    out = measure(pos, valid, a.strength, a.first, a.params, a.corrections)
-    # The tracker's flags, gaps and break are about the markers, not the camera: keep them.
-    out.tracking = a.tracking
-    return out
+    return measure(compensate_tracks(analysis.tracks, camera))
 
 
 def camera_drift(camera: Sequence, point: ArrayLike) -> np.ndarray:
@@ -269,20 +292,102 @@ def run_rig(
     -------
     RigResult
     """
-    fixed = camera = moving = jaw = None
+    fixed, moving = follow_plates(
+        frames, fixed_region=fixed_region, moving_region=moving_region, pattern=pattern,
+        tracks=tracks,
+    )  # fmt: skip
+    camera = None if fixed is None else fixed.motions(motion)
+    if camera is not None:
+        analysis = compensate_analysis(analysis, camera)
+    return rig_result(
+        analysis,
+        fixed,
+        moving,
+        camera=camera,
+        square_mm=square_mm,
+        times=times,
+        time_source=time_source,
+        log=log,
+        time_shift_s=time_shift_s,
+        width_mm=width_mm,
+        thickness_mm=thickness_mm,
+        clamp_length_mm=clamp_length_mm,
+    )
+
+
+def follow_plates(
+    frames: Sequence[np.ndarray],
+    *,
+    fixed_region: ArrayLike | None = None,
+    moving_region: ArrayLike | None = None,
+    pattern: tuple[int, int] | None = None,
+    tracks: Sequence[PlateTrack] | None = None,
+) -> tuple[PlateTrack | None, PlateTrack | None]:
+    """The fixed and the moving plate through the sequence (None where no region is given).
+
+    Parameters
+    ----------
+    frames : sequence of ndarray (M, N)
+        The frames, read to follow the plates unless ``tracks`` are given.
+    fixed_region, moving_region : array-like, optional
+        Each plate's region in frame 0, where
+        :func:`~napari_paperstrain.engine.detect.find_chessboard_corners` looks for it.
+    pattern : (int, int), optional
+        The plates' inner corners (n_rows, n_cols); the largest board found when omitted.
+    tracks : sequence of PlateTrack, optional
+        The plates already followed while the sequence was tracked
+        (:class:`~.plates.PlateTracker`), one per region given, fixed first.
+
+    Returns
+    -------
+    fixed, moving : PlateTrack or None
+    """
     regions = named_regions(fixed_region, moving_region)
     if tracks is None:
         names = list(regions)
         tracks = track_plates(frames, list(regions.values()), pattern, names) if names else ()
     elif len(tracks) != len(regions):
         raise RigError(f"{len(tracks)} plate tracks given for {len(regions)} plate regions")
-    tracks = iter(tracks)
-    if fixed_region is not None:
-        fixed = next(tracks)
-        camera = fixed.motions(motion)
-        analysis = compensate_analysis(analysis, camera)
-    if moving_region is not None:
-        moving = next(tracks)
+    found = iter(tracks)
+    fixed = next(found) if fixed_region is not None else None
+    moving = next(found) if moving_region is not None else None
+    return fixed, moving
+
+
+def rig_result(
+    analysis: Analysis,
+    fixed: PlateTrack | None,
+    moving: PlateTrack | None,
+    *,
+    camera: Sequence | None = None,
+    square_mm: float | None = None,
+    times: np.ndarray | None = None,
+    time_source: str | None = None,
+    log: MachineLog | None = None,
+    time_shift_s: float | None = None,
+    width_mm: float | None = None,
+    thickness_mm: float | None = None,
+    clamp_length_mm: float | None = None,
+) -> RigResult:
+    """The rig's result for an analysis measured with the camera's motion removed.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        Measured from :func:`compensate_tracks` of the tracks when there is a fixed plate.
+    fixed, moving : PlateTrack or None
+        :func:`follow_plates`'.
+    camera : sequence of transforms, optional
+        The fixed plate's motions (:meth:`.PlateTrack.motions`) removed from ``analysis``.
+    square_mm, times, time_source, log, time_shift_s, width_mm, thickness_mm, clamp_length_mm
+        As :func:`run_rig`.
+
+    Returns
+    -------
+    RigResult
+    """
+    jaw = None
+    if moving is not None:
         centre = np.nanmean(analysis.first.corners, axis=0)
         res = None if square_mm is not None else analysis.scale_px_per_mm
         jaw = jaw_travel_mm(moving, centre, res, square_mm=square_mm, camera=camera)

@@ -24,7 +24,7 @@ from skimage.transform import (
 )
 
 from napari_paperstrain.engine._errors import PlateError
-from napari_paperstrain.engine.rig._chessboard import find_chessboard_corners, refine_corners
+from napari_paperstrain.engine.detect import find_chessboard_corners, refine_corners
 
 __all__ = [
     "PlateTrack",

@@ -37,7 +37,8 @@ from qtpy.QtWidgets import (
 )
 
 from napari_paperstrain.engine import PlateError
-from napari_paperstrain.engine.rig import RigResult, find_chessboard_corners
+from napari_paperstrain.engine.detect import find_chessboard_corners
+from napari_paperstrain.engine.rig import RigResult
 from napari_paperstrain.gui._reader import FRAME_PATHS_KEY
 from napari_paperstrain.gui._state import ROLE_KEY, AnalysisState, axis_labels, upsert_layer
 from napari_paperstrain.workflow import RigOptions, apply_rig
@@ -306,7 +307,7 @@ class PlatesWidget(QWidget):
         followed = None if passed is None else passed.for_run(options, tracked)
 
         def work() -> RigResult:
-            return apply_rig(frames, tracked, options, paths, followed)[1]
+            return apply_rig(frames, tracked.tracks, options, paths, followed)[1]
 
         def done(rig: RigResult) -> None:
             self.rig = rig

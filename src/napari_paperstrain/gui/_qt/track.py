@@ -4,8 +4,9 @@ The tracked markers are coloured by what tracking saw (the ``flags`` of markers.
 in the layer's ``features``): green valid, blue found again after a gap, orange hidden or
 distrusted (dust, a fibre across the dot: drawn where interpolated), red not found.
 
-The engine's :func:`~napari_paperstrain.engine._pipeline.iter_analyze` is a generator, so
-it runs unchanged in napari's ``thread_worker``: each ``yield`` moves the progress bar
+The workflow's :func:`~napari_paperstrain.workflow.iter_run`, the run sequence that the
+command line and projects call too, is a generator, so it runs unchanged in napari's
+``thread_worker``: each ``yield`` moves the progress bar
 and gives the user a chance to cancel. Layers change only in the worker's signals,
 which Qt delivers on the GUI thread.
 """
@@ -23,7 +24,7 @@ from napari.utils import progress
 from napari.utils.notifications import show_error, show_info, show_warning
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
 
-from napari_paperstrain.engine import Analysis, iter_analyze
+from napari_paperstrain.engine import Analysis
 from napari_paperstrain.engine.io import analysis_warnings, marker_flags
 from napari_paperstrain.engine.track import MarkerFlag
 from napari_paperstrain.gui._messages import in_gui_terms
@@ -35,7 +36,7 @@ from napari_paperstrain.gui._state import (
     AnalysisState,
     upsert_layer,
 )
-from napari_paperstrain.workflow import RigOptions
+from napari_paperstrain.workflow import RigOptions, RunResult, iter_run
 
 if TYPE_CHECKING:
     import napari
@@ -202,8 +203,9 @@ class TrackWidget(QWidget):
         options = None if self._plate_options is None else self._plate_options()
         self._plates = PlatePass(options, len(frames))
         on_frame = self._plates.step if self._plates.active else None
-        worker = thread_worker(iter_analyze, start_thread=False, connect=connect)(
-            frames, s.corners, s.params, s.corrections, on_frame
+        # The plates are applied in their own step, to the markers tracked here.
+        worker = thread_worker(iter_run, start_thread=False, connect=connect)(
+            frames, s.corners, s.params, corrections=s.corrections, on_frame=on_frame
         )
         self.worker = worker
         self.bar.setRange(0, len(frames))
@@ -228,7 +230,8 @@ class TrackWidget(QWidget):
         if self._progress is not None:
             self._progress.update(done - self._progress.n)
 
-    def _on_returned(self, analysis: Analysis) -> None:
+    def _on_returned(self, run: RunResult) -> None:
+        analysis = run.analysis
         self.last_run_seconds = time.perf_counter() - self._t0
         if not self.state.run_frames_shown():
             # Drawn over other frames (or flattened, with none) they would mislead.
