@@ -109,9 +109,15 @@ def test_shells_reach_the_engine_only_through_its_faces():
             continue
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                parts = node.module.split(".")
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            else:
+                continue
+            for name in names:
+                parts = name.split(".")
                 if parts[:2] == ["napari_paperstrain", "engine"] and any(
                     p.startswith("_") for p in parts[2:]
                 ):
-                    found.append(f"{me}: {node.module}")
+                    found.append(f"{me}: {name}")
     assert not found, found

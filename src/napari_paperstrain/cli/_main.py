@@ -223,7 +223,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    import napari_paperstrain.engine.synth._verify as verify
+    from napari_paperstrain.engine import synth as verify
 
     t0 = time.perf_counter()
     if args.image:

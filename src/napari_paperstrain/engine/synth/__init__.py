@@ -51,6 +51,7 @@ from napari_paperstrain.engine.synth._verify import (
     format_table,
     run_case,
     table1,
+    table1_from_image,
 )
 from napari_paperstrain.engine.synth._warp import expected_positions, warp_image, warp_sequence
 
@@ -90,6 +91,7 @@ __all__ = [
     "run_case",
     "skipped_sequence",
     "table1",
+    "table1_from_image",
     "tear_sequence",
     "warp_image",
     "warp_sequence",
