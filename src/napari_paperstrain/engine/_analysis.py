@@ -1,7 +1,7 @@
 """What the method produces: the first frame's set-up and the analysis of a sequence.
 
 :class:`FirstFrame` is what frame 0 fixes for the whole sequence (made by
-:func:`~napari_paperstrain.engine.setup_first_frame`); :class:`Analysis` is the result
+:func:`setup_first_frame`); :class:`Analysis` is the result
 of a sequence (made by :func:`~napari_paperstrain.engine.measure`). They are apart from
 the orchestrator so that the readers of an analysis (the result files, the rig, the
 local strains) do not import the steps that make one.
@@ -29,7 +29,7 @@ __all__ = ["Analysis", "FirstFrame"]
 class FirstFrame:
     """What the first frame fixes for the whole sequence.
 
-    Made by :func:`setup_first_frame`; :meth:`~.tracker.Tracker.from_first_frame` and
+    Made by :func:`setup_first_frame`; :meth:`~.track.Tracker.from_first_frame` and
     :func:`measure` read it.
 
     Attributes
@@ -55,14 +55,14 @@ class FirstFrame:
         theoretical ``nodes`` (:class:`~.grid.GridAssignment`), corrections applied.
     strength : ndarray of shape (R, C)
         Each valid node's dot strength (correlation depth, see
-        :func:`~.subpixel.refine_subpixel`); NaN at nodes without a dot.
+        :func:`~.detect.refine_subpixel`); NaN at nodes without a dot.
     res_estimated, dot_estimated : bool
         Whether RES and the dot size were estimated (not given in the parameters).
     _pitch_mm : float
         The grid pitch in mm (``Parameters.pitch_mm``), used by :attr:`pitch_px`. A
         public field despite its leading underscore; default 1.0.
     image_shape : tuple of int (rows, cols), optional
-        Shape of the first frame; the projective mapping (:func:`~.camera.fit_mapping`)
+        Shape of the first frame; the projective mapping (:func:`~.geometry.fit_mapping`)
         needs it. None only for a FirstFrame built by hand.
     asymmetry : ndarray of shape (R, C), optional
         Each dot's :func:`~.quality.dot_asymmetry` (NaN without a dot): a fibre across a
@@ -109,7 +109,7 @@ class Analysis:
     corrections: Corrections = field(default_factory=Corrections)
     #: Pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
     mapping: PlaneMapping | None = None
-    #: What tracking flagged: gaps, re-registered frames, the break (:mod:`.tracker`).
+    #: What tracking flagged: gaps, re-registered frames, the break (:mod:`.track`).
     tracking: TrackReport | None = None
 
     @property

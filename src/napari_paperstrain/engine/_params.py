@@ -65,12 +65,12 @@ class Parameters:
         How marker pixels become mm: ``"scale"`` is the paper's single RES (eq. 4, the
         camera looking along the sample normal); ``"projective"`` maps every frame with
         the homography of the first frame's grid and assigns that grid with projective
-        node prediction (:mod:`.camera`), for a tilted camera.
+        node prediction (:mod:`.geometry`), for a tilted camera.
     lens_distortion : bool
         With ``"projective"``: also fit a radial and tangential lens to the first frame's
         grid and correct the marker coordinates with it. Off by default.
     lens_coefficients : (k1, k2, p1, p2) or None
-        With ``"projective"``: a lens calibrated beforehand (:func:`.camera.lens_from_image`
+        With ``"projective"``: a lens calibrated beforehand (:func:`.geometry.lens_from_image`
         on a photograph of a grid filling the view), about the image centre with radii
         over the half-diagonal, used instead of fitting one to the first frame.
 

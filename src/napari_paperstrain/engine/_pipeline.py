@@ -166,7 +166,7 @@ def measure(
     NaN first. The mm scale is ``params.res_px_per_mm`` when given, else the first
     frame's grid spacing over the pitch (:func:`~.strain.scale_from_grid`), with the
     origin at ``first.corners[0]``; with ``params.geometry == "projective"`` the grid's
-    homography (:func:`~.camera.fit_mapping`) replaces the single scale.
+    homography (:func:`~.geometry.fit_mapping`) replaces the single scale.
 
     Parameters
     ----------
@@ -241,17 +241,17 @@ def iter_analyze(
     Parameters
     ----------
     frames : sequence of ndarray (M, N)
-        Grey frames; a lazy :class:`~.frames.FrameSequence` is read one frame at a time.
+        Grey frames; a lazy :class:`~.io.FrameSequence` is read one frame at a time.
     corners : ndarray of shape (4, 2)
         The four ROI corner dots (row, col) in the first frame, in any order.
     params : Parameters
-        The analysis parameters (:class:`~.params.Parameters`); ``None`` fields are
+        The analysis parameters (:class:`Parameters`); ``None`` fields are
         estimated from the first frame.
     corrections : Corrections, optional
         Manual corrections of the first-frame grid.
     on_frame : callable, optional
         ``on_frame(i, frame)`` for every frame, in order, while it is in memory: whatever
-        else the frames show (the reference plates, :class:`~.plates.PlateTracker`) is
+        else the frames show (the reference plates, :class:`~.rig.PlateTracker`) is
         measured without a second read of the sequence.
 
     Returns
@@ -265,7 +265,7 @@ def iter_analyze(
         No frames, no grid node left to track, a frame of another size than the first,
         or any error of :func:`setup_first_frame` or :func:`measure`.
     FrameError
-        A frame of a :class:`~.frames.FrameSequence` that cannot be read, at that frame.
+        A frame of a :class:`~.io.FrameSequence` that cannot be read, at that frame.
     """
     n = len(frames)
     if n == 0:

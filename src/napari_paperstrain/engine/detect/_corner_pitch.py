@@ -1,6 +1,6 @@
 """The number of dots along each ROI edge, counted from the four corner clicks.
 
-The spectral estimate of :mod:`.resolution` sees the whole ROI; when the dots are tiny
+The spectral estimate of :mod:`._resolution` sees the whole ROI; when the dots are tiny
 and faint, a strong paper texture or a coarse print can outweigh them and the lattice it
 finds is not the grid's. The user's four clicks carry what the spectrum lacks: each is
 within a quarter pitch of a dot, and the dots between two corners are evenly spaced along

@@ -7,7 +7,7 @@ Three stages of section 2.2 (together the README's step 3, dots), each a functio
    paper's brightness and its slow variations vanish;
 2. :func:`find_maxima` keeps the local maxima above a threshold
    (:func:`default_threshold` needs no tuning);
-3. :func:`refine_subpixel` (in :mod:`.subpixel`) finds the centre of each dot to a few
+3. :func:`refine_subpixel` (in :mod:`._subpixel`) finds the centre of each dot to a few
    thousandths of a pixel.
 
 Why not the paper's elliptic-paraboloid fit for stage 3: a paraboloid fitted to the 3x3
@@ -208,7 +208,7 @@ class Detections:
     positions : ndarray of shape (K, 2)
         Sub-pixel (row, col) px of the full frame of every dot whose refinement succeeded.
     strength : ndarray of shape (K,)
-        Their strengths (:func:`~.subpixel.refine_subpixel`).
+        Their strengths (:func:`~.detect.refine_subpixel`).
     maxima : ndarray of shape (L, 2), int
         Every local maximum found (:func:`find_maxima`), full-frame (row, col) px.
     threshold : float

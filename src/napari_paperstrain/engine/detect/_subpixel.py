@@ -1,6 +1,6 @@
 """Sub-pixel dot centres: Newton's method on the continuous template correlation.
 
-The sub-pixel step of section 2.2 (see :mod:`.dots` for why not the paper's paraboloid). We
+The sub-pixel step of section 2.2 (see :mod:`._dots` for why not the paper's paraboloid). We
 maximise ``C(c) = -sum_p (I(p) - mean) H(p - c)`` with the analytic gradient and Hessian
 of ``H``, the pixel integral of a smooth, radially symmetric, zero-mean template ``h``
 shaped like the dot. ``H`` keeps the central symmetry ``H(-d) = H(d)`` that makes ``C``

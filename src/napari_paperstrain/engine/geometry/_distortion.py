@@ -22,7 +22,7 @@ be measured instead of assumed:
   views; :func:`propose_roi` finds the grid and its corners with no corners given;
 * :func:`quality_report` says when the method's assumptions are violated.
 
-The homography and lattice machinery live in :mod:`.homography` and :mod:`.lattice`;
+The homography and lattice machinery live in :mod:`._homography` and :mod:`._lattice`;
 everything public is importable from here.
 """
 
@@ -181,7 +181,7 @@ def assign_projective(
     corners : ndarray (4, 2)
         Corner dots (row, col), any order, on dots.
     positions : ndarray (K, 2)
-        Detected dot centres (:func:`~.dots.detect_dots`).
+        Detected dot centres (:func:`~.detect.detect_dots`).
     pitch_px : float
         Pitch in px (matching radius: half of it).
     corrections, forced_positions : optional

@@ -4,11 +4,11 @@ A photograph holds more than the grid (the jaws, a hand, a sweater, the sample's
 and a tilted or distorted view has no single pitch, so the grid is found from the dots
 themselves rather than from one spectral peak:
 
-1. pitch and dot size come from :mod:`.resolution`; when the spectrum of the whole view
+1. pitch and dot size come from :mod:`.detect`; when the spectrum of the whole view
    is too smeared by perspective (or too cluttered) for that, a few dot sizes on a
    geometric ladder are tried instead, and the hypothesis whose lattice is largest and
    darkest wins;
-2. the maxima of the eq. 3 dot filter (:mod:`.dots`) are the candidate dots;
+2. the maxima of the eq. 3 dot filter (:mod:`.detect`) are the candidate dots;
 3. a seed dot whose four nearest neighbours form two opposite pairs fixes the two
    lattice directions; the lattice then grows node by node, each new node predicted by
    the affine map of the nodes already linked within two steps of it (which follows
@@ -261,7 +261,7 @@ def propose_roi(image: np.ndarray) -> np.ndarray:
     """Four corner dots (row, col) of the largest complete grid, ordered TL, TR, BR, BL.
 
     The ROI the user would otherwise click: feed it to
-    :func:`~.pipeline.setup_first_frame` / :func:`~.pipeline.analyze`. See
+    :func:`setup_first_frame` / :func:`analyze`. See
     :func:`find_grid` for the grid itself and the search.
     """
     return find_grid(image).corners

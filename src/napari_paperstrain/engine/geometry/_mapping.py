@@ -150,8 +150,8 @@ def calibration_grid(image: np.ndarray, pattern: str = "auto") -> tuple[np.ndarr
     Returns
     -------
     grid : ndarray (R, C, 2)
-        Chessboard inner corners (:func:`~.chessboard.find_chessboard_corners`) or dot
-        centres (:func:`~.lattice.find_grid`), (row, col) px, complete.
+        Chessboard inner corners (:func:`~.rig.find_chessboard_corners`) or dot
+        centres (:func:`~.geometry.find_grid`), (row, col) px, complete.
     kind : {"chessboard", "dots"}
 
     Raises

@@ -2,7 +2,7 @@
 
 Under a homography a printed circle images exactly as an ellipse (a conic maps to a
 conic), but the ellipse's centre, which any symmetric centre estimator finds
-(:func:`~.dots.refine_subpixel`, or OpenCV's blob moments), is not the image of the
+(:func:`~.detect.refine_subpixel`, or OpenCV's blob moments), is not the image of the
 circle's centre: the near half of the dot is magnified more than the far half. The
 difference grows with the dot's radius squared and with the tilt (Heikkilä, 2000). It is
 computed here in closed form from the conic, and removed by alternating a homography fit

@@ -40,7 +40,7 @@ clipped to [0, 1].
     strains, do not see a fixed offset.
 
 Both need a flat 2x2 RGB Bayer sensor (not X-Trans, Foveon or a 4-colour filter) and raise
-:class:`~._frame_error.FrameError` otherwise. Blocks of rows keep the work in the core's
+:class:`~.io.FrameError` otherwise. Blocks of rows keep the work in the core's
 cache, with per pixel the same float32 arithmetic as whole-frame passes.
 """
 

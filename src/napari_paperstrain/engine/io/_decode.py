@@ -1,7 +1,7 @@
-"""File bytes to grey pixels for :mod:`.frames`: ordinary images, camera RAW, frame errors.
+"""File bytes to grey pixels for :mod:`._frames`: ordinary images, camera RAW, frame errors.
 
 Every frame goes through the same fixed processing (the rules for ordinary images are
-in :mod:`.frames`): nothing depends on a frame's content.
+in :mod:`._frames`): nothing depends on a frame's content.
 
 Camera RAW (rawpy / LibRaw), route ``"linear"`` (the default of single files)
     ``postprocess(demosaic_algorithm=LINEAR, output_color=raw, gamma=(1, 1), no_auto_bright=True,
@@ -28,7 +28,7 @@ Camera RAW, routes ``"mosaic"``, ``"balanced"`` (sequences' ``"auto"``) and ``"b
     fast as ``"mosaic"``); ``"bayer2x2"`` one pixel per quad at half resolution. Bayer
     sensors only (not X-Trans or Foveon).
 
-Speed: LibRaw releases the GIL while it unpacks and demosaics, so :func:`.frames.prefetch`
+Speed: LibRaw releases the GIL while it unpacks and demosaics, so :func:`.io.prefetch`
 decodes the next frame in a thread while the current one is analysed (threads, never
 ``fork``: LibRaw's OpenMP deadlocks in a forked child). The RGB-to-grey step runs on
 blocks of rows that stay in the core's cache, several times faster than whole-frame

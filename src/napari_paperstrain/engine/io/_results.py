@@ -6,7 +6,7 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
     One row per marker per frame: ``frame`` (0-based), ``file``, ``grid_row``,
     ``grid_col``, ``y_px``, ``x_px``, ``y_mm``, ``x_mm``, ``dy_mm``, ``dx_mm`` (eq. 5),
     ``valid`` (1/0), ``strength`` (dot contrast, a quality measure), ``flags`` (what
-    tracking saw: an integer, the sum of the :class:`~.tracker.MarkerFlag` bits, 0 for a
+    tracking saw: an integer, the sum of the :class:`~.track.MarkerFlag` bits, 0 for a
     clean marker; see :func:`marker_flags`). Invalid markers have empty coordinates.
 ``strain.csv``
     One row per frame: ``frame``, ``file``, ``mean_strain_x``, ``mean_strain_y``
@@ -229,7 +229,7 @@ def write_results(
     Parameters
     ----------
     analysis : Analysis
-        What :func:`~.pipeline.analyze` returned.
+        What :func:`analyze` returned.
     out_dir : str or Path
         The results folder, created if needed; each file is written to a temporary
         file beside it and renamed over it, so a reader never sees half a file.

@@ -2,9 +2,9 @@
 
 :func:`marker_flags` gives the markers.csv / fields.npz ``flags``, :func:`tracking_summary`
 the summary.json keys ``break_frame``, ``last_valid_frame``, ``gaps`` and
-``reregistered_frames``, both from the tracker's :class:`~.tracker.TrackReport` when the
+``reregistered_frames``, both from the tracker's :class:`~.track.TrackReport` when the
 analysis carries one. :func:`read_tracking` rebuilds that report from the files, so that
-results read back from disk (:func:`napari_paperstrain.project._store.load_results`) write the
+results read back from disk (:func:`napari_paperstrain.project.load_results`) write the
 very same files again.
 """
 
@@ -81,7 +81,7 @@ def _flags_from_tracks(a: Analysis) -> np.ndarray:
 
 
 def marker_flags(a: Analysis) -> np.ndarray:
-    """The ``flags`` column: :class:`~.tracker.MarkerFlag` bits per marker per frame.
+    """The ``flags`` column: :class:`~.track.MarkerFlag` bits per marker per frame.
 
     The tracker's flags (:attr:`.Analysis.tracking`), or those the tracked positions show
     when the analysis has no report. An invalid marker for which tracking gave no reason

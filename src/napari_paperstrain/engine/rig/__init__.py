@@ -2,7 +2,7 @@
 
 Chessboard plates on the jaws are followed through the frames (:class:`PlateTracker`);
 the fixed plate's motion is the camera's and is removed from the markers
-(:func:`compensate_tracks`); the moving plate gives the jaw's travel, which synchronises
+(:func:`compensate_analysis`); the moving plate gives the jaw's travel, which synchronises
 image time with the testing machine's log (:func:`find_time_shift`, Fig. 4); the log's
 force then gives the ISO 1924-2 properties (:func:`tensile_properties`).
 :func:`run_rig` chains them for an analysed sequence.

@@ -4,8 +4,8 @@ Section 2.5 of the paper: a plate with a printed chessboard on the still jaw sho
 camera's own motion, which is removed from every marker before displacements and strains
 are computed (:func:`compensate_analysis`); a plate on the moving jaw shows the jaw's travel,
 which synchronises the images with the testing machine's crosshead (Fig. 4b), so every frame
-gets the machine's force (:func:`run_rig`). This module only chains :mod:`.plates`,
-:mod:`.sync`, :mod:`.machine` and :mod:`.tensile` over an :class:`~.pipeline.Analysis`.
+gets the machine's force (:func:`run_rig`). This module only chains :mod:`._plates`,
+:mod:`._sync`, the machine log of :mod:`.io` and :mod:`._tensile` over an :class:`Analysis`.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ def compensate_analysis(analysis: Analysis, camera: Sequence) -> Analysis:
     Returns
     -------
     Analysis
-        Positions in frame 0's camera (:func:`.plates.compensate`), then mm, displacements,
+        Positions in frame 0's camera (:func:`.rig.compensate`), then mm, displacements,
         strains and Poisson's ratio from those. A frame whose fixed plate was lost has no
         valid marker.
     """
@@ -163,7 +163,7 @@ def jaw_travel_mm(
 ) -> np.ndarray:
     """The moving jaw's travel per frame (mm), positive away from the sample's centre.
 
-    The moving plate's displacement (:func:`.plates.jaw_displacement_mm`, camera motion
+    The moving plate's displacement (:func:`.rig.jaw_displacement_mm`, camera motion
     removed when ``camera`` is given) along the frame-0 direction from ``sample_centre``
     (row, col px) to the plate: a tensile test pulls the jaw away from the sample.
     """
@@ -238,7 +238,7 @@ def run_rig(
     analysis : Analysis
         The markers as tracked in the images.
     fixed_region, moving_region : array-like, optional
-        Each plate's region in frame 0 (:func:`.chessboard.find_chessboard_corners`).
+        Each plate's region in frame 0 (:func:`.rig.find_chessboard_corners`).
     pattern : (int, int), optional
         The plates' inner corners (n_rows, n_cols); the largest board found when omitted.
     motion : {'rigid', 'similarity', 'affine'}
@@ -254,7 +254,7 @@ def run_rig(
     time_source : str, optional
         Where ``times`` came from (exif, interval), kept in the result's ``time_source``.
     log : MachineLog, optional
-        The testing machine's log (:func:`~.machine.read_machine_log`): with it the
+        The testing machine's log (:func:`~.io.read_machine_log`): with it the
         forces, stress and ISO 1924-2 properties are added (:func:`with_machine_log`).
     time_shift_s : float, optional
         Image time + shift = machine time, when known; else found from the moving plate.
@@ -262,7 +262,7 @@ def run_rig(
         The specimen; default the log's header values.
     tracks : sequence of PlateTrack, optional
         The plates already followed while the sequence was analysed
-        (:class:`~.plates.PlateTracker` fed by :func:`~.pipeline.iter_analyze`), one per
+        (:class:`~.rig.PlateTracker` fed by :func:`iter_analyze`), one per
         region given, fixed first; else the frames are read once more to follow them.
 
     Returns
@@ -319,7 +319,7 @@ def with_machine_log(
     rig : RigResult
         With ``time_s`` (one per frame) and, unless ``time_shift_s`` is given, ``jaw_mm``.
     log : MachineLog
-        The testing machine's log (:func:`~.machine.read_machine_log`).
+        The testing machine's log (:func:`~.io.read_machine_log`).
     time_shift_s : float, optional
         Image time + shift = machine time, when known; else found from ``rig.jaw_mm``.
     width_mm, thickness_mm, clamp_length_mm : float, optional

@@ -4,7 +4,7 @@ Two rigid plates with a printed chessboard are photographed with the sample, one
 the still jaw and one to the moving jaw. The fixed plate's apparent motion is the camera's
 (a drifting tripod) and is removed from the markers; the moving plate gives the jaw
 displacement that synchronises the images with the testing machine. The corners themselves
-are found by :mod:`.chessboard`. Coordinates are (row, col) px; transforms are
+are found by :mod:`._chessboard`. Coordinates are (row, col) px; transforms are
 scikit-image ones acting on (row, col) points directly.
 """
 

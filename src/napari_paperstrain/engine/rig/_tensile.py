@@ -1,6 +1,6 @@
 """Tensile properties as PN-EN ISO 1924-2 reports them, from synchronised force and strain.
 
-Inputs are per frame: the machine force at the frame (:func:`.sync.force_at`) and the optical
+Inputs are per frame: the machine force at the frame (:func:`.rig.force_at`) and the optical
 mean strain in the tensile direction (``mean_strain_y``, a fraction, zero at the first frame).
 With ``b`` the width, ``d`` the thickness and ``l`` the clamp length (initial test length):
 

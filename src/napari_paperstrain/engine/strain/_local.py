@@ -5,7 +5,7 @@ sample does not strain evenly (the zone that will tear strains most), so the iss
 force-strain plot also follows single nodes. The local fields are those of
 :mod:`.strain` (eqs. 6 to 8 and the tensor, over a base of ``2 m`` pitches), as an
 analysis holds them or as ``fields.npz`` stores them; the force per frame is the
-machine's at each frame's synchronised time (:func:`.sync.force_at`, kept by
+machine's at each frame's synchronised time (:func:`.rig.force_at`, kept by
 :func:`.rig.run_rig` as ``RigResult.force_n``).
 
 A node is ``(row, col)`` of the grid, 0-based, as ``grid_row`` and ``grid_col`` of

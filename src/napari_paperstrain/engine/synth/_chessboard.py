@@ -1,6 +1,6 @@
-"""A chessboard calibration photograph through :mod:`.synth_camera`'s camera, with its truth.
+"""A chessboard calibration photograph through :mod:`._camera`'s camera, with its truth.
 
-The board lies in the sample plane of :func:`~.synth_camera.camera_map`. Each pixel is
+The board lies in the sample plane of :func:`~.synth.camera_map`. Each pixel is
 traced back to the plane (lens undone, ray intersected with the plane) at 4 x 4 points
 and the Gaussian-blurred board evaluated there exactly: ``sign(u) sign(v)`` blurred is
 the product of two blurred signs, ``erf`` of the distance to the nearest line. A
@@ -78,7 +78,7 @@ def render_chessboard(
     spec : PaperSpec
         Image shape and RES (the flat view's px are 1 / RES mm); dots are not drawn.
     camera : Camera
-        Tilt and lens of :func:`~.synth_camera.camera_map`.
+        Tilt and lens of :func:`~.synth.camera_map`.
     squares : (int, int)
         Squares along the columns and the rows; the inner corners are one fewer.
     square_px : float

@@ -3,7 +3,7 @@
 A generated grey scene (e.g. a frame of :mod:`.synth`, whose dot centres are known) is
 mosaicked into an RGGB Bayer pattern with unequal channel gains (a camera without white
 balance), quantised to 12 bits above a black level and written as an uncompressed CFA
-DNG. Reading it back with :func:`~.frames.read_frame` then runs the RAW route (rawpy /
+DNG. Reading it back with :func:`~.io.read_frame` then runs the RAW route (rawpy /
 LibRaw demosaicing) on a frame whose truth is known, which the real photographs in
 ``../shared/data/raw`` cannot give (they hold no dot grid). The full-size benchmark and
 the GUI tests both write their RAW sequences with :func:`write_dng`.

@@ -168,7 +168,7 @@ def run_image_case(
     params: Parameters = Parameters(),
     n_frames: int = 6,
 ) -> VerificationRow:
-    """Score one Table 1 motion applied to a given photograph (:mod:`.warp`).
+    """Score one Table 1 motion applied to a given photograph (:mod:`._warp`).
 
     The truth is the motion applied to the markers found in frame 0, as in section 2.4.
     """

@@ -1,9 +1,9 @@
 """Tracking without a full search: refine every node from its prediction, then confirm it.
 
 In a tensile test the grid moves smoothly, so a node's constant-velocity prediction
-(:meth:`.tracker.Tracker.predict`) lies within a few hundredths of a pixel of its dot,
+(:meth:`.track.Tracker.predict`) lies within a few hundredths of a pixel of its dot,
 well inside the basin of the sub-pixel refinement. Filtering the whole ROI and finding
-every local maximum (the search of :func:`.track_search.match_frame`, ~15 Mpx at full size)
+every local maximum (the search of :func:`.track.match_frame`, ~15 Mpx at full size)
 then only re-finds what the prediction already knows. Here each node is refined from its
 prediction directly, and confirmed only if it passes the tests the full search would
 apply:
@@ -16,9 +16,9 @@ apply:
 * its strength relative to the first frame passes the same test as in the full search.
 
 A node not confirmed (lost, jumped, hidden by dust) is left to a search:
-:func:`refine_confirmed` gives the verdict node by node, so that :class:`~.tracker.Tracker`
+:func:`refine_confirmed` gives the verdict node by node, so that :class:`~.track.Tracker`
 takes the fast path over the nodes it saw in the previous frame, searches windows around
-the few it lost and runs the full search when many fail (:mod:`.track_fast`).
+the few it lost and runs the full search when many fail (:mod:`._fast`).
 The centres accepted here are the refinement's fixed points, which do not depend on where
 Newton's method started: the positions the full search returns, to the ~1e-5 px that
 the refinement's stopping rule leaves.
@@ -69,7 +69,7 @@ def refine_confirmed(
         Converged near the prediction, above the threshold, and not much weaker than the
         other confirmed nodes relative to the first frame.
     strength : ndarray of shape (K,)
-        Each node's dot strength (:func:`~.subpixel.refine_subpixel`).
+        Each node's dot strength (:func:`~.detect.refine_subpixel`).
     """
     pitch_px = res_px_per_mm * pitch_mm
     radius = 0.5 * dot_mm * res_px_per_mm

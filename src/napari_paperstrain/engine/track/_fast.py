@@ -1,4 +1,4 @@
-"""The :class:`~.tracker.Tracker`'s fast path, and its per-frame checks at full-size cost.
+"""The :class:`~.track.Tracker`'s fast path, and its per-frame checks at full-size cost.
 
 A real test loses markers: a dot hidden in the first frame is never tracked, and a dot
 covered for good (a fibre, a fold) stays lost. Requiring every node to be confirmed
@@ -8,7 +8,7 @@ would then send every later frame to the full search, ~8 times slower at 26 MP.
 * refines from their predictions only the nodes seen in the previous frame
   (:func:`~.track_confirm.refine_confirmed`); if more than a few of them are not
   confirmed (:func:`few_newly_lost`), something happened to the grid (a jump, a wide
-  occlusion) and the caller runs the full search (:func:`~.track_search.match_frame`) with its
+  occlusion) and the caller runs the full search (:func:`~.track.match_frame`) with its
   re-registration, while a few newly lost nodes join the lost ones below;
 * searches for each lost-but-tracked node, predicted from its neighbours, with the full
   search's own steps (eq. 3 filter, local maxima, nearest unique maximum within half a
@@ -16,7 +16,7 @@ would then send every later frame to the full search, ~8 times slower at 26 MP.
   around its prediction. A node still hidden there is simply not found: few matches in
   those windows say nothing about the grid, so they never trigger a re-registration.
 
-The Tracker's texture check, :func:`~.registration.texture_similarity`, interpolates the
+The Tracker's texture check, :func:`~.track.texture_similarity`, interpolates the
 frame it is given with ``map_coordinates``, which converts the whole frame to float64
 (208 MB and ~0.1 s at 26 MP, every frame). :func:`local_texture_similarity` reads only
 the pixels it interpolates and returns the same value (to rounding).
@@ -83,7 +83,7 @@ def fill_smooth(values: np.ndarray, have: np.ndarray, shape: tuple[int, int]) ->
 def local_texture_similarity(
     values: np.ndarray, image: np.ndarray, points: np.ndarray, affine: np.ndarray
 ) -> float:
-    """:func:`~.registration.texture_similarity` reading only the pixels it interpolates.
+    """:func:`~.track.texture_similarity` reading only the pixels it interpolates.
 
     Each moved point's 2 x 2 neighbourhood is stacked into a (2P, 2) image; points that
     land outside the frame (or exactly off its last row or column) get NaN, as the

@@ -1,6 +1,6 @@
 """Whole-grid registration: where the grid went when it jumped further than half a pitch.
 
-Per-node nearest matching (:mod:`.track_search`) assumes every dot is within half a pitch of
+Per-node nearest matching (:mod:`._search`) assumes every dot is within half a pitch of
 its prediction. When the camera is bumped or frames are skipped the whole sample moves
 by several pitches, and nearest matching would then shift every node onto a
 neighbouring dot: a result that looks perfect and is wrong by a whole pitch. Here the

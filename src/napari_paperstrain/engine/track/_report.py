@@ -1,8 +1,8 @@
 """What tracking saw, per marker and per frame: the flags of markers.csv and the report.
 
-:class:`~.tracker.Tracker` fills a :class:`TrackReport` as it steps; the results write
+:class:`~.track.Tracker` fills a :class:`TrackReport` as it steps; the results write
 its flags (``markers.csv``, ``fields.npz``), gaps, re-registrations and break
-(``summary.json``). Both are importable from :mod:`.tracker` too.
+(``summary.json``). Both are public names of :mod:`.track`.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Tracking: match each grid node of a new frame near its predicted position (section 2.2).
 
 "In subsequent images the local maxima are matched to the already found grid in the
-previous image." A node's prediction (:meth:`~.tracker.Tracker.predict`) is its previous
+previous image." A node's prediction (:meth:`~.track.Tracker.predict`) is its previous
 position plus its previous motion (constant velocity), so steady stretching does not eat
 into the half-pitch matching radius; a lost node is predicted where it was last seen
 plus the displacement its neighbours made since, not at its stale position. Each node
@@ -14,12 +14,12 @@ position is NaN, never silently moved to a neighbour.
 When the predictions miss (most nodes unmatched; all offset the same way by more than
 a fifth of a pitch: the camera was bumped; or neighbours offset differently by a
 quarter pitch: frames of a tensile test were skipped and part of the grid took its
-neighbours' dots), the whole grid is re-registered first (:mod:`.registration`), then
+neighbours' dots), the whole grid is re-registered first (:mod:`._registration`), then
 matched node by node.
 
-:class:`~.tracker.Tracker`, which ``analyze`` runs, calls :func:`match_frame` and
+:class:`~.track.Tracker`, which ``analyze`` runs, calls :func:`match_frame` and
 :func:`distrusted` each frame, with a memory (gaps, texture, the break) and flags
-(:class:`~.track_report.MarkerFlag`).
+(:class:`~.track.MarkerFlag`).
 """
 
 from __future__ import annotations
@@ -71,8 +71,8 @@ class FrameMatch:
     positions : ndarray of shape (K, 2)
         Refined (row, col), NaN where no maximum was found or refinement failed.
     strength : ndarray of shape (K,)
-        Dot depth (:func:`~.subpixel.refine_subpixel`'s strength). :func:`match_frame`
-        and :func:`~.track_fast.fast_match` fill it with 0, not NaN, where no dot was
+        Dot depth (:func:`~.detect.refine_subpixel`'s strength). :func:`match_frame`
+        and :func:`~.track.fast_match` fill it with 0, not NaN, where no dot was
         refined (nodes not tracked, or with no maximum near their prediction); where
         refinement was tried but failed it holds the last step's strength, so test
         ``positions``, not ``strength``, to know which nodes were found.
@@ -183,7 +183,7 @@ def match_frame(
         RES, pitch and dot size, and the threshold on the filtered image (NaN or inf for
         :func:`~napari_paperstrain.engine.detect.default_threshold`).
     texture : callable, optional
-        ``texture(affine) -> similarity`` for :func:`~.registration.register_pattern`.
+        ``texture(affine) -> similarity`` for :func:`~.track.register_pattern`.
     force_registration : bool
         Re-register even when the predictions look right (the texture says otherwise).
     grid_shape : (R, C), optional

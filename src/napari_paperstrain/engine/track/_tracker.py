@@ -1,6 +1,6 @@
 """Tracking a whole sequence with a memory: gaps, jumps, fibres and the break.
 
-Matching one frame to a prediction is :func:`~.track_search.match_frame`. :class:`Tracker`
+Matching one frame to a prediction is :func:`~.track.match_frame`. :class:`Tracker`
 predicts each frame and keeps what a real test needs on top of it:
 
 * a marker lost for some frames (dust, a fibre, a reflection) is predicted, while it is
@@ -9,7 +9,7 @@ predicts each frame and keeps what a real test needs on top of it:
 * the velocity used for the prediction is frozen across a re-registered frame, so a
   one-off jump (the camera bumped) is not predicted to repeat;
 * each frame the paper between the dots of the previous frame is compared with the new
-  frame under the tracked motion (:func:`~.registration.texture_similarity`). When it
+  frame under the tracked motion (:func:`~.track.texture_similarity`). When it
   collapses while the dots matched, the grid was matched one or more whole pitches off
   (a jump by nearly a whole number of pitches); the grid is then re-registered with
   the texture deciding between the lattice shifts;
@@ -18,9 +18,9 @@ predicts each frame and keeps what a real test needs on top of it:
 * when the sample breaks (:func:`~.quality.find_break`) tracking ends: that frame and
   all later ones are invalid and :attr:`TrackReport.break_frame` says where.
 
-Each frame first takes the fast path (:mod:`.track_fast`: the nodes seen in the
+Each frame first takes the fast path (:mod:`._fast`: the nodes seen in the
 previous frame refined from their predictions, the lost ones searched in windows) and
-falls back to the full search of :func:`~.track_search.match_frame` when a seen node fails.
+falls back to the full search of :func:`~.track.match_frame` when a seen node fails.
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ class Tracker:
         image: np.ndarray | None = None,
         valid: np.ndarray | None = None,
     ) -> Tracker:
-        """A tracker of the markers :func:`~.pipeline.setup_first_frame` found.
+        """A tracker of the markers :func:`setup_first_frame` found.
 
         Parameters
         ----------
@@ -162,7 +162,7 @@ class Tracker:
             The first frame's setup: its grid (``assignment.positions``, (R, C, 2)
             (row, col) px), dot strengths, threshold, RES and dot size.
         pitch_mm : float
-            Grid pitch in mm, as given to :func:`~.pipeline.setup_first_frame`
+            Grid pitch in mm, as given to :func:`setup_first_frame`
             (``params.pitch_mm``; the tracker's pitch in px is ``first.res_px_per_mm *
             pitch_mm``).
         image : ndarray of shape (M, N), optional
@@ -237,7 +237,7 @@ class Tracker:
 
     # ------------------------------------------------------------------ one frame
     def _fast(self, image: np.ndarray, pred: np.ndarray) -> tuple[FrameMatch, str] | None:
-        """:func:`~.track_fast.fast_match` from the nodes seen last frame, or None."""
+        """:func:`~.track.fast_match` from the nodes seen last frame, or None."""
         seen = np.isfinite(self.history[-1]).all(axis=1) & self.tracked
         return fast_match(
             image,
@@ -283,7 +283,7 @@ class Tracker:
         ----------
         image : ndarray of shape (M, N)
             The next frame of the sequence, grey in [0, 1], the size of the first frame
-            (the caller checks it: :func:`~.pipeline.iter_analyze` does).
+            (the caller checks it: :func:`iter_analyze` does).
 
         Returns
         -------

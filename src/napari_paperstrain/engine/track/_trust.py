@@ -1,8 +1,8 @@
 """Whether a tracked marker, or the whole grid, is still to be trusted.
 
-Three checks used by :mod:`.track_search`, each a function:
+Three checks used by :mod:`._search`, each a function:
 
-* :func:`dot_asymmetry`: the sub-pixel estimator of :mod:`.dots` finds the centre of a
+* :func:`dot_asymmetry`: the sub-pixel estimator of :mod:`.detect` finds the centre of a
   centrally symmetric dot, so a dot whose shape stopped being symmetric (a fibre or a
   speck of dust across it) gives a biased centre even when it is as dark as ever. The
   asymmetry is the RMS difference between the image and its 180-degree rotation about
@@ -60,7 +60,7 @@ def dot_asymmetry(
     radius_px : float
         Dot radius, px; the comparison reaches 2 px beyond it (the blurred edge).
     depth : ndarray of shape (K,)
-        The dots' strength (contrast) from :func:`~.dots.refine_subpixel`.
+        The dots' strength (contrast) from :func:`~.detect.refine_subpixel`.
 
     Returns
     -------
@@ -323,7 +323,7 @@ def first_break(positions: np.ndarray, valid: np.ndarray, pitch_px: float) -> in
     """The first frame of a tracked sequence at which the sample is broken.
 
     Either :func:`find_break` sees the crack in that frame, or tracking ended there: no
-    marker is valid from that frame to the end (as :class:`~.tracker.Tracker` leaves
+    marker is valid from that frame to the end (as :class:`~.track.Tracker` leaves
     the frames from the break on).
 
     Parameters
