@@ -3,6 +3,11 @@ site_description: Paper strain and Poisson's ratio in tensile tests from photogr
 repo_name: napari-paperstrain
 docs_dir: docs
 strict: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
 exclude_docs: |
   /_ext/
 

@@ -1,4 +1,4 @@
-"""The camera-geometry figure of the README and the figures quoted beside it.
+"""The camera-geometry figure of docs/geometry.md and the figures quoted beside it.
 
 Run ``python scripts/geometry_figure.py`` (needs matplotlib, from the ``gui`` extra, and
 the webcam photos in ``../shared/data/dot_grids/circles_7x7_webcam``). It

@@ -9,7 +9,7 @@ the pinhole of focal length ``f``). This fits that rotation with the homography,
 the photo's own lens (k1 k2 p1 p2) and with the lens photos 1 and 5 agree on, and prints
 RMS / max residual (px) and ``w``.
 
-A record of an investigation, not engine code. What it shows (README, Camera geometry):
+A record of an investigation, not engine code. What it shows (docs/geometry.md):
 with its own lens, photo 13 gets to 0.28 px with the turn about the optical axis alone,
 but that needs 0.17 rad (10 deg) of turn during one readout, 300 deg/s for a 33 ms
 readout; with the lens of photos 1 and 5 the turn gains nothing (0.75 to 0.74 px). So

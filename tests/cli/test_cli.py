@@ -131,7 +131,7 @@ def test_cli_and_engine_agree(tiff_sequence, tmp_path):
         np.testing.assert_allclose(got[k], want[f, r, c], rtol=1e-9, atol=1e-9, err_msg=k)
     truth = seq.true_positions[f, r, c]
     # Where: median 0.071 px off, the paper's texture biasing each dot the same way in
-    # every frame (README: where a hundredth of a pixel holds); x and y swapped, or a
+    # every frame (docs/method.md: where a hundredth of a pixel holds); x and y swapped, or a
     # half-pixel shift, would be 0.5 px and more.
     assert np.median(np.hypot(got["y_px"] - truth[:, 0], got["x_px"] - truth[:, 1])) < 0.15
     # How far they moved: median 0.009 px from the truth (the demo's noise is 0.01).

@@ -54,7 +54,7 @@ def setup_first_frame(
 ) -> FirstFrame:
     """Steps 2 to 4 on the first frame: RES, dot size, dot detection, grid assignment.
 
-    The README's steps 2 (resolution), 3 (dots) and 4 (grid): RES and the dot size are
+    Steps 2 (resolution), 3 (dots) and 4 (grid) of docs/method.md: RES and the dot size are
     estimated from the ROI unless ``params`` gives them, the dots are detected in the
     ROI's bounding box grown by a pitch, the corners are snapped onto dots, and the grid
     they span is assigned (:func:`~.grid.assign_grid`, or
@@ -161,7 +161,7 @@ def measure(
 ) -> Analysis:
     """Steps 6 and 7 on tracked positions: mm, displacements, strains, Poisson's ratio.
 
-    The README's steps 6 (strain) and 7 (Poisson), run by :func:`iter_analyze` after
+    Steps 6 (strain) and 7 (Poisson) of docs/method.md, run by :func:`iter_analyze` after
     tracking, or on positions read back from a results folder. Invalid nodes are set to
     NaN first. The mm scale is ``params.res_px_per_mm`` when given, else the first
     frame's grid spacing over the pitch (:func:`~.strain.scale_from_grid`), with the

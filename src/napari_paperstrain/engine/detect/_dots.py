@@ -1,6 +1,6 @@
 """Dot detection: the eq. 3 filter, local maxima, and the sub-pixel centre of each dot.
 
-Three stages of section 2.2 (together the README's step 3, dots), each a function:
+Three stages of section 2.2 (together step 3 of docs/method.md, dots), each a function:
 
 1. :func:`filter_dots` convolves the grey image with the zero-DC "dot" mask of eq. 3
    (:func:`dot_kernel`), so that every dark dot becomes a smooth bright peak and the
