@@ -42,7 +42,7 @@ plugins:
             show_root_full_path: true
             show_source: false
             show_submodules: false
-            show_if_no_docstring: true
+            show_if_no_docstring: false
             members_order: source
             filters: ["!^_"]
             heading_level: 2

@@ -5,7 +5,8 @@ The engine's docstrings cross-reference with Sphinx roles (``:func:`detect_dots`
 link to the public name it means (the name in a documented subpackage's ``__all__``,
 found by its last dotted part, or a public method or attribute of such a class); a
 target that is not public (a private helper, a constant outside ``__all__``, another
-library) becomes plain code.
+library) becomes plain code. An attribute without a docstring takes its ``#:`` comment
+lines (Sphinx's convention, which the engine's constants use) as one.
 """
 
 from __future__ import annotations
@@ -71,6 +72,22 @@ def _link(target: str, public: dict[str, str], engine: griffe.Module, owner: str
     return f"`{shown}`" if path is None else f"[`{shown}`][{path}]"
 
 
+def _comment_docstring(obj: griffe.Object) -> None:
+    """Give an undocumented attribute the ``#:`` comment lines right above it."""
+    if not obj.is_attribute or obj.docstring is not None or not obj.lineno:
+        return
+    try:
+        lines = obj.lines_collection[obj.filepath]
+    except (KeyError, TypeError):
+        return
+    found, i = [], obj.lineno - 2
+    while i >= 0 and lines[i].strip().startswith("#:"):
+        found.insert(0, lines[i].strip()[2:].strip())
+        i -= 1
+    if found:
+        obj.docstring = griffe.Docstring("\n".join(found), lineno=i + 2, parent=obj)
+
+
 class SphinxRoles(griffe.Extension):
     """Rewrite the Sphinx roles of every engine docstring once the package is loaded."""
 
@@ -84,6 +101,7 @@ class SphinxRoles(griffe.Extension):
         def walk(obj: griffe.Object, owner: str) -> None:
             if obj.is_class:
                 owner = obj.name
+            _comment_docstring(obj)
             if obj.docstring is not None:
                 obj.docstring.value = _ROLE.sub(
                     lambda m: _link(m.group(1), public, engine, owner), obj.docstring.value

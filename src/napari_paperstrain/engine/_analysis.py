@@ -41,7 +41,7 @@ class FirstFrame:
         scale; the projective geometry measures from grid node (0, 0)).
     res_px_per_mm : float
         RES, px per mm of the sample: the given ``Parameters.res_px_per_mm``, or the
-        detection RES estimated from the ROI (:func:`~.corner_pitch.resolution_from_roi`).
+        detection RES estimated from the ROI (:func:`~.detect.resolution_from_roi`).
         Without a given RES, :func:`measure` takes its mm scale from the first
         frame's assigned grid (:func:`~.strain.scale_from_grid`) instead, which differs
         slightly (by about 0.04 % on the demo).
@@ -65,8 +65,8 @@ class FirstFrame:
         Shape of the first frame; the projective mapping (:func:`~.geometry.fit_mapping`)
         needs it. None only for a FirstFrame built by hand.
     asymmetry : ndarray of shape (R, C), optional
-        Each dot's :func:`~.quality.dot_asymmetry` (NaN without a dot): a fibre across a
-        dot from the first frame on shows here (:func:`~.quality.suspect_dots`), never
+        Each dot's :func:`~.track.dot_asymmetry` (NaN without a dot): a fibre across a
+        dot from the first frame on shows here (:func:`~.track.suspect_dots`), never
         in the tracking's flags.
     """
 
@@ -91,7 +91,47 @@ class FirstFrame:
 
 @dataclass
 class Analysis:
-    """The result of a whole sequence."""
+    """The result of a whole sequence.
+
+    Made by :func:`measure` (and :func:`analyze`, which adds ``tracking``); written to
+    the result files by :func:`~.io.write_results`.
+
+    Attributes
+    ----------
+    params : Parameters
+        The parameters of the analysis, as given (``None`` fields were estimated: the
+        values used are in ``first``).
+    first : FirstFrame
+        What the first frame fixed: corners, RES, dot size, threshold, the grid.
+    positions : ndarray of shape (F, R, C, 2)
+        Tracked dot centres (row, col) px per frame and grid node; NaN where invalid.
+    valid : ndarray of shape (F, R, C), bool
+        Whether each position is a trusted marker.
+    strength : ndarray of shape (F, R, C)
+        Dot strengths (correlation depth) as tracked.
+    scale_px_per_mm : float
+        The mm scale used (eq. 4): the given RES, or the first frame's grid spacing over
+        the pitch.
+    strain : StrainResult
+        mm positions, displacements, local strains and the mean strains Sx, Sy.
+    poisson : ndarray of shape (F,)
+        Poisson's ratio per frame, ``-Sx / Sy`` (eq. 9); NaN where Sy is zero.
+    fit : PoissonFit
+        The linear fit of nu against Sy (Fig. 6); its intercept is nu0.
+    slip_mm : ndarray of shape (F,)
+        The jaw slip: the bottom row's y displacement at its middle, mm.
+    profile_distance_mm : ndarray of shape (R,)
+        Distance of each grid row from the bottom row in the first frame (Fig. 5).
+    profile_y, profile_x : ndarray of shape (F, R)
+        Mean ``eps_y`` and ``eps_x`` of each grid row per frame (Fig. 5).
+    corrections : Corrections
+        The user's corrections of the first-frame grid, as applied.
+    mapping : PlaneMapping or None
+        The pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
+    tracking : TrackReport or None
+        What tracking flagged: flags, gaps, re-registered frames, the break (None for an
+        analysis made by :func:`measure` alone).
+    """
 
     params: Parameters
     first: FirstFrame
@@ -107,9 +147,7 @@ class Analysis:
     profile_y: np.ndarray
     profile_x: np.ndarray
     corrections: Corrections = field(default_factory=Corrections)
-    #: Pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
     mapping: PlaneMapping | None = None
-    #: What tracking flagged: gaps, re-registered frames, the break (:mod:`.track`).
     tracking: TrackReport | None = None
 
     @property

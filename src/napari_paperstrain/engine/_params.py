@@ -159,7 +159,14 @@ class Parameters:
             )
 
     def to_dict(self) -> dict:
-        """Every parameter by field name (:func:`dataclasses.asdict`)."""
+        """Every parameter by field name (:func:`dataclasses.asdict`).
+
+        Returns
+        -------
+        dict
+            Field name to value, ``None`` for those left to estimate; what
+            ``summary.json`` holds as ``parameters_given``.
+        """
         return asdict(self)
 
 

@@ -94,6 +94,18 @@ def count_gaps(smoothed: _Smoothed, edges: list[tuple[NDArray, NDArray]]) -> lis
     Every count scoring within half of the best is a candidate (an odd fraction of the
     true count, every third dot with paper half-way, comes close on a fibrous edge);
     :func:`grid_contrast` over the whole ROI chooses.
+
+    Parameters
+    ----------
+    smoothed : _Smoothed
+        The crop around the ROI, smoothed at the scale each candidate pitch needs.
+    edges : list of (ndarray of shape (2,), ndarray of shape (2,))
+        Two opposite edges of the ROI, each as its two corners (row, col) in the crop.
+
+    Returns
+    -------
+    list of int
+        Up to six candidate counts of pitches along those edges, the best scoring first.
     """
     shortest = min(np.linalg.norm(b - a) for a, b in edges)
     n_max = max(1, int(shortest / _MIN_PITCH))
@@ -153,6 +165,21 @@ def grid_contrast(image: NDArray, corners: NDArray, shape: tuple[int, int]) -> f
     The darkness at every node of the bilinear patch against the paper at every cell
     centre, as a two-sample t statistic: a grid with every third dot has the same contrast on fewer
     samples and one with twice the dots half the contrast, so both score lower.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        Grey image, dark dots on bright paper.
+    corners : ndarray of shape (4, 2)
+        Ordered corners (top-left, top-right, bottom-right, bottom-left), (row, col) px.
+    shape : (int, int)
+        Dots along the columns and along the rows of the candidate grid.
+
+    Returns
+    -------
+    float
+        The t statistic (paper brighter than dots scores positive); ``-inf`` for a grid
+        of fewer than 2 x 2 dots.
     """
     tl, tr, br, bl = np.asarray(corners, dtype=float)
     n_rows, n_cols = shape

@@ -157,6 +157,18 @@ def default_threshold(response: np.ndarray, pitch_px: float) -> float:
     even when fibres and dust add false maxima; the threshold is 40 % of it. Dots
     vary in print density by far less than that, while paper texture and most fibres
     give maxima well below it.
+
+    Parameters
+    ----------
+    response : ndarray of shape (M, N)
+        The dot filter's response (:func:`filter_dots`) over the ROI.
+    pitch_px : float
+        Grid pitch in px.
+
+    Returns
+    -------
+    float
+        The threshold; ``inf`` when the response has no local maximum.
     """
     min_distance = max(1, int(0.35 * pitch_px))
     peaks = peak_local_max(response, min_distance=min_distance, exclude_border=False)

@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 
 __all__ = ["NO_GRID_MESSAGE", "estimate_dot_diameter", "estimate_pitch", "estimate_resolution"]
 
+#: The error when the image (or the ROI) shows no periodic dot grid to measure.
 NO_GRID_MESSAGE = (
     "no periodic dot grid found in the image (or inside the ROI); "
     "check that the printed grid is visible and in focus"

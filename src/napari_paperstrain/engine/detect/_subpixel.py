@@ -75,6 +75,28 @@ class DotTemplate:
     ``q`` so that it is smooth at the centre and its derivatives are cheap.
     ``table`` holds ``h`` at pixel centres, ``pixel_table`` its pixel integral as
     ``A, A', A'', B, B'`` (see the module docstring).
+
+    Attributes
+    ----------
+    radius : float
+        Radius of the disc (px): the dot's.
+    edge : float
+        Width of the disc's logistic edge (px).
+    flat : float
+        Radius (px) up to which the window is 1.
+    support : float
+        Radius (px) at which the window reaches zero: the template's reach.
+    offset : float
+        The constant ``c`` that makes the template's integral zero.
+    table : ndarray or None
+        ``h``, ``dh/dq``, ``d2h/dq2`` tabulated over ``q`` with their slopes, for linear
+        interpolation; None: computed exactly.
+    table_step : float
+        Step of ``q`` between the columns of ``table``.
+    pixel_table : ndarray or None
+        The pixel-integrated template's ``A, A', A'', B, B'`` tabulated the same way.
+    pixel_step : float
+        Step of ``q`` between the columns of ``pixel_table``.
     """
 
     radius: float
@@ -89,7 +111,21 @@ class DotTemplate:
 
     @classmethod
     def for_dot(cls, radius_px: float, pitch_px: float) -> DotTemplate:
-        """The template of a dot of radius ``radius_px`` on a grid of pitch ``pitch_px``."""
+        """The template of a dot of radius ``radius_px`` on a grid of pitch ``pitch_px``.
+
+        Parameters
+        ----------
+        radius_px : float
+            Dot radius in px.
+        pitch_px : float
+            Grid pitch in px: the template stops short of the neighbouring dots
+            (:func:`template_support`).
+
+        Returns
+        -------
+        DotTemplate
+            The tabulated template, cached per (radius, pitch).
+        """
         return _template(float(radius_px), float(pitch_px))
 
     def _profile(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -118,6 +154,21 @@ class DotTemplate:
         With ``pixel`` the five rows ``A, dA/dq, d2A/dq2, B, dB/dq`` of the
         pixel-integrated template ``H = A(q) + B(q) dy**2 dx**2`` instead, or only those
         numbered in ``rows``.
+
+        Parameters
+        ----------
+        q : ndarray
+            Squared distances from the template's centre (px**2).
+        pixel : bool, optional
+            The pixel-integrated template's rows instead of ``h`` and its derivatives.
+        rows : tuple of int, optional
+            With ``pixel``, only these of the five rows (default: all).
+
+        Returns
+        -------
+        tuple of ndarray
+            One array shaped like ``q`` per row: three without ``pixel``, five (or those of
+            ``rows``) with it.
         """
         if pixel and self.pixel_table is not None:
             return _lookup(self.pixel_table, self.pixel_step, q, rows)

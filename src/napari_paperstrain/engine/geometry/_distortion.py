@@ -82,6 +82,22 @@ class Distortion:
 
     ``distort`` maps ideal (pinhole) image points to where the lens puts them; the
     homography of the same joint fit is ``homography`` (ideal points to the plane).
+
+    Attributes
+    ----------
+    k1, k2 : float
+        Radial terms, of the radius over ``scale_px``.
+    p1, p2 : float
+        Tangential (decentring) terms.
+    centre : ndarray of shape (2,)
+        Distortion centre (row, col) px: the image centre.
+    scale_px : float
+        The half-diagonal of the image (px) that normalises radii.
+    homography : GridHomography or None
+        The homography fitted jointly, ideal points to the plane; None only while a
+        calibrated lens waits for its homography.
+    residual_px : float
+        RMS residual of the joint fit over the grid's nodes, px; NaN for a lens given.
     """
 
     k1: float
@@ -99,12 +115,34 @@ class Distortion:
         return np.array([self.k1, self.k2, self.p1, self.p2])
 
     def distort(self, points_px: np.ndarray) -> np.ndarray:
-        """Ideal (row, col) px to observed (distorted) px."""
+        """Ideal (row, col) px to observed (distorted) px.
+
+        Parameters
+        ----------
+        points_px : ndarray of shape (..., 2)
+            Ideal (pinhole) image points (row, col) px.
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+            Where the lens puts them, px.
+        """
         n = (np.asarray(points_px, float) - self.centre) / self.scale_px
         return distort_normalised(n, self.coefficients) * self.scale_px + self.centre
 
     def undistort(self, points_px: np.ndarray) -> np.ndarray:
-        """Observed (row, col) px of shape (..., 2) to ideal px (the inverse of ``distort``)."""
+        """Observed (row, col) px of shape (..., 2) to ideal px (the inverse of ``distort``).
+
+        Parameters
+        ----------
+        points_px : ndarray of shape (..., 2)
+            Observed image points (row, col) px.
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+            The ideal points, by fixed-point iteration to 1e-13 of the normalised radius.
+        """
         d = (np.asarray(points_px, float) - self.centre) / self.scale_px
         u, k = d.copy(), self.coefficients
         # Fixed-point iteration: contracts as long as the lens changes scale by < 100 %.
@@ -116,7 +154,18 @@ class Distortion:
         return u * self.scale_px + self.centre
 
     def max_shift_px(self, image_shape: tuple) -> float:
-        """Largest displacement the lens causes inside an image of ``image_shape``."""
+        """Largest displacement the lens causes inside an image of ``image_shape``.
+
+        Parameters
+        ----------
+        image_shape : tuple
+            Shape of the image (rows, cols, ...).
+
+        Returns
+        -------
+        float
+            The largest shift over a 41 x 41 lattice of points covering the image, px.
+        """
         m, n = image_shape[:2]
         pts = np.stack(
             np.meshgrid(np.linspace(0, m - 1, 41), np.linspace(0, n - 1, 41), indexing="ij"),
@@ -144,6 +193,17 @@ def estimate_distortion(
     terms : tuple of str
         Which of ``"k1", "k2", "p1", "p2"`` are free; the others stay zero. One view of a
         small grid near the centre constrains k2 and p1, p2 poorly: fit ``("k1",)`` then.
+
+    Returns
+    -------
+    Distortion
+        The lens, with the homography refitted on the corrected points (the one the
+        pipeline applies to undistorted markers) and the joint fit's RMS residual.
+
+    Raises
+    ------
+    ValueError
+        An unknown term, or fewer than 6 grid dots.
     """
     bad = set(terms) - set(TERMS)
     if bad:
@@ -188,6 +248,11 @@ def assign_projective(
         As for :func:`~.grid.assign_grid`.
     shape : (n_rows, n_cols), optional
         Counted along the edges (:func:`~.grid.grid_shape`) when omitted.
+
+    Returns
+    -------
+    GridAssignment
+        As :func:`~.grid.assign_grid` gives it, the nodes from the homography.
     """
     ordered = order_corners(corners)
     pos = np.asarray(positions, dtype=float).reshape(-1, 2)

@@ -19,18 +19,48 @@ from skimage.transform import ProjectiveTransform
 
 __all__ = ["GridHomography", "Tilt", "fit_homography", "predict_nodes"]
 
+#: The lens terms :func:`estimate_distortion` can fit: radial k1, k2, tangential p1, p2.
 TERMS = ("k1", "k2", "p1", "p2")
 
 
 def apply_homography(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """The homography ``matrix`` on points (..., 2); NaN stays NaN."""
+    """The homography ``matrix`` on points (..., 2); NaN stays NaN.
+
+    Parameters
+    ----------
+    matrix : ndarray of shape (3, 3)
+        The homography, acting on (first, second) coordinates as given.
+    points : ndarray of shape (..., 2)
+        The points.
+
+    Returns
+    -------
+    ndarray of shape (..., 2)
+        The mapped points.
+    """
     p = np.asarray(points, dtype=float)
     w = p @ matrix[2, :2] + matrix[2, 2]
     return (p @ matrix[:2, :2].T + matrix[:2, 2]) / w[..., None]
 
 
 def dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Least-squares homography src -> dst (any coordinate order, applied consistently)."""
+    """Least-squares homography src -> dst (any coordinate order, applied consistently).
+
+    Parameters
+    ----------
+    src, dst : ndarray of shape (K, 2)
+        Corresponding points, K >= 4.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+        The homography mapping ``src`` onto ``dst``.
+
+    Raises
+    ------
+    ValueError
+        Degenerate (collinear) points.
+    """
     if hasattr(ProjectiveTransform, "from_estimate"):  # scikit-image >= 0.26
         t = ProjectiveTransform.from_estimate(src, dst)
         ok = bool(t)
@@ -53,6 +83,20 @@ def distort_normalised(n: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 def nodes_mm(shape: tuple[int, int], pitch_mm: float) -> np.ndarray:
+    """The printed grid's nodes in the sample plane, node (0, 0) at the origin.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        Rows and columns of the grid.
+    pitch_mm : float
+        Printed grid pitch in mm.
+
+    Returns
+    -------
+    ndarray of shape (rows, cols, 2)
+        (y, x) mm of each node: ``(row, col) * pitch_mm``.
+    """
     rr, cc = np.mgrid[0 : shape[0], 0 : shape[1]]
     return np.stack([rr, cc], axis=-1) * float(pitch_mm)
 
@@ -111,7 +155,23 @@ def robust_fit(
 
 @dataclass(frozen=True)
 class Tilt:
-    """Camera tilt implied by a homography: ``R = Ry(about_y) Rx(about_x)``, degrees."""
+    """Camera tilt implied by a homography: ``R = Ry(about_y) Rx(about_x)``, degrees.
+
+    Attributes
+    ----------
+    about_x, about_y : float
+        Rotation of the optical axis about the image's x (columns) and y (rows) axes,
+        degrees.
+    total : float
+        Angle between the optical axis and the sample normal, degrees.
+    focal_px : float
+        The focal length used, px.
+    focal_estimated : bool
+        Whether ``focal_px`` was found from the homography (False: given, or the image
+        diagonal assumed).
+    distance_mm : float
+        Depth of the grid's node (0, 0) along the optical axis, mm, for that focal length.
+    """
 
     about_x: float
     about_y: float
@@ -148,11 +208,33 @@ class GridHomography:
     image_shape: tuple[int, int] | None = None
 
     def to_plane(self, points_px: np.ndarray) -> np.ndarray:
-        """Image (row, col) px of shape (..., 2) to sample-plane (y, x) mm."""
+        """Image (row, col) px of shape (..., 2) to sample-plane (y, x) mm.
+
+        Parameters
+        ----------
+        points_px : ndarray of shape (..., 2)
+            Image points (row, col) px, lens-corrected where a lens applies.
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+            (y, x) mm in the sample plane, from node (0, 0).
+        """
         return apply_homography(np.linalg.inv(self.matrix), points_px)
 
     def to_image(self, plane_mm: np.ndarray) -> np.ndarray:
-        """Sample-plane (y, x) mm of shape (..., 2) to image (row, col) px."""
+        """Sample-plane (y, x) mm of shape (..., 2) to image (row, col) px.
+
+        Parameters
+        ----------
+        plane_mm : ndarray of shape (..., 2)
+            (y, x) mm in the sample plane.
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+            Image points (row, col) px.
+        """
         return apply_homography(self.matrix, plane_mm)
 
     def tilt_deg(self, focal_px: float | None = None) -> Tilt:
@@ -166,6 +248,16 @@ class GridHomography:
             ``f`` once the principal point is known); if the view is too close to
             fronto-parallel for that, the image diagonal (a 53 degree lens) is assumed and
             ``focal_estimated`` is False.
+
+        Returns
+        -------
+        Tilt
+            The angles, with the focal length used and the distance to the grid.
+
+        Raises
+        ------
+        ValueError
+            The homography was fitted without the image shape.
         """
         if self.image_shape is None:
             raise ValueError("tilt needs the image shape: fit_homography(..., image_shape=)")

@@ -211,6 +211,11 @@ def find_grid(
     pitch_px, dot_px : float, optional
         Pitch and dot diameter in px, if known; searched for otherwise.
 
+    Returns
+    -------
+    FoundGrid
+        The grid's dots, corners, pitch and dot size, in the full image's px.
+
     Raises
     ------
     ValueError
@@ -263,5 +268,20 @@ def propose_roi(image: np.ndarray) -> np.ndarray:
     The ROI the user would otherwise click: feed it to
     :func:`setup_first_frame` / :func:`analyze`. See
     :func:`find_grid` for the grid itself and the search.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        Grey frame, dark dots on bright paper.
+
+    Returns
+    -------
+    ndarray of shape (4, 2)
+        The corner dots (row, col) px.
+
+    Raises
+    ------
+    ValueError
+        No grid of at least 3 x 3 dots is found.
     """
     return find_grid(image).corners

@@ -79,14 +79,32 @@ class PlaneMapping:
     lens: Distortion | None = None
 
     def to_mm(self, positions_px: np.ndarray) -> np.ndarray:
-        """Observed (row, col) px of shape (..., 2) to (y, x) mm; NaN stays NaN."""
+        """Observed (row, col) px of shape (..., 2) to (y, x) mm; NaN stays NaN.
+
+        Parameters
+        ----------
+        positions_px : ndarray of shape (..., 2)
+            Observed marker positions (row, col) px.
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+            (y, x) mm in the sample plane: the lens undone, then the homography's inverse.
+        """
         p = np.asarray(positions_px, dtype=float)
         if self.lens is not None:
             p = self.lens.undistort(p)
         return self.homography.to_plane(p)
 
     def to_dict(self) -> dict:
-        """JSON-ready: the homography (plane mm to image px) and the lens terms."""
+        """JSON-ready: the homography (plane mm to image px) and the lens terms.
+
+        Returns
+        -------
+        dict
+            ``homography_mm_to_px`` (3 x 3 nested list) and, with a lens, ``lens`` (its terms,
+            ``centre_px`` and scale).
+        """
         out: dict = {"homography_mm_to_px": self.homography.matrix.tolist()}
         if self.lens is not None:
             out["lens"] = {
@@ -115,6 +133,16 @@ def fit_mapping(
     image_shape : tuple or None
         Frame shape: the lens centre is the image centre (the points' own centre when
         None, which also leaves the tilt unknown).
+
+    Returns
+    -------
+    PlaneMapping
+        The homography, with the lens when one is fitted or given.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 6 grid dots, or a calibrated lens without ``image_shape``.
     """
     pitch = params.pitch_mm
     if params.lens_coefficients is not None:
@@ -198,6 +226,18 @@ def grid_coverage(grid_positions: np.ndarray, image_shape: tuple) -> float:
     A lens fitted to one view is determined only where the grid is; beyond it, at the
     image corners, it is extrapolated (a grid covering 2 % of the view can give a lens
     that makes other photographs of the same camera worse).
+
+    Parameters
+    ----------
+    grid_positions : ndarray of shape (..., 2)
+        The grid's points (row, col) px; NaN ones are left out.
+    image_shape : tuple
+        Shape of the image (rows, cols, ...).
+
+    Returns
+    -------
+    float
+        Hull area over image area, in [0, 1]; 0 for fewer than 3 points or collinear ones.
     """
     p = np.asarray(grid_positions, dtype=float).reshape(-1, 2)
     p = p[np.isfinite(p).all(axis=1)]
@@ -218,6 +258,26 @@ def lens_from_image(image: np.ndarray, pitch_mm: float = 1.0, pattern: str = "au
     side) only scales the homography, not the lens. One view constrains the lens only
     where the target is (:func:`grid_coverage`): photograph one that fills the view, with
     the camera at the focus and zoom of the test.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        Grey photograph of the target, at the size of the test's frames.
+    pitch_mm : float, optional
+        Dot pitch or chessboard square of the target, mm.
+    pattern : str, optional
+        One of :data:`CALIBRATION_PATTERNS`: the kind of target, or ``"auto"`` to
+        recognise it.
+
+    Returns
+    -------
+    Distortion
+        The lens; its ``coefficients`` go to ``Parameters.lens_coefficients``.
+
+    Raises
+    ------
+    ValueError
+        No target found in the image.
     """
     image = np.asarray(image, dtype=float)
     grid, _ = calibration_grid(image, pattern)
@@ -254,6 +314,21 @@ def grid_quality(grid_positions: np.ndarray, params: Parameters, image_shape: tu
     and no tilt warning when the homography maps the markers. For a live view of the
     set-up (the GUI), where there are no strains yet.
 
+    Parameters
+    ----------
+    grid_positions : ndarray of shape (R, C, 2)
+        First-frame dot centres (row, col) px, NaN where missing.
+    params : Parameters
+        ``geometry``, ``pitch_mm``, ``lens_distortion`` and ``lens_coefficients``.
+    image_shape : tuple
+        Shape of the first frame.
+
+    Returns
+    -------
+    dict
+        The keys of :func:`~.geometry.quality_report` (``residual_px``, ``tilt_deg``,
+        ``distortion_px``, ``warnings``, ...).
+
     Raises
     ------
     ValueError
@@ -274,6 +349,11 @@ def _max_change(a: StrainResult, b: StrainResult) -> float:
 
 def geometry_report(analysis: Analysis) -> dict:
     """The quality report of an analysis, JSON-ready, for either geometry.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The analysis of a sequence (any geometry).
 
     Returns
     -------

@@ -78,6 +78,20 @@ def perspective_bias(matrix: np.ndarray, centres_mm: np.ndarray, radius_mm: floa
     What a centre estimator that finds the ellipse's centre measures beyond where the
     homography ``matrix`` (plane mm to image px) puts the circle's centre; see
     :func:`ellipse_centres`. Zero for a fronto-parallel view or an affine ``matrix``.
+
+    Parameters
+    ----------
+    matrix : ndarray of shape (3, 3)
+        Homography from the sample plane (mm) to the image (px).
+    centres_mm : ndarray of shape (..., 2)
+        The printed circles' centres in the plane, mm.
+    radius_mm : float
+        The printed circles' radius, mm.
+
+    Returns
+    -------
+    ndarray of shape (..., 2)
+        The bias (row, col) px per circle.
     """
     c = np.asarray(centres_mm, dtype=float)
     return ellipse_centres(matrix, c, radius_mm) - apply_homography(np.asarray(matrix, float), c)

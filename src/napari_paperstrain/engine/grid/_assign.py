@@ -178,7 +178,20 @@ def grid_shape(
 
 
 def grid_nodes(corners: np.ndarray, n_rows: int, n_cols: int) -> np.ndarray:
-    """Nodes of the bilinear patch between the ordered corners, shape (n_rows, n_cols, 2)."""
+    """Nodes of the bilinear patch between the ordered corners, shape (n_rows, n_cols, 2).
+
+    Parameters
+    ----------
+    corners : ndarray of shape (4, 2)
+        Ordered corners (top-left, top-right, bottom-right, bottom-left), (row, col) px.
+    n_rows, n_cols : int
+        Rows and columns of nodes.
+
+    Returns
+    -------
+    ndarray of shape (n_rows, n_cols, 2)
+        Each node's (row, col) px; the corners are nodes (0, 0), (0, -1), (-1, -1), (-1, 0).
+    """
     tl, tr, br, bl = np.asarray(corners, dtype=float)
     v = np.linspace(0, 1, n_rows)[:, None, None]
     u = np.linspace(0, 1, n_cols)[None, :, None]
@@ -187,6 +200,20 @@ def grid_nodes(corners: np.ndarray, n_rows: int, n_cols: int) -> np.ndarray:
 
 def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) -> np.ndarray:
     """Move each ordered corner onto the nearest detected dot closer than half a pitch.
+
+    Parameters
+    ----------
+    corners : ndarray of shape (4, 2)
+        Ordered corners (:func:`order_corners`), (row, col) px.
+    positions : ndarray of shape (K, 2)
+        Detected dot centres.
+    pitch_px : float
+        Grid pitch in px.
+
+    Returns
+    -------
+    ndarray of shape (4, 2)
+        The dot centre under each corner, in the corners' order.
 
     Raises
     ------
@@ -210,6 +237,21 @@ def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) ->
 
 
 def quadratic_design(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The design matrix of a quadratic surface in the grid's (row, col) indices.
+
+    Least squares with it fits node positions as a smooth function of the node, which
+    predicts a node from its neighbours (the grid refit, the fast path's smooth fill).
+
+    Parameters
+    ----------
+    rows, cols : ndarray
+        Node indices, of one shape; scaled to [0, 1] by the callers for conditioning.
+
+    Returns
+    -------
+    ndarray of shape rows.shape + (6,)
+        The terms ``1, r, c, r**2, r c, c**2`` per node.
+    """
     return np.stack([np.ones_like(rows), rows, cols, rows * rows, rows * cols, cols * cols], -1)
 
 
@@ -217,6 +259,21 @@ def nearest_unique(nodes: np.ndarray, positions: np.ndarray, radius: float) -> n
     """For each node, the index of the nearest position within ``radius`` (-1: none).
 
     A position claimed by several nodes goes to the nearest of them only.
+
+    Parameters
+    ----------
+    nodes : ndarray of shape (N, 2)
+        Predicted node positions (row, col) px.
+    positions : ndarray of shape (K, 2)
+        Candidate dot positions.
+    radius : float
+        Largest distance at which a node takes a position (px).
+
+    Returns
+    -------
+    ndarray of shape (N,), int
+        Index into ``positions`` per node, -1 where none is within ``radius`` or the nearest
+        went to a closer node.
     """
     owner = np.full(len(nodes), -1)
     if len(positions) == 0:

@@ -53,7 +53,13 @@ class Corrections:
             seen[node] = kind
 
     def is_empty(self) -> bool:
-        """Whether no node is deleted or forced."""
+        """Whether no node is deleted or forced.
+
+        Returns
+        -------
+        bool
+            True when the corrections change nothing.
+        """
         return not self.deleted and not self.forced
 
 

@@ -87,7 +87,26 @@ def _bayer_sites(raw: rawpy.RawPy, path: Path, route: str) -> list[tuple]:
 
 
 def bin_bayer(raw: rawpy.RawPy, path: Path) -> np.ndarray:
-    """The ``"bayer2x2"`` route: one grey pixel per 2x2 quad, float32 in [0, 1]."""
+    """The ``"bayer2x2"`` route: one grey pixel per 2x2 quad, float32 in [0, 1].
+
+    Parameters
+    ----------
+    raw : rawpy.RawPy
+        The opened RAW file; only read.
+    path : Path
+        Its path, named in the error.
+
+    Returns
+    -------
+    ndarray of shape (M // 2, N // 2), float32 in [0, 1]
+        Each 2x2 quad of LibRaw's visible area, its photosites scaled between their black
+        and white levels and weighted by ``GREY_WEIGHTS`` (the two greens half each).
+
+    Raises
+    ------
+    FrameError
+        Not a 2x2 RGB Bayer sensor.
+    """
     sites = _bayer_sites(raw, path, "bayer2x2")
     data = raw.raw_image_visible  # a view into LibRaw's memory: only read here
     m, n = data.shape[0] // 2 * 2, data.shape[1] // 2 * 2
@@ -136,6 +155,13 @@ def _neighbours(
 
 def mosaic_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     """The ``"mosaic"`` route: the ``"linear"`` route's grey frame, straight from the mosaic.
+
+    Parameters
+    ----------
+    raw : rawpy.RawPy
+        The opened RAW file; only read.
+    path : Path
+        Its path, named in the error.
 
     Returns
     -------
@@ -229,6 +255,13 @@ def _binomial(block: np.ndarray) -> np.ndarray:
 
 def balanced_grey(raw: rawpy.RawPy, path: Path) -> np.ndarray:
     """The ``"balanced"`` route: photosites balanced on the paper, one binomial filter.
+
+    Parameters
+    ----------
+    raw : rawpy.RawPy
+        The opened RAW file; only read.
+    path : Path
+        Its path, named in the error.
 
     Returns
     -------

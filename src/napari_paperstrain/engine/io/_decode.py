@@ -112,6 +112,11 @@ def libraw_quiet() -> Iterator[None]:
     first so that none of it is lost, and the lock keeps two decoding threads from
     saving each other's redirected descriptor. If fd 2 cannot be duplicated (a process
     without stderr), the block runs unchanged.
+
+    Yields
+    ------
+    None
+        The block runs with fd 2 on the null device.
     """
     with STDERR_LOCK:
         with contextlib.suppress(AttributeError, OSError, ValueError):

@@ -8,6 +8,7 @@ from napari_paperstrain.engine._errors import FrameError
 
 __all__ = ["GREY_WEIGHTS"]
 
+#: R, G, B weights of a grey level (Rec. 709 luminance), for every RAW route.
 GREY_WEIGHTS: tuple[float, float, float] = (0.2126, 0.7152, 0.0722)  # R, G, B (Rec. 709)
 
 

@@ -59,11 +59,13 @@ RAW_ROUTES: tuple[str, ...] = ("auto", "linear", "mosaic", "balanced", "bayer2x2
 #: ``"mosaic"`` route gives a sequence's first RAW frame to within this of the
 #: ``"linear"`` route (LibRaw's 16-bit rounding leaves 2.5e-5).
 MOSAIC_TOLERANCE = 1e-4
+#: File extensions read as camera RAW (by rawpy), compared in lower case.
 RAW_EXTENSIONS = frozenset(
     ".3fr .ari .arw .bay .cap .cr2 .cr3 .crw .dcr .dcs .dng .drf .erf .fff .iiq .k25 .kdc .mdc "
     ".mef .mos .mrw .nef .nrw .orf .pef .ptx .pxn .raf .raw .rw2 .rwl .rwz .sr2 .srf .srw "
     ".x3f".split()
 )
+#: File extensions read as ordinary images, compared in lower case.
 IMAGE_EXTENSIONS = frozenset({".tif", ".tiff", ".png", ".jpg", ".jpeg", ".bmp"})
 
 _DIGITS = re.compile(r"([0-9]+)")  # ASCII only: int() rejects digits such as '²'

@@ -68,6 +68,7 @@ __all__ = [
     "write_results",
 ]
 
+#: The columns of ``markers.csv``, in order (new ones go at the end).
 MARKER_COLUMNS = (
     "frame",
     "file",
@@ -83,6 +84,7 @@ MARKER_COLUMNS = (
     "strength",
     "flags",
 )
+#: The standard columns of ``strain.csv``, in order; the rig's follow them.
 STRAIN_COLUMNS = (
     "frame",
     "file",
@@ -97,7 +99,15 @@ STRAIN_COLUMNS = (
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder.
+
+    Parameters
+    ----------
+    path : Path
+        The file to write; a reader sees either its previous content or ``data``, whole.
+    data : bytes
+        The content.
+    """
     path = Path(path)
     # Not mkstemp: its files are 0600, so results on a shared lab disk would be the
     # writer's alone. Created with 0666, the umask gives the mode any new file gets.
@@ -179,7 +189,24 @@ def _nan_to_none(x: float) -> float | None:
 
 
 def summary(a: Analysis, names: Sequence[str]) -> dict:
-    """The summary.json content as a dict."""
+    """The summary.json content as a dict.
+
+    Parameters
+    ----------
+    a : Analysis
+        The analysis.
+    names : sequence of str
+        One file name per frame, as in the ``file`` column of ``markers.csv``.
+
+    Returns
+    -------
+    dict
+        What ``summary.json`` holds: the engine version, the parameters given and used,
+        RES (detection and scale) and dot size with whether they were estimated, the ROI
+        corners and grid shape, markers found, missing, suspect and lost per frame, the
+        corrections, the Poisson fit (``nu0`` and its standard error, slope, R^2, frames),
+        the largest mean strain, the final jaw slip and :func:`tracking_summary`.
+    """
     first = a.first
     lost = (a.valid[0][None] & ~a.valid).sum(axis=(1, 2))
     return {

@@ -37,7 +37,17 @@ def break_frame(a: Analysis) -> int | None:
     """The frame at which the sample broke, or None if it did not.
 
     From the tracker's report when the analysis carries one, else found afresh from the
-    tracked positions (:func:`~.quality.first_break`).
+    tracked positions (:func:`~.track.first_break`).
+
+    Parameters
+    ----------
+    a : Analysis
+        The analysis.
+
+    Returns
+    -------
+    int or None
+        The first frame of the break (every marker invalid from it on), None without one.
     """
     report = getattr(a, "tracking", None)
     if report is not None:
@@ -88,6 +98,11 @@ def marker_flags(a: Analysis) -> np.ndarray:
     (a node without a dot, or deleted, in the first frame; a marker removed after
     tracking) is ``NOT_FOUND``, so that ``flags`` is 0 exactly for clean valid markers.
 
+    Parameters
+    ----------
+    a : Analysis
+        The analysis.
+
     Returns
     -------
     ndarray of shape (F, R, C), uint8
@@ -122,6 +137,19 @@ def tracking_summary(a: Analysis) -> dict:
 
     From the tracker's report (:func:`read_tracking` gives it back for results read from
     disk, so they write the same summary), or from the tracked positions without one.
+
+    Parameters
+    ----------
+    a : Analysis
+        The analysis.
+
+    Returns
+    -------
+    dict
+        ``break_frame`` (int or None), ``last_valid_frame`` (int), ``gaps`` (a list of
+        ``{"grid_row", "grid_col", "first_lost_frame", "recovered_frame"}``, the last None
+        when the marker never came back) and ``reregistered_frames`` (a list of
+        ``{"frame", "shift_px"}``, the grid's shift (rows, cols)).
     """
     broke = break_frame(a)
     report = _report(a)
@@ -197,7 +225,19 @@ def read_tracking(folder: str | Path, shape: tuple[int, ...]) -> TrackReport | N
 
 
 def empty_frames_warning(analysis: Analysis) -> str | None:
-    """ "no marker was tracked in frames ..." when whole frames lost every marker, or None."""
+    """ "no marker was tracked in frames ..." when whole frames lost every marker, or None.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The analysis, as :func:`analyze` returns it or as read back from a results folder.
+
+    Returns
+    -------
+    str or None
+        The warning naming those frames (the first 8), or None. Frames after a break are
+        not counted: no frame has markers there.
+    """
     empty = np.flatnonzero(~analysis.valid.any(axis=(1, 2)))
     broke = analysis.tracking.break_frame if analysis.tracking is not None else None
     if broke is not None:
@@ -215,8 +255,19 @@ def empty_frames_warning(analysis: Analysis) -> str | None:
 def suspect_first_dots(analysis: Analysis) -> list[tuple[int, int]]:
     """(grid_row, grid_col) of the first frame's dots a fibre probably crosses.
 
-    :func:`~.quality.suspect_unplaced` of the first frame and the corrections (napari
+    :func:`~.track.suspect_unplaced` of the first frame and the corrections (napari
     rings the same dots).
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The analysis, as :func:`analyze` returns it or as read back from a results folder.
+
+    Returns
+    -------
+    list of (int, int)
+        (grid_row, grid_col) of each suspect dot, row by row; nodes placed by hand are not
+        named.
     """
     first = analysis.first
     placed = [(r, c) for r, c, _, _ in analysis.corrections.forced]
@@ -225,7 +276,18 @@ def suspect_first_dots(analysis: Analysis) -> list[tuple[int, int]]:
 
 
 def suspect_dots_warning(analysis: Analysis) -> str | None:
-    """ "n dots of frame 0 look crossed by a fibre ..." naming them, or None."""
+    """ "n dots of frame 0 look crossed by a fibre ..." naming them, or None.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The analysis, as :func:`analyze` returns it or as read back from a results folder.
+
+    Returns
+    -------
+    str or None
+        The warning naming the nodes (the first 8) of :func:`suspect_first_dots`, or None.
+    """
     nodes = suspect_first_dots(analysis)
     if not nodes:
         return None
@@ -240,7 +302,19 @@ def suspect_dots_warning(analysis: Analysis) -> str | None:
 
 
 def crowded_dots_warning(analysis: Analysis) -> str | None:
-    """A warning when the dots are too close for the sub-pixel template's full reach."""
+    """A warning when the dots are too close for the sub-pixel template's full reach.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The analysis, as :func:`analyze` returns it or as read back from a results folder.
+
+    Returns
+    -------
+    str or None
+        The warning, naming the dot size, the pitch and the template's reach; None when
+        the template reaches as far as on a roomier grid.
+    """
     first = analysis.first
     radius = 0.5 * first.dot_mm * first.res_px_per_mm
     used, wanted = template_support(radius, first.pitch_px)
@@ -256,7 +330,18 @@ def crowded_dots_warning(analysis: Analysis) -> str | None:
 
 def analysis_warnings(analysis: Analysis) -> list[str]:
     """The one-line warnings an analysis deserves: frames without markers, a thin fit,
-    first-frame dots a fibre crosses, dots too crowded for the sub-pixel template."""
+    first-frame dots a fibre crosses, dots too crowded for the sub-pixel template.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The analysis, as :func:`analyze` returns it or as read back from a results folder.
+
+    Returns
+    -------
+    list of str
+        One line per warning, in that order; empty when none applies.
+    """
     a = analysis
     notes = (
         empty_frames_warning(a),

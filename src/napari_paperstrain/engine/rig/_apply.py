@@ -68,8 +68,11 @@ class RigResult:
     jaw_mm : ndarray (F,) or None
         The moving plate's travel (mm) away from the sample's centre, camera motion removed.
     time_s : ndarray (F,) or None
-        Image times from the first frame (s); ``time_source`` says whence (exif, interval).
+        Image times from the first frame (s).
+    time_source : str or None
+        Whence ``time_s`` came: ``'exif'`` or ``'interval'``.
     log : MachineLog or None
+        The testing machine's log, when one was given.
     sync : SyncResult or None
         None when the shift was given rather than found.
     dt_s : float or None
@@ -80,8 +83,9 @@ class RigResult:
     width_mm, thickness_mm, clamp_length_mm : float or None
         As given, else from the log's header.
     tensile : TensileProperties or None
-        ISO 1924-2 values from force and the optical ``mean_strain_y``; ``tensile_error``
-        says why they are missing when a log was given.
+        ISO 1924-2 values from force and the optical ``mean_strain_y``.
+    tensile_error : str or None
+        Why ``tensile`` is missing when a log was given (a one-line message).
     """
 
     analysis: Analysis
@@ -143,6 +147,19 @@ def camera_drift(camera: Sequence, point: ArrayLike) -> np.ndarray:
 
     The apparent shift of a still point at ``point`` (the sample's centre, say) and the
     apparent rotation of the scene; what compensation removed.
+
+    Parameters
+    ----------
+    camera : sequence of transforms
+        One per frame: the fixed plate's motion from frame 0 (:meth:`PlateTrack.motions`),
+        skimage transforms or (3, 3) matrices.
+    point : array-like of shape (2,)
+        The still point (row, col) px.
+
+    Returns
+    -------
+    ndarray of shape (F, 3)
+        Per frame: dy px, dx px, rotation in degrees.
     """
     c = np.asarray(point, dtype=float)
     out = []
@@ -166,6 +183,29 @@ def jaw_travel_mm(
     The moving plate's displacement (:func:`.rig.jaw_displacement_mm`, camera motion
     removed when ``camera`` is given) along the frame-0 direction from ``sample_centre``
     (row, col px) to the plate: a tensile test pulls the jaw away from the sample.
+
+    Parameters
+    ----------
+    moving : PlateTrack
+        The moving plate's corners through the sequence.
+    sample_centre : array-like of shape (2,)
+        The sample's centre (row, col) px in frame 0.
+    res_px_per_mm : float, optional
+        The scale; else ``square_mm`` on the plate.
+    square_mm : float, optional
+        The plate's printed square, mm.
+    camera : sequence of transforms, optional
+        The fixed plate's motion per frame, removed first.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        The travel, mm; NaN where the plate was lost.
+
+    Raises
+    ------
+    RigError
+        The moving plate's centre is the sample's centre: no direction to measure along.
     """
     disp = jaw_displacement_mm(moving, res_px_per_mm, square_mm=square_mm, fixed=camera)
     direction = np.nanmean(moving.corners[0].reshape(-1, 2), axis=0) - np.asarray(sample_centre)
@@ -182,6 +222,26 @@ def sequence_times(
 
     The interval, when given, wins: it is the user's word for frames without usable times.
     EXIF times that do not increase (whole seconds, several frames a second) are refused.
+
+    Parameters
+    ----------
+    paths : sequence of path-like or None
+        The frame files, in order.
+    frame_interval_s : float, optional
+        Seconds between frames; when given, EXIF times are not read.
+
+    Returns
+    -------
+    times : ndarray of shape (F,)
+        Seconds from the first frame.
+    source : str
+        ``'interval'`` or ``'exif'``.
+
+    Raises
+    ------
+    SyncError
+        No files and no interval, a file without a capture time, or times that do not
+        increase.
     """
     if frame_interval_s is not None:
         return frame_times(len(paths or ()), frame_interval_s), "interval"
@@ -205,7 +265,19 @@ def _metadata(log: MachineLog | None, key: str, given: float | None) -> float | 
 
 
 def named_regions(fixed_region: ArrayLike | None, moving_region: ArrayLike | None) -> dict:
-    """The plate regions given, fixed first, keyed by the name their errors carry."""
+    """The plate regions given, fixed first, keyed by the name their errors carry.
+
+    Parameters
+    ----------
+    fixed_region, moving_region : array-like or None
+        The plates' regions in frame 0 (a box or four vertices), None when not given.
+
+    Returns
+    -------
+    dict
+        ``"fixed plate"`` and ``"moving plate"`` to their regions, those given, in that
+        order.
+    """
     pairs = (("fixed plate", fixed_region), ("moving plate", moving_region))
     return {name: region for name, region in pairs if region is not None}
 

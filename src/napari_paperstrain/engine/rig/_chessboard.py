@@ -129,6 +129,24 @@ def refine_corners(
     Each must lie within half a window of its corner; ``half_window`` (px) defaults to 0.45
     of the local square side. Returns the refined (R, C, 2) corners, NaN where refinement
     failed or found no chessboard corner, and ``ok`` (R, C).
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        Grey frame.
+    corners : ndarray of shape (R, C, 2)
+        Approximate corners (row, col) px; NaN ones are skipped.
+    half_window : float, optional
+        Half the refinement window, px.
+    smooth_px : float, optional
+        Scale (px) of the spline smoothing the image.
+
+    Returns
+    -------
+    corners : ndarray of shape (R, C, 2)
+        The refined corners; NaN where refinement failed.
+    ok : ndarray of shape (R, C), bool
+        Where a chessboard corner was found.
     """
     grid = np.asarray(corners, dtype=float)
     half = _half_window(grid) if half_window is None else np.full(grid.shape[:2], half_window)

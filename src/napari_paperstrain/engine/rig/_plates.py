@@ -45,6 +45,15 @@ class PlateTrack:
 
     ``corners`` (F, R, C, 2) (row, col) px, NaN where ``valid`` (F, R, C) is False (a lost
     corner); ``reacquired`` (F,) marks frames where the plate had to be found afresh.
+
+    Attributes
+    ----------
+    corners : ndarray of shape (F, R, C, 2)
+        Inner corners (row, col) px per frame; NaN where lost.
+    valid : ndarray of shape (F, R, C), bool
+        Whether each corner was found in that frame.
+    reacquired : ndarray of shape (F,), bool
+        Frames in which the plate was searched afresh.
     """
 
     corners: np.ndarray
@@ -52,7 +61,18 @@ class PlateTrack:
     reacquired: np.ndarray
 
     def motions(self, kind: str = "similarity") -> list:
-        """The plate's motion from frame 0 to every frame (:func:`plate_motion`)."""
+        """The plate's motion from frame 0 to every frame (:func:`plate_motion`).
+
+        Parameters
+        ----------
+        kind : {"similarity", "rigid", "affine"}, optional
+            The motion fitted (:func:`plate_motion`).
+
+        Returns
+        -------
+        list of skimage transforms
+            One per frame, the identity for frame 0.
+        """
         return [plate_motion(self.corners[0], c, kind) for c in self.corners]
 
 
@@ -143,7 +163,22 @@ class PlateTracker:
         self._next = 0
 
     def step(self, f: int, image: np.ndarray) -> None:
-        """Find (frame 0) or follow the plates in frame ``f``, given right after ``f - 1``."""
+        """Find (frame 0) or follow the plates in frame ``f``, given right after ``f - 1``.
+
+        Parameters
+        ----------
+        f : int
+            The frame's index: 0, then each next one in turn.
+        image : ndarray of shape (M, N)
+            The grey frame.
+
+        Raises
+        ------
+        ValueError
+            A frame fed out of order, or past the sequence's length.
+        PlateError
+            Frame 0 shows no chessboard in a region (named).
+        """
         if f != self._next or f >= self.n_frames:
             raise ValueError(f"plates fed frame {f}, expected {self._next} of {self.n_frames}")
         if f == 0:
@@ -165,7 +200,13 @@ class PlateTracker:
         return self._next == self.n_frames
 
     def tracks(self) -> list[PlateTrack]:
-        """One :class:`PlateTrack` per region, in order (frames not fed yet are NaN)."""
+        """One :class:`PlateTrack` per region, in order (frames not fed yet are NaN).
+
+        Returns
+        -------
+        list of PlateTrack
+            In the order of the regions.
+        """
         return [follower.track() for follower in self._followers]
 
 
@@ -184,6 +225,17 @@ def track_plates(
     more than a tenth of a square. When corners are lost the plate is searched afresh
     around the prediction, so a jump by a whole square is recovered, not mislabelled.
 
+    Parameters
+    ----------
+    frames : sequence of ndarray
+        Grey frames, in order.
+    regions : sequence of array-like
+        Each plate in frame 0: a box (r0, c0, r1, c1) or (4, 2) vertices.
+    pattern : (int, int), optional
+        Inner corners of every plate's board (n_rows, n_cols).
+    names : sequence of str, optional
+        Each plate's name in the errors.
+
     Returns
     -------
     list of PlateTrack
@@ -198,7 +250,23 @@ def track_plates(
 def track_plate(
     frames: Sequence[np.ndarray], region: ArrayLike | None, pattern: tuple[int, int] | None = None
 ) -> PlateTrack:
-    """Follow one plate's inner corners through ``frames`` (:func:`track_plates`)."""
+    """Follow one plate's inner corners through ``frames`` (:func:`track_plates`).
+
+    Parameters
+    ----------
+    frames : sequence of ndarray
+        Grey frames, in order.
+    region : array-like or None
+        The plate in frame 0: a box (r0, c0, r1, c1) or (4, 2) vertices; the whole image
+        if None.
+    pattern : (int, int), optional
+        Inner corners (n_rows, n_cols); the largest board in the region when omitted.
+
+    Returns
+    -------
+    PlateTrack
+        The plate's corners through ``frames``.
+    """
     return track_plates(frames, [region], pattern)[0]
 
 
@@ -265,6 +333,23 @@ def compensate(
     ``transforms`` is one transform, applied to every point, or one per frame (the fixed
     plate's :meth:`PlateTrack.motions`) with ``points`` (F, ..., 2). Each point goes back to
     where it was seen had the camera not moved since frame 0; NaN stays NaN.
+
+    Parameters
+    ----------
+    points : array-like of shape (..., 2) or (F, ..., 2)
+        Points (row, col) px as seen.
+    transforms : transform, (3, 3) array, or sequence of them
+        The camera's apparent motion from frame 0: one for all points, or one per frame.
+
+    Returns
+    -------
+    ndarray
+        The points in frame 0's camera, shaped like ``points``.
+
+    Raises
+    ------
+    ValueError
+        A number of transforms other than the number of frames of points.
     """
     pts = np.asarray(points, dtype=float)
     single = hasattr(transforms, "params") or np.ndim(transforms) == 2
@@ -292,6 +377,27 @@ def jaw_displacement_mm(
     (the fixed plate's :class:`PlateTrack`, or its per-frame transforms) has removed the
     camera's motion. Scale: ``res_px_per_mm``, or ``square_mm`` (the printed square) on
     the plate itself in frame 0, right even when the plate is not in the sample's plane.
+
+    Parameters
+    ----------
+    track : PlateTrack
+        The moving plate's corners through the sequence.
+    res_px_per_mm : float, optional
+        The scale; else ``square_mm`` on the plate.
+    square_mm : float, optional
+        The plate's printed square, mm.
+    fixed : PlateTrack or sequence of transforms, optional
+        The camera's motion, removed first.
+
+    Returns
+    -------
+    ndarray of shape (F, 2)
+        (dy, dx) mm per frame.
+
+    Raises
+    ------
+    ValueError
+        Neither ``res_px_per_mm`` nor ``square_mm``.
     """
     corners = track.corners
     if fixed is not None:

@@ -127,6 +127,16 @@ def _libraw_time(path: Path) -> tuple[float, float, float | None] | None:
 def read_image_time(path: str | os.PathLike[str]) -> ImageTime:
     """The capture time of one image or RAW file (the module docstring says from which tags).
 
+    Parameters
+    ----------
+    path : path-like
+        The image or RAW file.
+
+    Returns
+    -------
+    ImageTime
+        The time, its resolution and offset, and the reader that found it.
+
     Raises
     ------
     SyncError
@@ -176,7 +186,27 @@ def image_times(paths: Sequence[str | os.PathLike[str]], *, origin: str = "first
 
 
 def frame_times(n: int, interval_s: float, start_s: float = 0.0) -> np.ndarray:
-    """``start_s + interval_s * arange(n)``: frame times (s) for images without EXIF times."""
+    """``start_s + interval_s * arange(n)``: frame times (s) for images without EXIF times.
+
+    Parameters
+    ----------
+    n : int
+        Number of frames.
+    interval_s : float
+        Seconds between frames, positive.
+    start_s : float, optional
+        Time of the first frame.
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        The times, s.
+
+    Raises
+    ------
+    SyncError
+        An interval that is not a positive number.
+    """
     if not (n >= 0 and np.isfinite(interval_s) and interval_s > 0):
         raise SyncError(f"frame interval {interval_s!r} s is not positive; give it in seconds")
     return start_s + interval_s * np.arange(n, dtype=np.float64)
@@ -332,12 +362,44 @@ def machine_at(
     image_t: np.ndarray, dt: float | SyncResult, machine_t: np.ndarray, values: np.ndarray
 ) -> np.ndarray:
     """A log channel at machine times ``image_t + dt`` (dt: float or SyncResult), linearly
-    interpolated; NaN for frames outside the log."""
+    interpolated; NaN for frames outside the log.
+
+    Parameters
+    ----------
+    image_t : ndarray of shape (F,)
+        Image times (s).
+    dt : float or SyncResult
+        Image time + ``dt`` = machine time.
+    machine_t : ndarray of shape (T,)
+        The log's times (s).
+    values : ndarray of shape (T,)
+        The channel at those times.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        The channel per frame.
+    """
     shift = dt.dt if isinstance(dt, SyncResult) else float(dt)
     mt, mv = _monotonic(machine_t, values)
     return np.interp(np.asarray(image_t, np.float64) + shift, mt, mv, left=np.nan, right=np.nan)
 
 
 def force_at(image_t: np.ndarray, dt: float | SyncResult, log: MachineLog) -> np.ndarray:
-    """The machine force (N) at each frame: :func:`machine_at` of ``log.force_n``."""
+    """The machine force (N) at each frame: :func:`machine_at` of ``log.force_n``.
+
+    Parameters
+    ----------
+    image_t : ndarray of shape (F,)
+        Image times (s).
+    dt : float or SyncResult
+        Image time + ``dt`` = machine time.
+    log : MachineLog
+        The machine's log.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        Force (N) per frame; NaN outside the log.
+    """
     return machine_at(image_t, dt, log.time_s, log.force_n)

@@ -70,12 +70,34 @@ class NodeChoice:
 
     @classmethod
     def node(cls, row: int, col: int) -> NodeChoice:
-        """Node (row, col)."""
+        """Node (row, col).
+
+        Parameters
+        ----------
+        row, col : int
+            The node, 0-based as ``grid_row``, ``grid_col`` of ``markers.csv``.
+
+        Returns
+        -------
+        NodeChoice
+            Of kind ``"node"``, ``first == last == (row, col)``.
+        """
         return cls("node", (int(row), int(col)), (int(row), int(col)))
 
     @classmethod
     def region(cls, r0: int, c0: int, r1: int, c1: int) -> NodeChoice:
-        """The nodes from (r0, c0) to (r1, c1), inclusive, in either order."""
+        """The nodes from (r0, c0) to (r1, c1), inclusive, in either order.
+
+        Parameters
+        ----------
+        r0, c0, r1, c1 : int
+            Two opposite corner nodes of the region.
+
+        Returns
+        -------
+        NodeChoice
+            Of kind ``"region"``, ``first`` the smaller row and column, ``last`` the larger.
+        """
         rows, cols = sorted((int(r0), int(r1))), sorted((int(c0), int(c1)))
         return cls("region", (rows[0], cols[0]), (rows[1], cols[1]))
 
@@ -157,6 +179,19 @@ def centre_node(fields: Mapping[str, np.ndarray], component: str = "eyy") -> tup
     The first in (row, col) order among equally near nodes. On an even grid the centre
     falls between nodes, and a node at it may have lost a dot of its base.
 
+    Parameters
+    ----------
+    fields : mapping of str to ndarray (F, R, C)
+        Local strain fields by name (a ``fields.npz``, or an analysis'
+        :func:`strain_fields`).
+    component : str, optional
+        The field that must be defined, one of :data:`COMPONENTS`.
+
+    Returns
+    -------
+    (int, int)
+        (grid_row, grid_col) of the node.
+
     Raises
     ------
     LocalStrainError
@@ -181,6 +216,21 @@ def max_strain_node(
 
     The final frame is the last one in which any node has a strain: after a break the
     markers are lost, and the frame before it shows where the sample strained most.
+
+    Parameters
+    ----------
+    fields : mapping of str to ndarray (F, R, C)
+        Local strain fields by name (a ``fields.npz``, or an analysis'
+        :func:`strain_fields`).
+    component : str, optional
+        The field that must be defined, one of :data:`COMPONENTS`.
+    frame : int, optional
+        The frame to look in (default: the last frame in which any node has a strain).
+
+    Returns
+    -------
+    (int, int)
+        (grid_row, grid_col) of the node with the largest ``component``.
 
     Raises
     ------

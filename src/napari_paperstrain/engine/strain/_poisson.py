@@ -47,6 +47,19 @@ class PoissonFit:
     """The linear fit ``nu = intercept + slope * Sy`` over the frames used (Fig. 6).
 
     ``intercept`` is Poisson's ratio extrapolated to zero strain.
+
+    Attributes
+    ----------
+    intercept : float
+        nu0, Poisson's ratio at zero strain; NaN when there is no fit.
+    slope : float
+        d nu / d Sy; NaN when there is no fit.
+    frames : ndarray of int
+        The frames fitted (those of large enough strain).
+    r_squared : float
+        Coefficient of determination of the fit (1 when nu is the same in every frame).
+    intercept_stderr : float
+        Standard error of ``intercept``; NaN for a fit on two frames or none.
     """
 
     intercept: float
@@ -122,6 +135,21 @@ def fit_warning(mean_y: np.ndarray, fit: PoissonFit, min_strain_fraction: float)
     The frames fitted are those reaching ``min_strain_fraction`` of the largest ``|Sy|``,
     so one frame far above the others (a glitch, a crack opening before the break is
     seen) leaves almost nothing to fit: the warning names it.
+
+    Parameters
+    ----------
+    mean_y : ndarray of shape (F,)
+        Mean tensile strain Sy per frame.
+    fit : PoissonFit
+        The fit of :func:`fit_poisson`.
+    min_strain_fraction : float
+        The fraction of the largest ``|Sy|`` the fitted frames reach.
+
+    Returns
+    -------
+    str or None
+        One line: too few strained frames for a fit, or a fit on fewer than
+        :data:`MIN_FIT_FRAMES` frames naming the frame of the largest strain.
     """
     if len(fit.frames) >= MIN_FIT_FRAMES:
         return None

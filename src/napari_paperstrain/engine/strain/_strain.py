@@ -58,12 +58,37 @@ def to_mm(positions: np.ndarray, res_px_per_mm: float, origin: np.ndarray) -> np
 
     One isotropic scale: the sensor's pixels are square and the camera looks along the
     normal of the sample, as the paper assumes.
+
+    Parameters
+    ----------
+    positions : ndarray of shape (..., 2)
+        (row, col) px.
+    res_px_per_mm : float
+        The scale, px per mm of the sample.
+    origin : ndarray of shape (2,)
+        (row, col) px that becomes (0, 0) mm.
+
+    Returns
+    -------
+    ndarray of shape (..., 2)
+        (y, x) mm.
     """
     return (np.asarray(positions, dtype=float) - np.asarray(origin, dtype=float)) / res_px_per_mm
 
 
 def displacements(positions_mm: np.ndarray) -> np.ndarray:
-    """Eq. 5: displacement of every dot from the first frame, shape (F, R, C, 2) in mm."""
+    """Eq. 5: displacement of every dot from the first frame, shape (F, R, C, 2) in mm.
+
+    Parameters
+    ----------
+    positions_mm : ndarray of shape (F, R, C, 2)
+        (y, x) of every dot in mm per frame.
+
+    Returns
+    -------
+    ndarray of shape (F, R, C, 2)
+        ``positions_mm - positions_mm[0]``; NaN where a dot is lost in either frame.
+    """
     return positions_mm - positions_mm[0]
 
 
@@ -198,7 +223,23 @@ def mean_strains(field: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class StrainResult:
-    """Everything eqs. 1 to 8 give for one sequence."""
+    """Everything eqs. 1 to 8 give for one sequence.
+
+    Attributes
+    ----------
+    positions_mm : ndarray of shape (F, R, C, 2)
+        (y, x) of every dot in mm (eqs. 1, 4); NaN where invalid.
+    displacement_mm : ndarray of shape (F, R, C, 2)
+        Displacement of every dot from the first frame, mm (eq. 5).
+    eps_x, eps_y : ndarray of shape (F, R, C)
+        Local strains over a base of ``2 m`` pitches along the rows and the columns of dots
+        (eqs. 6-8); NaN at the edges and where a dot of the base is lost.
+    tensor : dict of str to ndarray (F, R, C)
+        The small-strain tensor and its derived fields (:func:`strain_tensor`): ``exx``,
+        ``eyy``, ``exy``, ``e1``, ``e2``, ``theta``, ``rotation``.
+    mean_x, mean_y, mean_xy : ndarray of shape (F,)
+        Sx, Sy and the mean tensor shear per frame (:func:`mean_strains`).
+    """
 
     positions_mm: np.ndarray
     displacement_mm: np.ndarray

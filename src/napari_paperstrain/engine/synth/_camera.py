@@ -59,11 +59,28 @@ class Camera:
     k1: float = 0.0
 
     def focal(self, shape: tuple[int, int]) -> float:
-        """Focal length in px for an image of ``shape``: the diagonal if ``focal_px`` is None."""
+        """Focal length in px for an image of ``shape``: the diagonal if ``focal_px`` is None.
+
+        Parameters
+        ----------
+        shape : (int, int)
+            Image shape (rows, cols).
+
+        Returns
+        -------
+        float
+            The focal length, px.
+        """
         return float(self.focal_px or np.hypot(*shape))
 
     def rotation(self) -> np.ndarray:
-        """The 3x3 rotation ``Ry(tilt_y) Rx(tilt_x)`` of sample-plane (x, y, z) into the camera."""
+        """The 3x3 rotation ``Ry(tilt_y) Rx(tilt_x)`` of sample-plane (x, y, z) into the camera.
+
+        Returns
+        -------
+        ndarray of shape (3, 3)
+            The rotation matrix.
+        """
         a, b = np.radians(self.tilt_x_deg), np.radians(self.tilt_y_deg)
         rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
         ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
@@ -75,6 +92,18 @@ def camera_map(spec: PaperSpec, camera: Camera) -> Callable[[np.ndarray], np.nda
 
     Returns a function of (K, 2) points. The flat view's centre lands at the same
     (slightly off-pixel) point of the image, at RES px/mm.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper and its flat view (shape, RES).
+    camera : Camera
+        Tilt, focal length and lens.
+
+    Returns
+    -------
+    callable
+        ``mapping(points)``: (K, 2) flat-view (row, col) px to (K, 2) image (row, col) px.
     """
     f = camera.focal(spec.shape)
     pp = (np.asarray(spec.shape, float) - 1) / 2
@@ -115,6 +144,17 @@ def render_camera_frame(
     frame_index: int = 0,
 ) -> np.ndarray:
     """One frame of the sample moved by ``motion`` (in the sample plane), through ``camera``.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper and its flat view.
+    camera : Camera
+        The camera.
+    motion : Motion, optional
+        The sample's motion in the sample plane (none by default).
+    frame_index : int, optional
+        Index of the frame, which seeds its sensor noise.
 
     Returns
     -------
@@ -163,6 +203,12 @@ class CameraSequence:
         ``spec.angle_deg`` is 0.
     true_strain_x, true_strain_y : ndarray (F,)
         Eq. 8 strains of the sample motion (``matrix - 1`` on the diagonal).
+    spec : PaperSpec
+        The paper and its flat view.
+    camera : Camera
+        The camera it is photographed through.
+    motions : list of Motion
+        The sample's motion per frame, in the sample plane.
     """
 
     frames: list[np.ndarray]
@@ -177,7 +223,22 @@ class CameraSequence:
 
 
 def make_camera_sequence(spec: PaperSpec, camera: Camera, motions: list[Motion]) -> CameraSequence:
-    """Render ``motions`` of the sample through ``camera`` with their truth."""
+    """Render ``motions`` of the sample through ``camera`` with their truth.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper and its flat view.
+    camera : Camera
+        The camera.
+    motions : list of Motion
+        The sample's motion per frame, in the flat view's px.
+
+    Returns
+    -------
+    CameraSequence
+        Frames, corners and the truth in the image and in the sample plane.
+    """
     mapping = camera_map(spec, camera)
     g0 = grid_centres(spec)
     centre = image_centre(spec)

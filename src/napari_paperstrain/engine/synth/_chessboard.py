@@ -85,6 +85,11 @@ def render_chessboard(
         Side of a square in the flat view, px.
     blur_px : float
         Gaussian blur (sigma) in the flat view, px.
+
+    Returns
+    -------
+    ChessboardPhoto
+        The photograph and the true image positions of its inner corners.
     """
     m, n = spec.shape
     ss = 4

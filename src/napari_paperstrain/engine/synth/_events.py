@@ -60,6 +60,15 @@ class Occlusion:
     """Something over the dot of ``node`` = (grid_row, grid_col) in ``frames``.
 
     ``kind`` is ``"speck"`` (hides the dot) or ``"fibre"`` (crosses it off-centre).
+
+    Attributes
+    ----------
+    node : (int, int)
+        The covered dot, (grid_row, grid_col).
+    frames : tuple of int
+        The frames in which it is covered.
+    kind : str
+        ``"speck"`` or ``"fibre"``.
     """
 
     node: tuple[int, int]
@@ -124,7 +133,29 @@ def occlusion_sequence(
     max_strain: float = 0.02,
     spec: PaperSpec = EVENT_SPEC,
 ) -> SyntheticSequence:
-    """A tensile test in which specks and fibres cover some dots in some frames."""
+    """A tensile test in which specks and fibres cover some dots in some frames.
+
+    Parameters
+    ----------
+    occlusions : tuple of Occlusion
+        What covers which dot in which frames.
+    n_frames : int, optional
+        Frames of the test.
+    max_strain : float, optional
+        Strain of the last frame along the rows (Poisson's ratio 0.25 across).
+    spec : PaperSpec, optional
+        The paper and its view.
+
+    Returns
+    -------
+    SyntheticSequence
+        The frames with their truth (Poisson's ratio 0.25).
+
+    Raises
+    ------
+    ValueError
+        An occlusion of unknown ``kind``.
+    """
     motions = _tensile(n_frames, max_strain)
     scene = draw_scene(spec)
     truth = _truth(spec, motions)
@@ -159,6 +190,26 @@ def jump_sequence(
     With ``roi_margin`` > 0 the ROI (``corners``) leaves that many rows and columns of
     printed dots outside on every side, so that the dots alone cannot tell a jump of
     whole pitches from no jump; ``true_positions`` still holds the whole printed grid.
+
+    Parameters
+    ----------
+    jump_px : (float, float)
+        The jump (row, col) px, kept in every later frame.
+    jump_frame : int, optional
+        The first frame after the jump.
+    n_frames : int, optional
+        Frames of the test.
+    max_strain : float, optional
+        Strain of the last frame along the rows (Poisson's ratio 0.25 across).
+    spec : PaperSpec, optional
+        The paper and its view.
+    roi_margin : int, optional
+        Rows and columns of printed dots left outside the ROI on every side.
+
+    Returns
+    -------
+    SyntheticSequence
+        The frames with their truth (Poisson's ratio 0.25).
     """
     motions = [
         replace(m, offset=np.asarray(m.offset) + (np.asarray(jump_px) if i >= jump_frame else 0))
@@ -197,6 +248,22 @@ def skipped_sequence(
 
     With the defaults frames 5 to 11 are missing: the strain steps from 1 % to 3 % and
     the top row moves 0.78 pitch between two frames, the bottom row not at all.
+
+    Parameters
+    ----------
+    kept : tuple of int, optional
+        The frames that remain, in order.
+    n_frames : int, optional
+        Frames of the whole test.
+    max_strain : float, optional
+        Strain of the whole test's last frame along the rows (Poisson's ratio 0.25 across).
+    spec : PaperSpec, optional
+        The paper and its view.
+
+    Returns
+    -------
+    SyntheticSequence
+        The frames with their truth (Poisson's ratio 0.25).
     """
     span = (spec.n_rows - 1) * spec.pitch_px
     motions = [
@@ -222,6 +289,26 @@ def tear_sequence(
     From ``tear_frame`` on, the material above the tear moves up by ``gap_px`` more in
     every frame (the jaw pulls the free half away); the gap shows a dark background.
     ``true_positions`` holds each half's dots where they are.
+
+    Parameters
+    ----------
+    tear_frame : int, optional
+        The first frame with the tear open.
+    tear_row : int, optional
+        The tear runs between dot rows ``tear_row - 1`` and ``tear_row``.
+    gap_px : float, optional
+        How far the upper half moves up in each frame from ``tear_frame`` on, px.
+    n_frames : int, optional
+        Frames of the test.
+    max_strain : float, optional
+        Strain of the last frame along the rows (Poisson's ratio 0.25 across).
+    spec : PaperSpec, optional
+        The paper and its view.
+
+    Returns
+    -------
+    SyntheticSequence
+        The frames with their truth (Poisson's ratio 0.25).
     """
     motions = _tensile(n_frames, max_strain)
     scene = draw_scene(spec)

@@ -46,6 +46,35 @@ class PaperSpec:
     """What is printed on the paper and how the camera sees it in frame 0.
 
     Lengths are in pixels of frame 0 unless named ``_mm``.
+
+    Attributes
+    ----------
+    shape : (int, int)
+        Frame shape (rows, cols).
+    res_px_per_mm : float
+        Resolution of frame 0, px per mm.
+    pitch_mm, dot_mm : float
+        Printed grid pitch and dot diameter, mm.
+    n_rows, n_cols : int
+        Dots of the printed grid, centred in the frame.
+    angle_deg : float
+        The grid's angle in the image (positive turns its rows counter-clockwise).
+    blur_px : float
+        Gaussian optical blur (sigma), px.
+    paper_level, dot_contrast : float
+        Grey level of the paper, and how much darker the dots are.
+    texture : float
+        Amplitude of the paper's texture (its formation), grey levels.
+    n_fibres : int
+        Dark fibres lying on the paper.
+    fibre_contrast : float
+        How much darker the fibres are.
+    falloff : float
+        Fraction of the light lost at the image's corners (0: even light).
+    noise_sigma : float
+        Sensor noise (sigma), grey levels.
+    seed : int
+        Seed of the texture, the fibres and the noise.
     """
 
     shape: tuple[int, int] = (360, 480)
@@ -78,19 +107,58 @@ class PaperSpec:
 
 @dataclass(frozen=True)
 class Motion:
-    """Frame motion ``x = matrix @ (X - centre) + centre + offset`` in (row, col) px."""
+    """Frame motion ``x = matrix @ (X - centre) + centre + offset`` in (row, col) px.
+
+    Attributes
+    ----------
+    matrix : ndarray of shape (2, 2)
+        The linear part (identity: no deformation).
+    offset : ndarray of shape (2,)
+        The translation, (row, col) px.
+    """
 
     matrix: np.ndarray = field(default_factory=lambda: np.eye(2))
     offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def apply(self, points: np.ndarray, centre: np.ndarray) -> np.ndarray:
-        """``points`` (..., 2) (row, col) px moved by this motion about ``centre``."""
+        """``points`` (..., 2) (row, col) px moved by this motion about ``centre``.
+
+        Parameters
+        ----------
+        points : ndarray of shape (..., 2)
+            Points (row, col) px of the source.
+        centre : ndarray of shape (2,)
+            Centre of the motion (:func:`image_centre`).
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+            The moved points.
+        """
         return (points - centre) @ np.asarray(self.matrix).T + centre + np.asarray(self.offset)
 
 
 @dataclass
 class SyntheticSequence:
-    """A rendered sequence and its ground truth."""
+    """A rendered sequence and its ground truth.
+
+    Attributes
+    ----------
+    frames : list of ndarray
+        Grey frames, float32 in [0, 1].
+    corners : ndarray of shape (4, 2)
+        The ROI's corner dots in frame 0 (row, col) px, TL, TR, BR, BL.
+    true_positions : ndarray of shape (F, R, C, 2)
+        True centre (row, col) px of every dot in every frame.
+    motions : list of Motion
+        The motion of each frame from the source.
+    spec : PaperSpec
+        The paper and its view.
+    true_strain_x, true_strain_y : ndarray of shape (F,)
+        Eq. 8 strains of the motions (``matrix - 1`` on the diagonal).
+    poisson : float
+        The true Poisson's ratio (NaN for motions that are no tensile test).
+    """
 
     frames: list[np.ndarray]
     corners: np.ndarray
@@ -118,7 +186,18 @@ class SyntheticSequence:
 
 
 def grid_centres(spec: PaperSpec) -> np.ndarray:
-    """Dot centres of frame 0, shape (n_rows, n_cols, 2), centred in the image."""
+    """Dot centres of frame 0, shape (n_rows, n_cols, 2), centred in the image.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper and its view.
+
+    Returns
+    -------
+    ndarray of shape (n_rows, n_cols, 2)
+        (row, col) px, the grid turned by ``spec.angle_deg``.
+    """
     rows = (np.arange(spec.n_rows) - (spec.n_rows - 1) / 2) * spec.pitch_px
     cols = (np.arange(spec.n_cols) - (spec.n_cols - 1) / 2) * spec.pitch_px
     rr, cc = np.meshgrid(rows, cols, indexing="ij")
@@ -131,7 +210,18 @@ def grid_centres(spec: PaperSpec) -> np.ndarray:
 
 
 def image_centre(spec: PaperSpec) -> np.ndarray:
-    """The (row, col) px about which frame motions act, near the image's centre."""
+    """The (row, col) px about which frame motions act, near the image's centre.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper and its view.
+
+    Returns
+    -------
+    ndarray of shape (2,)
+        (row, col) px, 0.173 and -0.291 px off the image's centre.
+    """
     # Slightly off the pixel grid so that no dot sits on a symmetric sub-pixel phase.
     return np.array([(spec.shape[0] - 1) / 2 + 0.173, (spec.shape[1] - 1) / 2 - 0.291])
 
@@ -230,6 +320,22 @@ class _Scene:
 
 
 def draw_scene(spec: PaperSpec) -> _Scene:
+    """The random parts of a paper sample: its texture's waves and its fibres.
+
+    Drawn once per sequence from ``spec.seed``, in material coordinates, so that every
+    frame renders the same paper moved with the dots.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        ``texture`` (no waves when 0), ``n_fibres``, ``pitch_px`` and ``seed``.
+
+    Returns
+    -------
+    _Scene
+        96 plane waves (vectors, amplitudes, phases) of wavelengths 0.15 to 2.5 pitches,
+        and the points of ``n_fibres`` gently curved threads 0.3 to 1.5 pitches long.
+    """
     rng = np.random.default_rng(spec.seed)
     n_waves = 96 if spec.texture > 0 else 0
     # Paper formation: isotropic, most energy at wavelengths of 0.2 to 2 pitches.
@@ -324,6 +430,27 @@ def motion_series(
     ``"translation_angle"`` (px along ``angle_deg`` from the vertical), ``"rotation"``
     (degrees), ``"scaling"`` (fraction, along the columns), ``"shear"`` (tan of the
     shear angle); or ``"tensile"`` (strain along the rows with Poisson's ratio 0.25).
+
+    Parameters
+    ----------
+    kind : str
+        The case, as above.
+    n_frames : int
+        Frames of the series.
+    amount : float
+        The last frame's motion, in the case's unit.
+    angle_deg : float, optional
+        Direction of ``"translation_angle"``.
+
+    Returns
+    -------
+    list of Motion
+        One per frame.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind``.
     """
     motions = []
     for f in np.linspace(0.0, 1.0, n_frames):
@@ -352,7 +479,22 @@ def motion_series(
 def make_sequence(
     spec: PaperSpec, motions: list[Motion], poisson: float = float("nan")
 ) -> SyntheticSequence:
-    """Render ``motions`` of ``spec`` into a :class:`SyntheticSequence` with its truth."""
+    """Render ``motions`` of ``spec`` into a :class:`SyntheticSequence` with its truth.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper and its view.
+    motions : list of Motion
+        One per frame.
+    poisson : float, optional
+        The Poisson's ratio to record in the truth.
+
+    Returns
+    -------
+    SyntheticSequence
+        Frames, ROI corners, true positions and strains.
+    """
     scene = draw_scene(spec)
     centre = image_centre(spec)
     g0 = grid_centres(spec)

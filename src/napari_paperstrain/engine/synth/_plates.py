@@ -45,6 +45,23 @@ class PlateSpec:
     ``pattern`` counts inner corners (n_rows, n_cols); the board has one more square each
     way, its top-left square is black, and it is printed on a white plate reaching
     ``margin_squares`` squares beyond the board on every side.
+
+    Attributes
+    ----------
+    pattern : (int, int)
+        Inner corners (n_rows, n_cols).
+    square_px : float
+        Side of a square, px.
+    centre : (float, float)
+        The board's centre (row, col) px in frame 0.
+    angle_deg : float
+        The board's turn in the image, degrees.
+    margin_squares : float
+        How far the white plate reaches beyond the board, in squares.
+    white, black : float
+        Grey levels of the plate and of the black squares.
+    blur_px : float
+        Gaussian optical blur (sigma), px.
     """
 
     pattern: tuple[int, int] = (5, 7)
@@ -67,6 +84,18 @@ def motion_matrix(motion: Motion, centre: np.ndarray) -> np.ndarray:
 
     :class:`~.synth.Motion` moves ``X`` to ``A (X - centre) + centre + offset``; plates
     and sample must share the centre for a camera motion to move them as one scene.
+
+    Parameters
+    ----------
+    motion : Motion
+        The motion.
+    centre : ndarray of shape (2,)
+        Its centre (row, col) px.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+        ``[[A, centre - A centre + offset], [0, 0, 1]]``.
     """
     a = np.asarray(motion.matrix, dtype=float)
     c = np.asarray(centre, dtype=float)
@@ -99,6 +128,18 @@ def plate_corners(
 
     ``transform`` is a 3x3 homogeneous (row, col) matrix (or anything with such a
     ``.params``), applied to frame-0 image coordinates; identity when omitted.
+
+    Parameters
+    ----------
+    spec : PlateSpec
+        The plate in frame 0.
+    transform : transform or ndarray of shape (3, 3), optional
+        The motion applied, (row, col) homogeneous.
+
+    Returns
+    -------
+    ndarray of shape (n_rows, n_cols, 2)
+        The corners (row, col) px.
     """
     n_rows, n_cols = spec.pattern
     a = spec.square_px
@@ -217,6 +258,27 @@ class RigSequence:
     ``corners`` are the sample's ROI corner dots in frame 0; regions are the plates' boxes
     (r0, c0, r1, c1) in frame 0; ``camera`` the camera's (3, 3) (row, col) motion per frame;
     ``jaw_mm`` the moving jaw's true travel away from the sample (mm).
+
+    Attributes
+    ----------
+    frames : list of ndarray
+        Grey frames, float32 in [0, 1].
+    corners : ndarray of shape (4, 2)
+        The sample's ROI corner dots in frame 0 (row, col) px.
+    spec : PaperSpec
+        The sample's paper and its view.
+    true_strain_y, true_strain_x : ndarray of shape (F,)
+        The sample's true strains along and across the tensile direction.
+    fixed, moving : PlateSpec
+        The plates on the still jaw (below) and on the moving jaw (above).
+    fixed_region, moving_region : (float, float, float, float)
+        Each plate's box (r0, c0, r1, c1) in frame 0, the board grown by 6 px.
+    fixed_corners, moving_corners : ndarray of shape (F, R, C, 2)
+        True inner corners of each plate per frame, (row, col) px.
+    camera : ndarray of shape (F, 3, 3)
+        The camera's (row, col) motion per frame, homogeneous.
+    jaw_mm : ndarray of shape (F,)
+        The moving jaw's true travel away from the sample, mm.
     """
 
     frames: list[np.ndarray]
@@ -258,6 +320,26 @@ def rig_sequence(
     travels with the top clamp. The camera drifts linearly to ``camera_shift_px`` and
     turns to ``camera_rotation_deg`` (about the image centre) over the sequence, moving
     sample and both plates alike.
+
+    Parameters
+    ----------
+    strains : ndarray of shape (F,)
+        The sample's strain per frame along the tensile direction.
+    camera_shift_px : (float, float), optional
+        The camera's drift (row, col) px by the last frame.
+    camera_rotation_deg : float, optional
+        The camera's turn by the last frame, degrees.
+    poisson : float, optional
+        The sample's Poisson's ratio.
+    spec : PaperSpec, optional
+        The sample's paper; a 340 x 240 px view of 7 x 8 dots at 18 px/mm by default.
+    seed : int, optional
+        Seed of the default paper.
+
+    Returns
+    -------
+    RigSequence
+        The frames with the truth of the sample, the plates, the camera and the jaw.
     """
     from napari_paperstrain.engine.synth._paper import (
         Motion,

@@ -40,7 +40,7 @@ __all__ = [
     "table1",
 ]
 
-# The five sequences of section 2.4: (label, kind, amount at the last frame).
+#: The five sequences of section 2.4: (label, kind, amount at the last frame).
 CASES = (
     ("Vertical translation", "translation", 2.0),
     ("Translation at an angle", "translation_angle", 15.0),
@@ -74,7 +74,26 @@ VERIFY_SPEC = PaperSpec(
 
 @dataclass(frozen=True)
 class VerificationRow:
-    """Displacement errors of one sequence, in px."""
+    """Displacement errors of one sequence, in px.
+
+    Attributes
+    ----------
+    label : str
+        The sequence's name in the table.
+    kind : str
+        The motion (:func:`motion_series`).
+    mean_std_x, mean_std_y : float
+        Mean over the frames of the standard deviation over the markers of the
+        displacement error along x and y, px.
+    max_std_x, max_std_y : float
+        The largest of those standard deviations over the frames, px.
+    markers : int
+        Markers found in frame 0.
+    lost : int
+        Marker-frames not tracked.
+    crb_ratio : float
+        RMS displacement error over the Cramér-Rao bound (NaN without sensor noise).
+    """
 
     label: str
     kind: str
@@ -95,6 +114,15 @@ def _tensor_errors(analysis: Analysis, truth: np.ndarray) -> np.ndarray:
 
 def cramer_rao_displacement(spec: PaperSpec, motion: Motion, sigma: float) -> np.ndarray:
     """Cramér-Rao bound (variance, px^2) of each dot's (y, x) position in one frame.
+
+    Parameters
+    ----------
+    spec : PaperSpec
+        The paper; its noise is ``sigma``, not ``spec.noise_sigma``.
+    motion : Motion
+        The frame's motion.
+    sigma : float
+        Sensor noise (sigma), grey levels.
 
     Returns
     -------
@@ -129,7 +157,28 @@ def run_case(
     n_frames: int = 6,
     give_res: bool = True,
 ) -> VerificationRow:
-    """Render, track and score one sequence; the CRB ratio when ``spec`` has noise."""
+    """Render, track and score one sequence; the CRB ratio when ``spec`` has noise.
+
+    Parameters
+    ----------
+    label : str
+        The row's name.
+    kind : str
+        The motion (:func:`motion_series`).
+    amount : float
+        The last frame's motion, in the kind's unit.
+    spec : PaperSpec, optional
+        The paper (the verification's by default).
+    n_frames : int, optional
+        Frames of the sequence.
+    give_res : bool, optional
+        Give the analysis the true RES and dot size (else it estimates them).
+
+    Returns
+    -------
+    VerificationRow
+        The sequence's errors.
+    """
     motions = motion_series(kind, n_frames, amount)
     seq = make_sequence(spec, motions)
     params = Parameters(
@@ -206,7 +255,20 @@ def table1_from_image(
 def table1(
     n_frames: int = 6, noise_levels: tuple[float, ...] = (0.01, 0.03)
 ) -> list[VerificationRow]:
-    """All five Table 1 cases noise-free, then the noisy cases with their CRB ratio."""
+    """All five Table 1 cases noise-free, then the noisy cases with their CRB ratio.
+
+    Parameters
+    ----------
+    n_frames : int, optional
+        Frames per sequence.
+    noise_levels : tuple of float, optional
+        Sensor noise (sigma) of each noisy case, grey levels.
+
+    Returns
+    -------
+    list of VerificationRow
+        One per case, in the order of the paper's table.
+    """
     rows = [run_case(label, kind, amount, n_frames=n_frames) for label, kind, amount in CASES]
     for sigma in noise_levels:
         # Noise cases on a paper without texture: the bound is the dot's own.
@@ -218,7 +280,18 @@ def table1(
 
 
 def format_table(rows: list[VerificationRow]) -> str:
-    """Table 1 layout: our figures beside the paper's, in px."""
+    """Table 1 layout: our figures beside the paper's, in px.
+
+    Parameters
+    ----------
+    rows : list of VerificationRow
+        The rows of :func:`table1`.
+
+    Returns
+    -------
+    str
+        The table, one line per row under a header.
+    """
     head = (
         f"{'sequence':34s} {'mean sx':>8s} {'mean sy':>8s} {'max sx':>8s} {'max sy':>8s}"
         f" {'paper mean x/y':>15s} {'CRB':>6s} {'lost':>5s}"

@@ -83,7 +83,24 @@ def warp_sequence(
     centre: np.ndarray | None = None,
     oversample: int = 4,
 ) -> list[np.ndarray]:
-    """:func:`warp_image` for every motion (frame 0 is resampled too, for consistency)."""
+    """:func:`warp_image` for every motion (frame 0 is resampled too, for consistency).
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        Source grey image.
+    motions : sequence of Motion
+        One per frame.
+    centre : ndarray of shape (2,), optional
+        Centre of the motions; the image centre by default.
+    oversample : int, optional
+        Samples per output pixel along each axis.
+
+    Returns
+    -------
+    list of ndarray of shape (M, N), float32
+        One frame per motion.
+    """
     coefficients = ndimage.spline_filter(np.asarray(image, dtype=np.float64), 3, mode="mirror")
     return [warp_image(image, mo, centre, oversample, coefficients) for mo in motions]
 
@@ -91,7 +108,22 @@ def warp_sequence(
 def expected_positions(
     first: np.ndarray, motions: Sequence[Motion], centre: np.ndarray
 ) -> np.ndarray:
-    """Where markers found at ``first`` (R, C, 2) in frame 0 must be in every frame."""
+    """Where markers found at ``first`` (R, C, 2) in frame 0 must be in every frame.
+
+    Parameters
+    ----------
+    first : ndarray of shape (R, C, 2)
+        Markers found in frame 0, (row, col) px.
+    motions : sequence of Motion
+        The motion of each frame from the source image.
+    centre : ndarray of shape (2,)
+        Centre of the motions.
+
+    Returns
+    -------
+    ndarray of shape (F, R, C, 2)
+        Their true positions in every frame.
+    """
     flat = np.asarray(first, dtype=float).reshape(-1, 2)
     base = motions[0]
     # Undo frame 0's own motion first, so the prediction is relative to the source.

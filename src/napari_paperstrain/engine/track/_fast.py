@@ -6,7 +6,7 @@ would then send every later frame to the full search, ~8 times slower at 26 MP.
 :func:`fast_match` instead
 
 * refines from their predictions only the nodes seen in the previous frame
-  (:func:`~.track_confirm.refine_confirmed`); if more than a few of them are not
+  (:func:`~.track.refine_confirmed`); if more than a few of them are not
   confirmed (:func:`few_newly_lost`), something happened to the grid (a jump, a wide
   occlusion) and the caller runs the full search (:func:`~.track.match_frame`) with its
   re-registration, while a few newly lost nodes join the lost ones below;
@@ -59,6 +59,21 @@ def few_newly_lost(n_failed: int, n_seen: int, grid_shape: tuple[int, int]) -> b
     column (the predictions beyond the grid find no dot); a few failures, less than
     half the shorter side of the grid and at most :data:`MAX_NEWLY_LOST_FRACTION` of
     the seen nodes, can only be dots covered or damaged where they are.
+
+    Parameters
+    ----------
+    n_failed : int
+        Nodes seen in the previous frame that the fast path did not find.
+    n_seen : int
+        Nodes seen in the previous frame.
+    grid_shape : (int, int)
+        Rows and columns of the grid.
+
+    Returns
+    -------
+    bool
+        True for a local loss (the lost nodes are searched in windows), False for none or
+        for a loss that calls for the full search.
     """
     limit = min(MAX_NEWLY_LOST_FRACTION * n_seen, 0.5 * min(grid_shape))
     # One node alone never fails in a jump of a grid at least two nodes on a side.
@@ -66,7 +81,23 @@ def few_newly_lost(n_failed: int, n_seen: int, grid_shape: tuple[int, int]) -> b
 
 
 def fill_smooth(values: np.ndarray, have: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Fill ``values`` (K, 2) where not ``have`` by a quadratic fit over grid indices."""
+    """Fill ``values`` (K, 2) where not ``have`` by a quadratic fit over grid indices.
+
+    Parameters
+    ----------
+    values : ndarray of shape (K, 2)
+        One value per node, nodes in row-major order of ``shape``.
+    have : ndarray of shape (K,), bool
+        Where ``values`` holds a value.
+    shape : (int, int)
+        Rows and columns of the grid.
+
+    Returns
+    -------
+    ndarray of shape (K, 2)
+        ``values`` where ``have``, the fit elsewhere (the mean of the known values when
+        fewer than 12 are known); a copy.
+    """
     out = values.copy()
     if have.all() or not have.any():
         return out
@@ -88,6 +119,23 @@ def local_texture_similarity(
     Each moved point's 2 x 2 neighbourhood is stacked into a (2P, 2) image; points that
     land outside the frame (or exactly off its last row or column) get NaN, as the
     ``constant`` border mode of the whole-frame version gives them.
+
+    Parameters
+    ----------
+    values : ndarray of shape (P,)
+        The previous frame at ``points``.
+    image : ndarray of shape (M, N)
+        The new frame.
+    points : ndarray of shape (P, 2)
+        Integer pixels of the previous frame between the dots (:func:`texture_points`).
+    affine : ndarray of shape (2, 3)
+        The candidate motion from the previous frame to ``image``, (row, col) px.
+
+    Returns
+    -------
+    float
+        As :func:`texture_similarity` gives it: in [-1, 1], NaN when too few points land
+        inside the frame.
     """
     pts = np.asarray(points, float).reshape(-1, 2)
     if len(pts) == 0:

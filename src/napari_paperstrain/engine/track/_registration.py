@@ -78,12 +78,36 @@ class Registration:
 
 
 def apply_affine(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``affine`` (2, 3) applied to (K, 2) points."""
+    """``affine`` (2, 3) applied to (K, 2) points.
+
+    Parameters
+    ----------
+    affine : ndarray of shape (2, 3)
+        ``[A | t]``: a point ``p`` (row, col) goes to ``A @ p + t``.
+    points : ndarray of shape (K, 2)
+        Points (row, col) px.
+
+    Returns
+    -------
+    ndarray of shape (K, 2)
+        The mapped points.
+    """
     return np.asarray(points, float) @ affine[:, :2].T + affine[:, 2]
 
 
 def compose_affine(outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
-    """The affine map ``outer(inner(p))``, (2, 3)."""
+    """The affine map ``outer(inner(p))``, (2, 3).
+
+    Parameters
+    ----------
+    outer, inner : ndarray of shape (2, 3)
+        Affine maps ``[A | t]``; ``inner`` is applied first.
+
+    Returns
+    -------
+    ndarray of shape (2, 3)
+        The composed map.
+    """
     return np.column_stack([outer[:, :2] @ inner[:, :2], outer[:, :2] @ inner[:, 2] + outer[:, 2]])
 
 
@@ -95,6 +119,17 @@ def fit_affine(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Least-squares affine map ``dst ~ A @ [row, col, 1]``, as a (2, 3) matrix.
 
     Falls back to a translation when fewer than 3 points or collinear points are given.
+
+    Parameters
+    ----------
+    src, dst : ndarray of shape (K, 2)
+        Corresponding points (row, col) px.
+
+    Returns
+    -------
+    ndarray of shape (2, 3)
+        ``[A | t]`` mapping ``src`` onto ``dst``; ``[I | mean shift]`` in the fallback (a
+        zero shift without points).
     """
     src = np.asarray(src, float).reshape(-1, 2)
     dst = np.asarray(dst, float).reshape(-1, 2)
@@ -264,6 +299,26 @@ def texture_points(
     A regular lattice of integer pixels over the nodes' bounding box (grown by a pitch),
     thinned to at most ``max_points``, without those closer than the dot radius plus
     2 px to any dot in ``dots``.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        Shape of the frame.
+    nodes : ndarray of shape (K, 2)
+        Tracked node positions (row, col) px.
+    dots : ndarray of shape (D, 2)
+        Dot centres to keep away from.
+    dot_radius_px : float
+        Dot radius in px.
+    pitch_px : float
+        Grid pitch in px.
+    max_points : int, optional
+        Most points kept.
+
+    Returns
+    -------
+    ndarray of shape (P, 2), int
+        The pixels (row, col); empty without nodes.
     """
     nodes = np.asarray(nodes, float).reshape(-1, 2)
     if len(nodes) == 0:

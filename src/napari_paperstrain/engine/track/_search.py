@@ -77,7 +77,7 @@ class FrameMatch:
         refinement was tried but failed it holds the last step's strength, so test
         ``positions``, not ``strength``, to know which nodes were found.
     asymmetry : ndarray of shape (K,)
-        :func:`~.quality.dot_asymmetry`; NaN where not found (no maximum, or refinement
+        :func:`~.track.dot_asymmetry`; NaN where not found (no maximum, or refinement
         failed).
     registration : Registration or None
         The whole-grid registration, when the predictions missed.
@@ -252,6 +252,20 @@ def distrusted(
     :data:`MIN_RELATIVE_STRENGTH` of the frame's typical ratio (relative to the frame,
     so that a global change of light does not flag every marker). ``asymmetric``: the
     dot's asymmetry grew by more than :data:`MAX_ASYMMETRY_GROWTH` since the first frame.
+
+    Parameters
+    ----------
+    match : FrameMatch
+        The frame's match (positions, strength, asymmetry per node).
+    reference_strength : ndarray of shape (K,) or (R, C)
+        Each node's strength in the first frame.
+    reference_asymmetry : ndarray of shape (K,) or (R, C), optional
+        Each node's asymmetry in the first frame; without it no node is ``asymmetric``.
+
+    Returns
+    -------
+    weak, asymmetric : ndarray of shape (K,), bool
+        Found nodes too faint, and found nodes (not weak) whose shape changed.
     """
     found = np.isfinite(match.positions).all(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):

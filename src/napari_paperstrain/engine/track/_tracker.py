@@ -13,9 +13,9 @@ predicts each frame and keeps what a real test needs on top of it:
   collapses while the dots matched, the grid was matched one or more whole pitches off
   (a jump by nearly a whole number of pitches); the grid is then re-registered with
   the texture deciding between the lattice shifts;
-* a dot whose shape changed (:func:`~.quality.dot_asymmetry`) or that disagrees with all
-  its neighbours (:func:`~.quality.outlier_nodes`) is flagged, not trusted;
-* when the sample breaks (:func:`~.quality.find_break`) tracking ends: that frame and
+* a dot whose shape changed (:func:`~.track.dot_asymmetry`) or that disagrees with all
+  its neighbours (:func:`~.track.outlier_nodes`) is flagged, not trusted;
+* when the sample breaks (:func:`~.track.find_break`) tracking ends: that frame and
   all later ones are invalid and :attr:`TrackReport.break_frame` says where.
 
 Each frame first takes the fast path (:mod:`._fast`: the nodes seen in the
@@ -188,7 +188,15 @@ class Tracker:
         )
 
     def predict(self) -> np.ndarray:
-        """Predicted (K, 2) positions in the next frame (NaN for untracked nodes)."""
+        """Predicted (K, 2) positions in the next frame (NaN for untracked nodes).
+
+        Returns
+        -------
+        ndarray of shape (K, 2)
+            Seen nodes at their last position plus their velocity (smoothed over the grid
+            where a node has none); lost nodes at their last position plus the displacement
+            their neighbours made since; NaN for nodes not tracked.
+        """
         prev = self.history[-1]
         seen = np.isfinite(prev).all(axis=1)
         velocity = (

@@ -228,6 +228,21 @@ def outlier_nodes(
 
     Such a node disagrees with all its neighbours' motion: it took the wrong dot or a
     fibre, while the sheet around it is intact.
+
+    Parameters
+    ----------
+    previous, current : ndarray of shape (R, C, 2)
+        Node positions in the previous and the current frame.
+    both : ndarray of shape (R, C), bool
+        Nodes valid in both frames.
+    pitch_px : float
+        Grid pitch in px: a link is torn when it changed by more than
+        :data:`TORN_FRACTION` of it beyond the grid's typical change (:func:`link_excess`).
+
+    Returns
+    -------
+    ndarray of shape (R, C), bool
+        The outlier nodes.
     """
     bad = np.zeros(both.shape, int)
     total = np.zeros(both.shape, int)
