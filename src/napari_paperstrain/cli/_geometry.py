@@ -4,13 +4,13 @@ Kept beside :mod:`.cli` so that the command's contract (flags, file names, CSV c
 stays in one short module. What this adds to ``analyze``:
 
 * ``--roi`` is optional: without it the largest complete grid rectangle of the first
-  frame is used (:func:`~.engine.lattice.find_grid`) and summary.json says
+  frame is used (:func:`~.engine.geometry.find_grid`) and summary.json says
   ``"roi_source": "proposed"`` with the proposed corners;
 * ``--geometry projective``, ``--lens-distortion`` and ``--lens-from FILE`` (a lens
   calibrated on another photograph, of a chessboard or a dot grid;
-  :class:`~.engine.params.Parameters`);
+  :class:`~.engine.Parameters`);
 * summary.json's ``"quality"``, always, whichever geometry was used
-  (:func:`~.engine.camera.geometry_report`), its warnings printed on stderr.
+  (:func:`~.engine.geometry.geometry_report`), its warnings printed on stderr.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def calibrated_lens(
     """``--lens-from``: the lens (k1, k2, p1, p2) calibrated on a photograph, or None.
 
     The photograph holds a chessboard or a dot grid, recognised
-    (:func:`~.engine.camera.calibration_grid`). What was found and fitted is printed on
+    (:func:`~.engine.geometry.calibration_grid`). What was found and fitted is printed on
     stdout; a target covering less than ``MIN_COVERAGE`` of the view gives a warning on
     ``stream`` (stderr). With ``frame_shape`` (the frames' (M, N)), a photograph of
     another size is refused: the lens is defined about the image centre with radii over
@@ -191,7 +191,7 @@ def report_geometry(
     Returns
     -------
     dict
-        The quality report (:func:`~.engine.camera.geometry_report`).
+        The quality report (:func:`~.engine.geometry.geometry_report`).
     """
     report = _json_ready(geometry_report(analysis))
     path = Path(out_dir) / "summary.json"

@@ -13,7 +13,7 @@ decoded ahead. One of them is the frame napari shows, which napari holds anyway.
 Threads, never processes: LibRaw's OpenMP deadlocks in a forked child, and rawpy releases
 the GIL while it decodes, so the GUI thread keeps running meanwhile.
 
-A frame that cannot be read raises its :class:`~.engine.frames.FrameError`, except within
+A frame that cannot be read raises its :class:`~.engine.FrameError`, except within
 :func:`showing_blank` (napari's display, :class:`.._reader.ShownStack`): there it is a
 blank placeholder, as napari cannot show a frame that raises (its layer breaks when it
 is the first frame shown). The engine's reads are never within it, so tracking and the
@@ -103,8 +103,8 @@ class PrefetchCache:
         Decode frame i + 1 in a background thread after frame i is asked for (False: each
         frame is decoded by the thread that asks for it, as a plain lazy stack would).
     read : callable, optional
-        ``read(path) -> ndarray (M, N)``; default :func:`~.engine.frames.read_frame` by
-        the RAW route :func:`~.engine.frames.sequence_route` picks on frame 0, as
+        ``read(path) -> ndarray (M, N)``; default :func:`~.engine.io.read_frame` by
+        the RAW route :func:`~.engine.io.sequence_route` picks on frame 0, as
         ``paperstrain analyze`` and ``run`` read the same files.
 
     Notes

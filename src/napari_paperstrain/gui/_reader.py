@@ -82,7 +82,7 @@ class ShownStack(da.Array):
     blank canvas on every frame, and removing it fails). Here ``__array__`` gives zeros
     of the frame's shape and dtype for such a frame and warns once naming the file.
     ``compute()``, which the engine's frames (``LayerFrames``) call, still raises the
-    :class:`~.engine.frames.FrameError`: tracking and the preview never analyse a blank.
+    :class:`~.engine.FrameError`: tracking and the preview never analyse a blank.
     Slicing keeps the class, so ``data[index]`` behaves the same way. The blank relies on
     dask running the blocks with the caller's context (:func:`._frame_cache.showing_blank`);
     without it the frame raises, as before, and is never blank for anyone.

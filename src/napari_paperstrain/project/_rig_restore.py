@@ -56,7 +56,7 @@ def restore_rig(
     ------
     ValueError
         The results have no image times, or the log cannot be read
-        (:class:`~.engine.machine.MachineError`) or synchronised again.
+        (:class:`~.engine.MachineError`) or synchronised again.
     OSError
         A file cannot be read.
     """

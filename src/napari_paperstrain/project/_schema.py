@@ -217,7 +217,7 @@ class Project(BaseModel):
     engine_version: str = __version__
     frames: tuple[FrameRecord, ...] = Field(min_length=1)
     roi_corners: tuple[Point, Point, Point, Point]
-    #: Every field of :class:`~.engine.params.Parameters`, checked by its ``__post_init__``.
+    #: Every field of :class:`~.engine.Parameters`, checked by its ``__post_init__``.
     params: Parameters = Field(alias="parameters")
     corrections_record: CorrectionsRecord = Field(
         default_factory=CorrectionsRecord, alias="corrections"

@@ -119,7 +119,7 @@ def new_project(
     Parameters
     ----------
     frame_paths : folder, file or iterable of files
-        As :func:`~.engine.frames.list_frames`: a folder's frames in natural order.
+        As :func:`~.engine.io.list_frames`: a folder's frames in natural order.
     roi_corners : array-like of shape (4, 2)
         (row, col) of the four corner dots in the first frame.
     params : Parameters
@@ -297,7 +297,7 @@ def save_results(
 ) -> Path:
     """Write the results of ``analysis`` of a saved ``project`` as a whole; return the folder.
 
-    The result files of :func:`~.engine.results.write_results`, those of
+    The result files of :func:`~.engine.io.write_results`, those of
     :func:`~._machine_results.write_machine_results` for ``rig``, and a ``done.json``
     recording :meth:`Project.analysis_key`: what ``paperstrain run`` writes, and what
     napari's "Save project" writes for the analysis on screen.

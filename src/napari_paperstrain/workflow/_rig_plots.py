@@ -125,7 +125,7 @@ def draw_force(
         As in :func:`draw_sync`.
     local : sequence of LocalCurve
         Nodes whose local ``eyy`` (solid) and ``exx`` (dashed) are drawn too, one colour
-        each (:func:`~.engine.local_strain.local_curves` of ``rig.analysis``).
+        each (:func:`~.engine.strain.local_curves` of ``rig.analysis``).
 
     Returns
     -------

@@ -2,7 +2,7 @@
 
 The choice goes into the shared :class:`~._state.AnalysisState`'s ``Parameters``
 (``geometry``, ``lens_distortion``); below it, a read-only quality report of the current
-frame-0 grid (:func:`~..engine.camera.grid_quality`): the grid fit's residual, the tilt
+frame-0 grid (:func:`~..engine.geometry.grid_quality`): the grid fit's residual, the tilt
 of the optical axis, the lens shift at the image corner and the warnings, computed in a
 ``thread_worker`` whenever the grid or the parameters change.
 
@@ -51,7 +51,7 @@ def format_report(report: dict, params: Parameters) -> str:
     Parameters
     ----------
     report : dict
-        From :func:`~..engine.camera.grid_quality`.
+        From :func:`~..engine.geometry.grid_quality`.
     params : Parameters
         The geometry it was computed for (says what the residual is after).
     """

@@ -55,7 +55,7 @@ _COLOURS = {FIXED_LAYER: "cyan", MOVING_LAYER: "magenta"}
 
 def _shown(region) -> np.ndarray:
     """A region's four vertices as a Shapes layer holds them (float32; a box's corners in
-    the order of :func:`~..engine.chessboard.find_chessboard_corners`)."""
+    the order of :func:`~..engine.rig.find_chessboard_corners`)."""
     v = np.asarray(region, dtype=float)
     if v.shape == (4,):
         v = v[[0, 1, 0, 3, 2, 3, 2, 1]].reshape(4, 2)

@@ -1,10 +1,10 @@
 """Step 1's "Propose ROI": the four corner dots found with no clicks.
 
-:func:`~..engine.lattice.find_grid` runs on frame 0 in a ``thread_worker`` (about a
-second on a webcam frame, more on a 26-megapixel one), and the largest complete grid
-rectangle's corners go into the "ROI corners" layer, where the user accepts them or
-drags them as if clicked. The :class:`~.roi.RoiWidget` takes it with one line at the end
-of its ``__init__``::
+:func:`napari_paperstrain.engine.geometry.find_grid` runs on frame 0 in a
+``thread_worker`` (about a second on a webcam frame, more on a 26-megapixel one), and the
+largest complete grid rectangle's corners go into the "ROI corners" layer, where the user
+accepts them or drags them as if clicked. The :class:`~.roi.RoiWidget` takes it with one
+line at the end of its ``__init__``::
 
     add_propose_button(self)
 """
@@ -42,7 +42,7 @@ def propose_corners(widget: RoiWidget, button: QPushButton | None = None) -> Fun
     Returns
     -------
     FunctionWorker
-        Already started; ``returned`` carries the :class:`~..engine.lattice.FoundGrid`.
+        Already started; ``returned`` carries the :class:`~..engine.geometry.FoundGrid`.
 
     Raises
     ------

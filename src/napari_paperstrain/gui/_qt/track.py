@@ -4,7 +4,7 @@ The tracked markers are coloured by what tracking saw (the ``flags`` of markers.
 in the layer's ``features``): green valid, blue found again after a gap, orange hidden or
 distrusted (dust, a fibre across the dot: drawn where interpolated), red not found.
 
-The engine's :func:`~napari_paperstrain.engine._pipeline.iter_analyze` is a generator, so
+The engine's :func:`~napari_paperstrain.engine.iter_analyze` is a generator, so
 it runs unchanged in napari's ``thread_worker``: each ``yield`` moves the progress bar
 and gives the user a chance to cancel. Layers change only in the worker's signals,
 which Qt delivers on the GUI thread.
