@@ -57,7 +57,7 @@ def setup_first_frame(
 ) -> FirstFrame:
     """Steps 2 to 4 on the first frame: RES, dot size, dot detection, grid assignment.
 
-    The README's steps 2 (resolution), 3 (dots) and 4 (grid): RES and the dot size are
+    Steps 2 (resolution), 3 (dots) and 4 (grid) of docs/method.md: RES and the dot size are
     estimated from the ROI unless ``params`` gives them, the dots are detected in the
     ROI's bounding box grown by a pitch, the corners are snapped onto dots, and the grid
     they span is assigned (:func:`~.grid.assign_grid`, or
@@ -157,12 +157,13 @@ def setup_first_frame(
 def measure(tracks: Tracks, *, base_m: int | None = None) -> Analysis:
     """Steps 6 and 7 on tracked positions: mm, displacements, strains, Poisson's ratio.
 
-    Run by :func:`iter_analyze` after :func:`iter_track`, on tracks with the camera's
-    motion removed, or on positions read back from a results folder. Invalid nodes are set to
+    Steps 6 (strain) and 7 (Poisson) of docs/method.md, run by :func:`iter_analyze` after
+    :func:`iter_track`, on tracks with the camera's motion removed, or on positions read
+    back from a results folder. Invalid nodes are set to
     NaN first. The mm scale is ``params.res_px_per_mm`` when given, else the first
     frame's grid spacing over the pitch (:func:`~.strain.scale_from_grid`), with the
     origin at ``first.corners[0]``; with ``params.geometry == "projective"`` the grid's
-    homography (:func:`~.camera.fit_mapping`) replaces the single scale.
+    homography (:func:`~.geometry.fit_mapping`) replaces the single scale.
 
     Parameters
     ----------
@@ -241,17 +242,17 @@ def iter_track(
     Parameters
     ----------
     frames : sequence of ndarray (M, N)
-        Grey frames; a lazy :class:`~.frames.FrameSequence` is read one frame at a time.
+        Grey frames; a lazy :class:`~.io.FrameSequence` is read one frame at a time.
     corners : ndarray of shape (4, 2)
         The four ROI corner dots (row, col) in the first frame, in any order.
     params : Parameters
-        The analysis parameters (:class:`~.params.Parameters`); ``None`` fields are
+        The analysis parameters (:class:`Parameters`); ``None`` fields are
         estimated from the first frame.
     corrections : Corrections, optional
         Manual corrections of the first-frame grid.
     on_frame : callable, optional
         ``on_frame(i, frame)`` for every frame, in order, while it is in memory: whatever
-        else the frames show (the reference plates, :class:`~.plates.PlateTracker`) is
+        else the frames show (the reference plates, :class:`~.rig.PlateTracker`) is
         measured without a second read of the sequence.
 
     Returns
@@ -266,7 +267,7 @@ def iter_track(
         No frames, no grid node left to track, a frame of another size than the first,
         or any error of :func:`setup_first_frame`.
     FrameError
-        A frame of a :class:`~.frames.FrameSequence` that cannot be read, at that frame.
+        A frame of a :class:`~.io.FrameSequence` that cannot be read, at that frame.
     """
     n = len(frames)
     if n == 0:

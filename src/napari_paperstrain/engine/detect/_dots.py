@@ -1,13 +1,13 @@
 """Dot detection: the eq. 3 filter, local maxima, and the sub-pixel centre of each dot.
 
-Three stages of section 2.2 (together the README's step 3, dots), each a function:
+Three stages of section 2.2 (together step 3 of docs/method.md, dots), each a function:
 
 1. :func:`filter_dots` convolves the grey image with the zero-DC "dot" mask of eq. 3
    (:func:`dot_kernel`), so that every dark dot becomes a smooth bright peak and the
    paper's brightness and its slow variations vanish;
 2. :func:`find_maxima` keeps the local maxima above a threshold
    (:func:`default_threshold` needs no tuning);
-3. :func:`refine_subpixel` (in :mod:`.subpixel`) finds the centre of each dot to a few
+3. :func:`refine_subpixel` (in :mod:`._subpixel`) finds the centre of each dot to a few
    thousandths of a pixel.
 
 Why not the paper's elliptic-paraboloid fit for stage 3: a paraboloid fitted to the 3x3
@@ -157,6 +157,18 @@ def default_threshold(response: np.ndarray, pitch_px: float) -> float:
     even when fibres and dust add false maxima; the threshold is 40 % of it. Dots
     vary in print density by far less than that, while paper texture and most fibres
     give maxima well below it.
+
+    Parameters
+    ----------
+    response : ndarray of shape (M, N)
+        The dot filter's response (:func:`filter_dots`) over the ROI.
+    pitch_px : float
+        Grid pitch in px.
+
+    Returns
+    -------
+    float
+        The threshold; ``inf`` when the response has no local maximum.
     """
     min_distance = max(1, int(0.35 * pitch_px))
     peaks = peak_local_max(response, min_distance=min_distance, exclude_border=False)
@@ -208,7 +220,7 @@ class Detections:
     positions : ndarray of shape (K, 2)
         Sub-pixel (row, col) px of the full frame of every dot whose refinement succeeded.
     strength : ndarray of shape (K,)
-        Their strengths (:func:`~.subpixel.refine_subpixel`).
+        Their strengths (:func:`~.detect.refine_subpixel`).
     maxima : ndarray of shape (L, 2), int
         Every local maximum found (:func:`find_maxima`), full-frame (row, col) px.
     threshold : float

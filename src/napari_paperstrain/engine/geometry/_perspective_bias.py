@@ -2,7 +2,7 @@
 
 Under a homography a printed circle images exactly as an ellipse (a conic maps to a
 conic), but the ellipse's centre, which any symmetric centre estimator finds
-(:func:`~.dots.refine_subpixel`, or OpenCV's blob moments), is not the image of the
+(:func:`~.detect.refine_subpixel`, or OpenCV's blob moments), is not the image of the
 circle's centre: the near half of the dot is magnified more than the far half. The
 difference grows with the dot's radius squared and with the tilt (Heikkilä, 2000). It is
 computed here in closed form from the conic, and removed by alternating a homography fit
@@ -78,6 +78,20 @@ def perspective_bias(matrix: np.ndarray, centres_mm: np.ndarray, radius_mm: floa
     What a centre estimator that finds the ellipse's centre measures beyond where the
     homography ``matrix`` (plane mm to image px) puts the circle's centre; see
     :func:`ellipse_centres`. Zero for a fronto-parallel view or an affine ``matrix``.
+
+    Parameters
+    ----------
+    matrix : ndarray of shape (3, 3)
+        Homography from the sample plane (mm) to the image (px).
+    centres_mm : ndarray of shape (..., 2)
+        The printed circles' centres in the plane, mm.
+    radius_mm : float
+        The printed circles' radius, mm.
+
+    Returns
+    -------
+    ndarray of shape (..., 2)
+        The bias (row, col) px per circle.
     """
     c = np.asarray(centres_mm, dtype=float)
     return ellipse_centres(matrix, c, radius_mm) - apply_homography(np.asarray(matrix, float), c)

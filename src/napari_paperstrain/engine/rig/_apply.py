@@ -4,8 +4,8 @@ Section 2.5 of the paper: a plate with a printed chessboard on the still jaw sho
 camera's own motion, which is removed from every marker before displacements and strains
 are computed (:func:`compensate_tracks`); a plate on the moving jaw shows the jaw's travel,
 which synchronises the images with the testing machine's crosshead (Fig. 4b), so every frame
-gets the machine's force (:func:`run_rig`). This module only chains :mod:`.plates`,
-:mod:`.sync`, the machine's log and :mod:`.tensile` over tracked markers:
+gets the machine's force (:func:`run_rig`). This module only chains :mod:`._plates`,
+:mod:`._sync`, the machine log of :mod:`.io` and :mod:`._tensile` over tracked markers:
 :func:`follow_plates`, :func:`compensate_tracks`, then, on the measured analysis,
 :func:`rig_result`; :func:`run_rig` does all three for an analysis already measured.
 """
@@ -73,8 +73,11 @@ class RigResult:
     jaw_mm : ndarray (F,) or None
         The moving plate's travel (mm) away from the sample's centre, camera motion removed.
     time_s : ndarray (F,) or None
-        Image times from the first frame (s); ``time_source`` says whence (exif, interval).
+        Image times from the first frame (s).
+    time_source : str or None
+        Whence ``time_s`` came: ``'exif'`` or ``'interval'``.
     log : MachineLog or None
+        The testing machine's log, when one was given.
     sync : SyncResult or None
         None when the shift was given rather than found.
     dt_s : float or None
@@ -85,8 +88,9 @@ class RigResult:
     width_mm, thickness_mm, clamp_length_mm : float or None
         As given, else from the log's header.
     tensile : TensileProperties or None
-        ISO 1924-2 values from force and the optical ``mean_strain_y``; ``tensile_error``
-        says why they are missing when a log was given.
+        ISO 1924-2 values from force and the optical ``mean_strain_y``.
+    tensile_error : str or None
+        Why ``tensile`` is missing when a log was given (a one-line message).
     """
 
     analysis: Analysis
@@ -166,6 +170,19 @@ def camera_drift(camera: Sequence, point: ArrayLike) -> np.ndarray:
 
     The apparent shift of a still point at ``point`` (the sample's centre, say) and the
     apparent rotation of the scene; what compensation removed.
+
+    Parameters
+    ----------
+    camera : sequence of transforms
+        One per frame: the fixed plate's motion from frame 0 (:meth:`PlateTrack.motions`),
+        skimage transforms or (3, 3) matrices.
+    point : array-like of shape (2,)
+        The still point (row, col) px.
+
+    Returns
+    -------
+    ndarray of shape (F, 3)
+        Per frame: dy px, dx px, rotation in degrees.
     """
     c = np.asarray(point, dtype=float)
     out = []
@@ -186,9 +203,32 @@ def jaw_travel_mm(
 ) -> np.ndarray:
     """The moving jaw's travel per frame (mm), positive away from the sample's centre.
 
-    The moving plate's displacement (:func:`.plates.jaw_displacement_mm`, camera motion
+    The moving plate's displacement (:func:`.rig.jaw_displacement_mm`, camera motion
     removed when ``camera`` is given) along the frame-0 direction from ``sample_centre``
     (row, col px) to the plate: a tensile test pulls the jaw away from the sample.
+
+    Parameters
+    ----------
+    moving : PlateTrack
+        The moving plate's corners through the sequence.
+    sample_centre : array-like of shape (2,)
+        The sample's centre (row, col) px in frame 0.
+    res_px_per_mm : float, optional
+        The scale; else ``square_mm`` on the plate.
+    square_mm : float, optional
+        The plate's printed square, mm.
+    camera : sequence of transforms, optional
+        The fixed plate's motion per frame, removed first.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        The travel, mm; NaN where the plate was lost.
+
+    Raises
+    ------
+    RigError
+        The moving plate's centre is the sample's centre: no direction to measure along.
     """
     disp = jaw_displacement_mm(moving, res_px_per_mm, square_mm=square_mm, fixed=camera)
     direction = np.nanmean(moving.corners[0].reshape(-1, 2), axis=0) - np.asarray(sample_centre)
@@ -205,6 +245,26 @@ def sequence_times(
 
     The interval, when given, wins: it is the user's word for frames without usable times.
     EXIF times that do not increase (whole seconds, several frames a second) are refused.
+
+    Parameters
+    ----------
+    paths : sequence of path-like or None
+        The frame files, in order.
+    frame_interval_s : float, optional
+        Seconds between frames; when given, EXIF times are not read.
+
+    Returns
+    -------
+    times : ndarray of shape (F,)
+        Seconds from the first frame.
+    source : str
+        ``'interval'`` or ``'exif'``.
+
+    Raises
+    ------
+    SyncError
+        No files and no interval, a file without a capture time, or times that do not
+        increase.
     """
     if frame_interval_s is not None:
         return frame_times(len(paths or ()), frame_interval_s), "interval"
@@ -228,7 +288,19 @@ def _metadata(log: MachineLog | None, key: str, given: float | None) -> float | 
 
 
 def named_regions(fixed_region: ArrayLike | None, moving_region: ArrayLike | None) -> dict:
-    """The plate regions given, fixed first, keyed by the name their errors carry."""
+    """The plate regions given, fixed first, keyed by the name their errors carry.
+
+    Parameters
+    ----------
+    fixed_region, moving_region : array-like or None
+        The plates' regions in frame 0 (a box or four vertices), None when not given.
+
+    Returns
+    -------
+    dict
+        ``"fixed plate"`` and ``"moving plate"`` to their regions, those given, in that
+        order.
+    """
     pairs = (("fixed plate", fixed_region), ("moving plate", moving_region))
     return {name: region for name, region in pairs if region is not None}
 
@@ -261,7 +333,7 @@ def run_rig(
     analysis : Analysis
         The markers as tracked in the images.
     fixed_region, moving_region : array-like, optional
-        Each plate's region in frame 0 (:func:`.chessboard.find_chessboard_corners`).
+        Each plate's region in frame 0 (:func:`.rig.find_chessboard_corners`).
     pattern : (int, int), optional
         The plates' inner corners (n_rows, n_cols); the largest board found when omitted.
     motion : {'rigid', 'similarity', 'affine'}
@@ -277,7 +349,7 @@ def run_rig(
     time_source : str, optional
         Where ``times`` came from (exif, interval), kept in the result's ``time_source``.
     log : MachineLog, optional
-        The testing machine's log (:func:`~.machine.read_machine_log`): with it the
+        The testing machine's log (:func:`~.io.read_machine_log`): with it the
         forces, stress and ISO 1924-2 properties are added (:func:`with_machine_log`).
     time_shift_s : float, optional
         Image time + shift = machine time, when known; else found from the moving plate.
@@ -285,7 +357,7 @@ def run_rig(
         The specimen; default the log's header values.
     tracks : sequence of PlateTrack, optional
         The plates already followed while the sequence was analysed
-        (:class:`~.plates.PlateTracker` fed by :func:`~.pipeline.iter_analyze`), one per
+        (:class:`~.rig.PlateTracker` fed by :func:`iter_analyze`), one per
         region given, fixed first; else the frames are read once more to follow them.
 
     Returns
@@ -424,7 +496,7 @@ def with_machine_log(
     rig : RigResult
         With ``time_s`` (one per frame) and, unless ``time_shift_s`` is given, ``jaw_mm``.
     log : MachineLog
-        The testing machine's log (:func:`~.machine.read_machine_log`).
+        The testing machine's log (:func:`~.io.read_machine_log`).
     time_shift_s : float, optional
         Image time + shift = machine time, when known; else found from ``rig.jaw_mm``.
     width_mm, thickness_mm, clamp_length_mm : float, optional
