@@ -245,7 +245,24 @@ def run_image_case(
 def table1_from_image(
     image: np.ndarray, corners: np.ndarray, params: Parameters = Parameters(), n_frames: int = 6
 ) -> list[VerificationRow]:
-    """The five Table 1 motions applied to a given photograph of printed paper."""
+    """The five Table 1 motions applied to a given photograph of printed paper.
+
+    Parameters
+    ----------
+    image : ndarray of shape (M, N)
+        A grey photograph of a printed dot grid, moved by each case's known motion.
+    corners : ndarray of shape (4, 2)
+        Its four ROI corner dots (row, col) px.
+    params : Parameters, optional
+        The analysis parameters of every case.
+    n_frames : int, optional
+        Frames per sequence.
+
+    Returns
+    -------
+    list of VerificationRow
+        One row per case of Table 1.
+    """
     return [
         run_image_case(image, corners, label, kind, amount, params, n_frames)
         for label, kind, amount in CASES
