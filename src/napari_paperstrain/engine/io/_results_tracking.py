@@ -323,7 +323,7 @@ def crowded_dots_warning(analysis: Analysis) -> str | None:
     return (
         f"the dots are crowded: {2 * radius:.1f} px dots {first.pitch_px:.1f} px apart leave "
         f"the sub-pixel template {used:.1f} of the {wanted:.1f} px it reaches on a roomier "
-        "grid; with blurred optics the centres can be off by 0.02 to 0.08 px (README: "
+        "grid; with blurred optics the centres can be off by 0.02 to 0.08 px (docs/method.md: "
         "where a hundredth of a pixel holds): photograph closer, or print smaller dots"
     )
 

@@ -105,7 +105,7 @@ def fit_poisson(
     peak = np.nanmax(np.abs(sy[finite]))
     # A rigid motion leaves every base's length as it was: Sy is 0 or a rounding residue
     # (5.6e-17), nu = -Sx/Sy is noise over nothing, and the line through equal strains
-    # is undefined (it raised LinAlgError after the whole sequence was tracked).
+    # is undefined (a singular least-squares system).
     use = finite & (np.abs(sy) >= min_strain_fraction * peak) & (peak > MIN_FIT_STRAIN)
     frames = np.flatnonzero(use)
     x, y = sy[use], nu[use]
