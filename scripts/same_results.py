@@ -224,6 +224,25 @@ def job_webcam5_projective_lens(job: Path, data: Path) -> list[str]:
     ]
 
 
+def job_webcam5_lens_from_chessboard(job: Path, data: Path) -> list[str]:
+    """The webcam photo with the lens calibrated on a real 640 x 480 chessboard photo."""
+    photo = data / WEBCAM / "circles5.png"
+    board = data / "chessboards" / "chess_9x6" / "left12.jpg"
+    return [
+        "analyze", str(photo), "--geometry", "projective", "--lens-from", str(board),
+        "--base-m", "1", "--out", str(job / "out"), "--quiet",
+    ]  # fmt: skip
+
+
+def job_verify_image(job: Path, data: Path) -> list[str]:
+    """``verify --image``: a real dot-grid photo moved instead of a generated paper."""
+    photo = data / WEBCAM / "circles1.png"
+    roi = _roi(_opencv_corners(data / WEBCAM / "circles_corners1.dat"))
+    return [
+        "verify", "--image", str(photo), "--roi", roi, "--frames", "2", "--out", str(job / "out"),
+    ]  # fmt: skip
+
+
 def _analyze_files(*parts: str, extra: tuple[str, ...] = ()) -> Callable[[Path, Path], list[str]]:
     """``analyze`` of real files (a glob below the data folder), automatic ROI."""
 
@@ -323,6 +342,8 @@ JOBS: dict[str, Callable[[Path, Path], list[str]]] = {
     "analyze_demo_proposed_roi": job_analyze_demo_proposed_roi,
     **{f"webcam_circles{i}_roi": _webcam_roi(i) for i in (1, 5, 13)},
     "webcam_circles5_projective_lens": job_webcam5_projective_lens,
+    "webcam_circles5_lens_from_chessboard": job_webcam5_lens_from_chessboard,
+    "verify_image_circles1": job_verify_image,
     "webcam_sequence_1_5_13": _analyze_files(
         *WEBCAM.parts, "circles*.png", extra=("--base-m", "1")
     ),
@@ -672,10 +693,13 @@ def _compare_npz(pa: Path, pb: Path) -> Verdict:
                     notes.append(f"{k}: {int((x != y).sum())} of {x.size} values")
     if notes:
         return Verdict("DIFF", "; ".join(notes))
-    za, zb = zipfile.ZipFile(pa), zipfile.ZipFile(pb)
-    if [i.date_time for i in za.infolist()] != [i.date_time for i in zb.infolist()]:
+    with zipfile.ZipFile(pa) as za, zipfile.ZipFile(pb) as zb:
+        ia, ib = za.infolist(), zb.infolist()
+        # Equal but for the members' dates: the moment of writing, not what was written.
+        layout = [[(i.filename, i.compress_type, i.CRC, i.file_size) for i in z] for z in (ia, ib)]
+    if layout[0] == layout[1]:
         return Verdict("LEGIT", "every array equal; the zip members' dates (a timestamp)")
-    return Verdict("LEGIT", "every array equal; the zip container differs (member order)")
+    return Verdict("DIFF", "every array equal, but the container differs (compression or order)")
 
 
 def _compare_image(pa: Path, pb: Path) -> Verdict:
