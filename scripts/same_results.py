@@ -2,32 +2,42 @@
 
 ``run`` runs, with whatever ``napari_paperstrain`` is importable, one ``paperstrain``
 command per job (``from napari_paperstrain.cli import main``, in a subprocess of its own),
-each into its own folder of OUTDIR: ``demo``, ``verify``, ``analyze`` of the demo frames,
-``analyze`` of the real file sets in the shared data (the webcam dot-grid photos, the
-asymmetric grid, the painted markers, the tensile frames, the speckle test, the camera RAW
-files and the stripped ones), ``analyze`` of the generated rig test with plates and a
-machine log (also with the real Zwick log), and ``run`` of two saved projects (the demo
-frames with a deleted node; the rig test). A job's inputs that the package generates
-(frames, projects, the rig's log) are written by that package into ``JOB/inputs``, so they
-are compared too. A job that fails is recorded (``stderr.txt``, ``exit_status.txt``) and
-the others go on.
+each into its own folder of OUTDIR: ``--help`` of every command and ``python -m
+napari_paperstrain.cli --help``; ``demo``; ``verify`` (and ``verify --image`` of a webcam
+photo); ``analyze`` of the demo frames (given and proposed ROI); ``analyze`` of the real
+file sets in the shared data: the webcam dot-grid photos (the corner dots of OpenCV's
+reference as ``--roi``, the automatic ROI with a lens fitted, a lens from a real
+chessboard, the three as one sequence), the asymmetric grid, the painted markers, the
+tensile frames and the speckle test (automatic ROI, and ``--roi`` where it finds no grid),
+the camera RAW files and the stripped ones; ``analyze`` of the generated rig test of
+tests/_rig_lab.py with both plates and its machine log (and with the real Zwick export as
+the log); ``run`` of two saved projects (tests/project/test_project.py's demo frames with a
+deleted node; the rig test with every rig option). A job's inputs that the package
+generates (frames, projects, the rig's log) are written by that package into
+``JOB/inputs``, so they are compared too. Each job keeps ``argv.json``, ``stdout.txt``,
+``stderr.txt`` and ``exit_status.txt``; a job that fails is recorded so and the others go
+on.
 
 ``compare`` compares every file of every job byte for byte and prints one line per file:
-``same``, ``LEGIT`` (different only in fields that differ between any two runs: absolute
-paths, timestamps, elapsed times, the engine version, the zip members' dates of ``.npz``)
-or ``DIFF`` with what differs (JSON keys, CSV columns and rows, arrays, and by how much).
-Its exit status is 0 only when no line is ``DIFF``.
+``same``; ``LEGIT``, different only in what differs between any two runs (absolute paths,
+timestamps and files' modification times, elapsed times, the engine version, the commit,
+the dates of an ``.npz``'s zip members, a ``done.json`` hash of a file that is itself
+``LEGIT``), each named; or ``DIFF`` with what differs: JSON keys, CSV columns and rows,
+arrays of ``.npz``, pixels of images, lines of text, and by how much. Its exit status is 0
+only when no line is ``DIFF``.
 
-The check of the reorganisation of the package into subpackages (old layout 408c2ca)::
+The check of the reorganisation into subpackages (8f0e34a) against the layout before it
+(408c2ca), from the root of a worktree of the new layout::
 
     . /work/venv/bin/activate
     git -C /work/main worktree add /work/wt-old 408c2ca
     PYTHONPATH=/work/wt-old/src python scripts/same_results.py run /tmp/same-old
-    PYTHONPATH=/work/wt-same/src python scripts/same_results.py run /tmp/same-new
+    PYTHONPATH=$PWD/src python scripts/same_results.py run /tmp/same-new
     python scripts/same_results.py compare /tmp/same-old /tmp/same-new
 
-``run`` takes about 3 minutes on a 2-core machine; ``--data`` names the shared data folder
-(default ``/work/shared/data``), ``--only NAME ...`` runs some jobs only.
+``run`` takes about 3 minutes on an idle 2-core machine (8 minutes at a load average of
+13); ``--data DIR`` names the shared data folder (default ``/work/shared/data``) and
+``--only JOB ...`` runs some jobs again into an existing OUTDIR.
 """
 
 from __future__ import annotations
