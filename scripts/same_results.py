@@ -784,7 +784,7 @@ def cmd_compare(a: Path, b: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare}")
     r = sub.add_parser("run", help="run every job into OUTDIR/<job>")
     r.add_argument("outdir", type=Path)
     r.add_argument("--data", type=Path, default=DEFAULT_DATA, help=f"({DEFAULT_DATA})")
