@@ -766,7 +766,7 @@ def cmd_compare(a: Path, b: Path) -> int:
         pa, pb = a / rel, b / rel
         if not pa.exists() or not pb.exists():
             v = Verdict("DIFF", f"only in {'B' if not pa.exists() else 'A'}")
-        elif rel == "run.json":
+        elif rel == "run.json" and pa.read_bytes() != pb.read_bytes():
             v = _compare_json(pa, pb, roots)
         else:
             try:
