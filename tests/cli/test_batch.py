@@ -160,7 +160,7 @@ def _count_done(paths: list[Path]) -> int:
 
 
 def _batch(paths: list[Path], log: Path) -> subprocess.Popen:
-    args = [sys.executable, "-m", "napari_paperstrain.cli._main", "batch", *map(str, paths)]
+    args = [sys.executable, "-m", "napari_paperstrain.cli", "batch", *map(str, paths)]
     with open(log, "wb") as f:
         # A session of its own, so that one killpg reaches the scheduler and its workers.
         return subprocess.Popen(

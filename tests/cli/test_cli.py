@@ -191,7 +191,7 @@ def test_demo_refuses_a_folder_of_the_users_before_any_work(tmp_path, capsys, mo
 
 def test_console_script_is_installed():
     out = subprocess.run(
-        [sys.executable, "-m", "napari_paperstrain.cli._main", "--help"],
+        [sys.executable, "-m", "napari_paperstrain.cli", "--help"],
         capture_output=True,
         text=True,
         check=True,
