@@ -21,6 +21,7 @@ from napari_paperstrain.cli._geometry import (
     choose_corners,
     report_geometry,
 )
+from napari_paperstrain.cli._programme import add_programme_commands
 from napari_paperstrain.cli._project import add_project_commands
 from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
 from napari_paperstrain.engine import Analysis, FrameError, Parameters, iter_analyze
@@ -323,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grid_flags(v, "row,col of the 4 corner dots of --image, around the ROI", " of --image")
     v.set_defaults(func=cmd_verify)
     add_project_commands(sub)
+    add_programme_commands(sub)
     return p
 
 

@@ -32,7 +32,7 @@ from napari_paperstrain.project import (
 )
 from napari_paperstrain.workflow import one_line, read_done
 
-__all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one"]
+__all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one", "run_projects"]
 
 #: Worker processes of the local cluster: one per core of a small lab PC.
 DEFAULT_WORKERS = 2
@@ -231,15 +231,38 @@ def _table(rows: list[tuple[str, dict]]) -> str:
     )
 
 
-def cmd_batch(args: argparse.Namespace) -> int:
-    """``paperstrain batch PROJECT... [--scheduler ADDRESS] [--workers N] [--out-root DIR]``."""
-    if args.scheduler and args.workers is not None:
-        raise ValueError(
-            "--workers sets the size of the local cluster, but an existing scheduler "
-            "(--scheduler) brings its own workers: give one of the two"
-        )
-    t0 = time.perf_counter()
-    targets = batch_targets(args.projects, args.out_root)
+def run_projects(
+    projects: list[str],
+    out_root: str | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    *,
+    quiet: bool = True,
+) -> tuple[dict[Path, Path], dict[Path, dict]]:
+    """Run the projects whose results are not current, as ``batch`` does.
+
+    Parameters
+    ----------
+    projects : list of str
+        Project files (one reached by two paths is run once).
+    out_root : str, optional
+        Put each ``<project>.results`` there instead of beside its project.
+    scheduler : str, optional
+        An existing dask scheduler's address (default: a local cluster).
+    workers : int, optional
+        Worker processes of the local cluster.
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    targets : dict
+        Project (absolute) to its results folder.
+    rows : dict
+        Project to what its run gave: ``status`` ("ok...", or "FAILED: why"), ``frames``,
+        ``markers``, ``nu0`` and ``warnings``.
+    """
+    targets = batch_targets(projects, out_root)
     rows: dict[Path, dict] = {}
     todo: dict[Path, Path] = {}
     for project, target in targets.items():
@@ -249,8 +272,22 @@ def cmd_batch(args: argparse.Namespace) -> int:
         else:
             todo[project] = target
     if todo:
-        with _client(args.scheduler, args.workers) as client:
-            rows.update(_submit_all(client, todo, args.quiet))
+        with _client(scheduler, workers) as client:
+            rows.update(_submit_all(client, todo, quiet))
+    return targets, rows
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    """``paperstrain batch PROJECT... [--scheduler ADDRESS] [--workers N] [--out-root DIR]``."""
+    if args.scheduler and args.workers is not None:
+        raise ValueError(
+            "--workers sets the size of the local cluster, but an existing scheduler "
+            "(--scheduler) brings its own workers: give one of the two"
+        )
+    t0 = time.perf_counter()
+    targets, rows = run_projects(
+        args.projects, args.out_root, args.scheduler, args.workers, quiet=args.quiet
+    )
     # Names relative to the projects' common folder: often every file is "project.json".
     common = Path(os.path.commonpath([p.parent for p in targets]))
     print(_table([(p.relative_to(common).as_posix(), rows[p]) for p in targets]))

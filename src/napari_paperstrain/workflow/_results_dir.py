@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from napari_paperstrain.engine.io import atomic_write
+from napari_paperstrain.workflow._report import REPORT_FILE
 from napari_paperstrain.workflow._rig_results import MACHINE_FILES
 
 __all__ = [
@@ -38,8 +39,9 @@ DONE_FILE = "done.json"
 #: The files of every results folder.
 RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
 #: What may be replaced without asking: a folder holding only these (or nothing). The
-#: plate and machine files are results too: a project with plates writes them.
-REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES)
+#: plate and machine files are results too: a project with plates writes them; the report
+#: (``paperstrain report``) is drawn from them alone.
+REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES) | {REPORT_FILE}
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
 
