@@ -11,6 +11,9 @@ from __future__ import annotations
 import csv
 import math
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -357,3 +360,117 @@ def test_results_folder_with_a_report_can_be_replaced(tmp_path):
     (tmp_path / "mine.txt").write_text("x")
     with pytest.raises(ValueError, match="holds other files"):
         check_replaceable(tmp_path)
+
+
+ZWICK = "testing_machine/zwick_mts_instron/example_zwick_testxpert_film.csv"
+
+
+def _zwick_table(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Time (s) and force (N) of the testXpert export, parsed here on their own: 16 header
+    lines, a name row and a unit row, then tab-separated numbers."""
+    lines = path.read_text(encoding="latin-1").splitlines()
+    names = [n.strip('"') for n in lines[16].split("\t")]
+    assert names[:3] == ["Prüfzeit", "Standardweg", "Standardkraft"]
+    table = np.array([[float(v) for v in line.split("\t")] for line in lines[18:] if line])
+    return table[:, 0], table[:, 2]
+
+
+@pytest.mark.slow  # one generated test rendered and analysed, a 18,876-row log read: ~8 s
+def test_a_specimen_with_a_real_testxpert_log(shared_data, tmp_path, capsys):
+    """The generated frames of a specimen with the real Zwick film export as its machine log:
+    the frames taken every 2 s from 2 s of machine time (the shift given), the width from the
+    export's header (11.4 mm), the properties from the export's own forces at the frames."""
+    log = shared_data / ZWICK
+    interval, shift, n = 2.0, 2.0, 8
+    eps = 0.003 * np.arange(n)
+    seq = sp.rig_sequence(eps, camera_shift_px=(0.0, 0.0), camera_rotation_deg=0.0, poisson=0.3)
+    folder = tmp_path / "Z1"
+    write_tiffs(seq.frames, folder / "frames", "IMG_{:03d}.tif")
+    flags = [
+        "--machine-log",
+        str(log),
+        "--frame-interval",
+        str(interval),
+        "--time-shift",
+        str(shift),
+    ]
+    _project(seq, folder, flags)
+    path = tmp_path / "programme.csv"
+    path.write_text(",".join(PROGRAMME_COLUMNS) + "\nZ1/p.json,Z1,MD,70,,0.2,,film\n")
+    assert main(["programme", str(path), "--workers", "1", "--quiet", "--no-report"]) == 0
+    capsys.readouterr()
+    row = _read(tmp_path / "programme.results" / "programme_specimens.csv")[0]
+    t, f = _zwick_table(log)
+    force = np.interp(shift + interval * np.arange(n), t, f)
+    width = 11.4
+    peak = int(np.argmax(force))
+    tea = 1000 * float(np.sum((force[1:] + force[:-1]) * np.diff(eps)) / 2) / width
+    slopes = [np.polyfit(eps[i : i + 5], force[i : i + 5] / width, 1)[0] for i in range(n - 4)]
+    truth = {
+        "tensile_strength_kn_m": force[peak] / width,
+        "tensile_index_nm_g": 1000 * force[peak] / width / 70,
+        "stretch_at_break_pct": 100 * eps[peak],
+        "tea_j_m2": tea,
+        "tensile_stiffness_kn_m": max(slopes),
+        "breaking_length_km": 1000 * force[peak] / width / 70 / G_N,
+        "modulus_mpa": max(slopes) / 0.2,
+        "nu0": 0.3,
+    }
+    assert row["status"] == "ok" and float(row["width_mm"]) == width
+    for key, true in truth.items():
+        assert float(row[key]) == pytest.approx(true, rel=REL_TOL), key
+
+
+@pytest.mark.slow  # two reports drawn: ~5 s
+def test_run_and_batch_write_the_report_when_asked(tmp_path, capsys):
+    from napari_paperstrain.engine import synth
+
+    seq = synth.demo_sequence(n_frames=4)
+    folder = tmp_path / "t1"
+    write_tiffs(seq.frames, folder / "frames")
+    project = new_project(
+        folder / "frames", seq.corners, Parameters(dot_mm=0.25), None, folder / "p.json"
+    )
+    path = save_project(project).path
+    assert main(["run", str(path), "--quiet", "--report"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == f"report in {results_dir(path) / 'report.html'}"
+    page = (results_dir(path) / "report.html").read_text()
+    assert _images(page) == ["poisson", "profiles", "maps", "heterogeneity"]
+    (results_dir(path) / "report.html").unlink()
+    # Current results are not rerun, and the report is written all the same.
+    assert main(["batch", str(path), "--quiet", "--report"]) == 0
+    assert "results up to date" in capsys.readouterr().out
+    assert _images((results_dir(path) / "report.html").read_text())[0] == "poisson"
+
+
+@pytest.mark.slow  # a report drawn, then Chromium started three times: ~15 s
+def test_the_report_in_a_headless_browser(tmp_path):
+    """Every figure of a report present and decoded by a real browser (Chromium, headless)."""
+    if shutil.which("chromium") is None:
+        pytest.skip("chromium not installed (apt-get install -y chromium)")
+    from napari_paperstrain.engine import synth
+
+    seq = synth.demo_sequence(n_frames=4)
+    write_tiffs(seq.frames, tmp_path / "frames")
+    out = tmp_path / "out"
+    roi = ",".join(repr(float(v)) for v in seq.corners.ravel())
+    assert main(["analyze", str(tmp_path / "frames"), "--roi", roi, "--dot-mm", "0.25",
+                 "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    assert main(["report", str(out)]) == 0
+    script = Path(__file__).resolve().parents[2] / "scripts" / "report_screenshot.py"
+    shot = tmp_path / "shot.png"
+    done = subprocess.run(
+        [sys.executable, str(script), str(out / "report.html"), "--png", str(shot), "--expect",
+         "4"], capture_output=True, text=True, timeout=300, check=False
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "images 4, with base64 PNG data 4, decoded by the browser 4" in done.stdout
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # A page whose image is broken is caught: the browser decodes none of it.
+    page = (out / "report.html").read_text()
+    bad = re.sub(r"base64,[^\"]{40}", "base64,AAAA", page, count=1)
+    (tmp_path / "bad.html").write_text(bad)
+    done = subprocess.run([sys.executable, str(script), str(tmp_path / "bad.html")],
+                          capture_output=True, text=True, timeout=300, check=False)  # fmt: skip
+    assert done.returncode == 1 and "the browser decoded 3 of 4 images" in done.stdout

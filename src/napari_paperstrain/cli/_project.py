@@ -30,7 +30,7 @@ from napari_paperstrain.project import (
     results_dir,
     run_project,
 )
-from napari_paperstrain.workflow import one_line, read_done
+from napari_paperstrain.workflow import one_line, read_done, write_analysis_report
 
 __all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one", "run_projects"]
 
@@ -45,6 +45,9 @@ def _positive_int(text: str) -> int:
     return value
 
 
+_REPORT_HELP = "also write report.html (figures of the results) into each results folder"
+
+
 def add_project_commands(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` and ``batch`` subcommands to the ``paperstrain`` parser."""
     r = sub.add_parser("run", help="rerun a saved project headless and write its results")
@@ -53,6 +56,7 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         "--out", default=None, metavar="DIR", help="results folder (<project>.results beside it)"
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--report", action="store_true", help=_REPORT_HELP)
     r.set_defaults(func=cmd_run)
     b = sub.add_parser("batch", help="run many projects in parallel (dask), resumably")
     b.add_argument("projects", nargs="+", metavar="PROJECT", help="project files")
@@ -76,6 +80,7 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         help="put each <project>.results in DIR instead of beside its project",
     )
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--report", action="store_true", help=_REPORT_HELP)
     b.set_defaults(func=cmd_batch)
 
 
@@ -110,7 +115,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
         analysis = run_project(args.project, args.out, progress)
-    print_summary(analysis, Path(args.out) if args.out else results_dir(args.project), "run")
+    out = Path(args.out) if args.out else results_dir(args.project)
+    print_summary(analysis, out, "run")
+    if args.report:
+        print(f"report in {write_analysis_report(out)}")
     return 0
 
 
@@ -292,6 +300,9 @@ def cmd_batch(args: argparse.Namespace) -> int:
     common = Path(os.path.commonpath([p.parent for p in targets]))
     print(_table([(p.relative_to(common).as_posix(), rows[p]) for p in targets]))
     failed = sum(r["status"].startswith("FAILED") for r in rows.values())
+    for p in targets if args.report else ():
+        if not rows[p]["status"].startswith("FAILED"):
+            print(f"report in {write_analysis_report(targets[p])}")
     print(
         f"{len(rows) - failed} of {len(rows)} projects done, {failed} failed "
         f"({time.perf_counter() - t0:.1f} s)"

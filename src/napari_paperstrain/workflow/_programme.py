@@ -129,7 +129,7 @@ class Specimen:
         settings gave (``tensile.json``).
     conditioning, notes : str
     row : int
-        The row in the file (the header is row 1).
+        The line in the file (the header is line 1).
     """
 
     project: Path
@@ -261,14 +261,15 @@ def read_programme(path: str | Path) -> Programme:
     specimens: list[Specimen] = []
     ids: dict[str, int] = {}
     projects: dict[str, int] = {}
-    for number, row in enumerate(reader, start=2):
+    for row in reader:
+        number = reader.line_num  # the file's line: DictReader skips blank lines
         if None in row:  # more cells than the header has columns
             raise ProgrammeError(
                 f"{path}, row {number}: {len(reader.fieldnames) + len(row[None])} cells for "
                 f"{len(reader.fieldnames)} columns; quote cells holding commas"
             )
-        if not any((v or "").strip() for v in row.values()):
-            continue  # a blank line
+        if not any((v or "").strip() for v in row.values() if isinstance(v, str)):
+            continue  # a line of empty cells
         s = _specimen(row, f"{path}, row {number}", path.parent, number)
         if s.specimen in ids:
             raise ProgrammeError(

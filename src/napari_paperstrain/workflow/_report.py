@@ -346,7 +346,7 @@ table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 0.9em; }
 th, td { border: 1px solid #bbb; padding: 0.2em 0.5em; text-align: right; }
 th { background: #eee; } td.text { text-align: left; }
 figure { margin: 1em 0 2em; } figcaption { font-size: 0.9em; color: #444; }
-img { max-width: 100%; } .note { color: #a40; }
+img { max-width: 100%; } .note { color: #a40; } .wide { overflow-x: auto; }
 """
 
 
@@ -367,20 +367,30 @@ def _fmt(value, digits: int = 4) -> str:
 
 
 def _table(head: Sequence[str], rows: Sequence[Sequence], text_cols: int = 0) -> str:
-    out = ["<table><tr>", *(f"<th>{html.escape(h)}</th>" for h in head), "</tr>"]
+    # In a scrolling box: the specimens' table is wider than a page.
+    out = ['<div class="wide"><table><tr>', *(f"<th>{html.escape(h)}</th>" for h in head)]
+    out.append("</tr>")
     for row in rows:
         cells = (
             f'<td class="text">{_fmt(v)}</td>' if i < text_cols else f"<td>{_fmt(v)}</td>"
             for i, v in enumerate(row)
         )
         out += ["<tr>", *cells, "</tr>"]
-    return "".join(out) + "</table>"
+    return "".join(out) + "</table></div>"
+
+
+# Once the page is loaded, the number of figures the browser decoded is set on <body>
+# (data-figures-decoded): a headless browser's --dump-dom shows it (scripts/report_screenshot.py).
+_COUNT_DECODED = (
+    "<script>addEventListener('load', () => { document.body.dataset.figuresDecoded = "
+    "[...document.images].filter(i => i.complete && i.naturalWidth > 0).length; });</script>"
+)
 
 
 def _page(title: str, body: Sequence[str]) -> str:
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>"
+        f"<title>{html.escape(title)}</title><style>{_STYLE}</style>{_COUNT_DECODED}</head><body>"
         f"<h1>{html.escape(title)}</h1>\n" + "\n".join(body) + "\n</body></html>\n"
     )
 
