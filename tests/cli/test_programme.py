@@ -9,6 +9,7 @@ The truth of each property is computed here from the generated strain and force 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 import shutil
@@ -30,8 +31,10 @@ from napari_paperstrain.workflow import (
     SPECIMEN_COLUMNS,
     SUMMARY_COLUMNS,
     ProgrammeError,
+    Specimen,
     heterogeneity,
     read_programme,
+    specimen_properties,
     statistics,
 )
 
@@ -474,3 +477,43 @@ def test_the_report_in_a_headless_browser(tmp_path):
     done = subprocess.run([sys.executable, str(script), str(tmp_path / "bad.html")],
                           capture_output=True, text=True, timeout=300, check=False)  # fmt: skip
     assert done.returncode == 1 and "the browser decoded 3 of 4 images" in done.stdout
+
+
+def _results(folder: Path, eps: np.ndarray, force: np.ndarray, tensile: dict) -> Path:
+    """A results folder written by hand: summary.json, strain.csv and tensile.json."""
+    folder.mkdir()
+    fit = {"nu0": 0.3, "slope": 0.0, "frames": [2, 3, 4]}
+    (folder / "summary.json").write_text(json.dumps({"poisson_fit": fit}))
+    lines = ["frame,file,mean_strain_y,poisson,used_in_fit,force_n,crosshead_mm"]
+    pairs = zip(eps.tolist(), force.tolist(), strict=True)
+    lines += [f"{i},,{e},0.3,{int(i >= 2)},{f},{7 * e}" for i, (e, f) in enumerate(pairs)]
+    (folder / "strain.csv").write_text("\n".join(lines) + "\n")
+    (folder / "tensile.json").write_text(json.dumps(tensile))
+    return folder
+
+
+def test_a_specimen_analysed_without_a_width_takes_the_programmes(tmp_path):
+    eps = np.array([0.0, 0.002, 0.004, 0.006, 0.008, 0.010])
+    force = np.array([0.0, 10.0, 20.0, 30.0, 35.0, 33.0])  # the peak at 0.8 %
+    why = "no specimen width (give --width-mm, or a log whose header has it)"
+    none = {"width_mm": None, "thickness_mm": None, "clamp_length_mm": 7.0, "error": why,
+            "tensile_strength_kn_m": None}  # fmt: skip
+    folder = _results(tmp_path / "r", eps, force, none)
+    s = Specimen(tmp_path / "p.json", "S1", "MD", 80.0, width_mm=15.0, thickness_mm=0.1)
+    p = specimen_properties(s, folder)
+    assert p["force_note"] == "" and p["width_mm"] == 15.0
+    assert p["tensile_strength_kn_m"] == pytest.approx(35.0 / 15.0, rel=1e-12)
+    assert p["tensile_index_nm_g"] == pytest.approx(1000 * 35.0 / 15.0 / 80.0, rel=1e-12)
+    assert p["stretch_at_break_pct"] == pytest.approx(0.8, rel=1e-12)
+    tea = 1000 * (0.002 * (5 + 15 + 25) + 0.002 * 32.5) / 15.0  # trapezoids up to the peak
+    assert p["tea_j_m2"] == pytest.approx(tea, rel=1e-12)
+    # The steepest line over 5 samples (the engine's window for so few): the first five.
+    slope = np.polyfit(eps[:5], force[:5] / 15.0, 1)[0]
+    assert p["tensile_stiffness_kn_m"] == pytest.approx(slope, rel=1e-9)
+    assert p["modulus_mpa"] == pytest.approx(p["tensile_stiffness_kn_m"] / 0.1, rel=1e-12)
+    assert (p["nu0"], p["nu_fit"]) == (0.3, pytest.approx(0.3))
+    # Without a width in the programme either, the analysis's reason is the note.
+    p = specimen_properties(Specimen(tmp_path / "p.json", "S1", "MD", 80.0), folder)
+    assert (
+        p["tensile_strength_kn_m"] is None and p["force_note"] == f"no tensile properties: {why}"
+    )

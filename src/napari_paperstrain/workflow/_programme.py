@@ -27,6 +27,10 @@ The properties (:data:`PROPERTIES`), per PN-EN ISO 1924-2:2010 (clause 3 and 10)
   them after the directions: ``nu_MD-CD`` for a specimen stretched in MD (the contraction
   in CD over the strain in MD), ``nu_CD-MD`` for one stretched in CD.
 
+The values of ``tensile.json`` are taken for the width the programme gives (all are per
+width); a specimen analysed without a width (none in its log's header, none given) has
+them computed from ``strain.csv``'s force and strain with the programme's width.
+
 The force-derived ones need the machine log: a specimen whose results have no
 ``tensile.json`` (no log in its project) or whose tensile properties could not be found has
 them empty, with the reason in ``force_note``.
@@ -40,12 +44,14 @@ import json
 import math
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from napari_paperstrain.engine import TensileError
 from napari_paperstrain.engine.io import atomic_write
+from napari_paperstrain.engine.rig import tensile_properties
 
 __all__ = [
     "DIRECTIONS",
@@ -312,13 +318,33 @@ def _read_json(path: Path) -> dict | None:
         return None
 
 
+def _with_programme_width(specimen: Specimen, tensile: dict, strain: dict) -> dict:
+    """``tensile.json``'s values; where the analysis had no width and the programme gives
+    one, computed from ``strain.csv``'s force and strain as the analysis would have."""
+    if tensile.get("tensile_strength_kn_m") is not None or specimen.width_mm is None:
+        return tensile
+    if "force_n" not in strain or tensile.get("width_mm") is not None:
+        return tensile  # the analysis had a width and still failed: its reason stands
+    cross = strain.get("crosshead_mm")
+    clamp = tensile.get("clamp_length_mm")
+    try:
+        p = tensile_properties(
+            strain["force_n"], strain["mean_strain_y"], specimen.width_mm,
+            crosshead_mm=cross if clamp else None, clamp_length_mm=clamp,
+        )  # fmt: skip
+    except TensileError as exc:
+        return tensile | {"error": str(exc)}
+    return tensile | asdict(p) | {"width_mm": specimen.width_mm}
+
+
 def _force_properties(
-    specimen: Specimen, tensile: dict | None
+    specimen: Specimen, tensile: dict | None, strain: dict
 ) -> tuple[dict[str, float | None], str]:
     """The force-derived properties (ISO 1924-2) and, when they are empty, why."""
     empty = {p.key: None for p in PROPERTIES if p.force}
     if tensile is None:
         return empty, "no machine log in the project: no force, so no tensile properties"
+    tensile = _with_programme_width(specimen, tensile, strain)
     if tensile.get("tensile_strength_kn_m") is None:
         return empty, f"no tensile properties: {tensile.get('error') or 'see tensile.json'}"
     # The engine divided by the width it was given; the programme's width, measured on the
@@ -376,9 +402,9 @@ def specimen_properties(specimen: Specimen, results: str | Path) -> dict[str, fl
             "(paperstrain run)"
         )
     tensile = _read_json(results / "tensile.json")
-    values, note = _force_properties(specimen, tensile)
-    fit = summary.get("poisson_fit") or {}
     strain = read_strain_csv(results / "strain.csv")
+    values, note = _force_properties(specimen, tensile, strain)
+    fit = summary.get("poisson_fit") or {}
     used = strain["used_in_fit"] == 1
     nu = strain["poisson"][used]
     nu = nu[np.isfinite(nu)]
