@@ -52,8 +52,9 @@ SPECIMENS = {
     "C2": ("CD", 0.18, 650.0, 78.5, None),
     "C3": ("CD", 0.22, 620.0, 82.0, 15.2),
 }
-# |measured / true - 1| of every property, measured 2026-12: at most 0.0007 (stretch,
-# TEA: the optical strain), nu 0.0004; the brief's 1 %.
+# |measured / true - 1| over the six specimens, measured 2026-12: strength and its index
+# 1.0e-5, stretch 2.3e-4, TEA 2.2e-4, stiffness 2.5e-4 (the optical strain), nu0 3.6e-4,
+# nu_fit 3.3e-4. The tolerance is the lab's 1 %, 28x the worst.
 REL_TOL = 0.01
 
 
@@ -158,7 +159,9 @@ def _num(text: str) -> float:
     return float(text) if text else math.nan
 
 
-@pytest.mark.slow  # seven generated tests rendered and analysed: about 30 s
+# Seven generated tests rendered and analysed, three reports drawn: 2 min at load 8 on two
+# cores (other jobs), the rendering a third of it.
+@pytest.mark.slow
 def test_programme_gives_each_property_and_the_statistics_per_direction(lab, capsys):
     root, path = lab
     out = root / "out"
@@ -222,7 +225,7 @@ def test_programme_gives_each_property_and_the_statistics_per_direction(lab, cap
 
     # Again: every result is current, nothing is rerun, the same tables come out.
     before = (out / "programme_summary.csv").read_bytes()
-    assert main(["programme", str(path), "--out", str(out), "--quiet"]) == 0
+    assert main(["programme", str(path), "--out", str(out), "--quiet", "--no-report"]) == 0
     assert (out / "programme_summary.csv").read_bytes() == before
 
     # The analysis report of one specimen, from its results folder alone.
@@ -378,7 +381,7 @@ def _zwick_table(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return table[:, 0], table[:, 2]
 
 
-@pytest.mark.slow  # one generated test rendered and analysed, a 18,876-row log read: ~8 s
+@pytest.mark.slow  # one generated test rendered and analysed, a 18,876-row log read: 8-27 s
 def test_a_specimen_with_a_real_testxpert_log(shared_data, tmp_path, capsys):
     """The generated frames of a specimen with the real Zwick film export as its machine log:
     the frames taken every 2 s from 2 s of machine time (the shift given), the width from the
@@ -424,7 +427,7 @@ def test_a_specimen_with_a_real_testxpert_log(shared_data, tmp_path, capsys):
         assert float(row[key]) == pytest.approx(true, rel=REL_TOL), key
 
 
-@pytest.mark.slow  # two reports drawn: ~5 s
+@pytest.mark.slow  # two reports drawn: 5-11 s
 def test_run_and_batch_write_the_report_when_asked(tmp_path, capsys):
     from napari_paperstrain.engine import synth
 
@@ -447,7 +450,7 @@ def test_run_and_batch_write_the_report_when_asked(tmp_path, capsys):
     assert _images((results_dir(path) / "report.html").read_text())[0] == "poisson"
 
 
-@pytest.mark.slow  # a report drawn, then Chromium started three times: ~15 s
+@pytest.mark.slow  # a report drawn, then Chromium started three times: 15-30 s
 def test_the_report_in_a_headless_browser(tmp_path):
     """Every figure of a report present and decoded by a real browser (Chromium, headless)."""
     if shutil.which("chromium") is None:
@@ -517,3 +520,19 @@ def test_a_specimen_analysed_without_a_width_takes_the_programmes(tmp_path):
     assert (
         p["tensile_strength_kn_m"] is None and p["force_note"] == f"no tensile properties: {why}"
     )
+
+
+@pytest.mark.slow  # a local cluster started: 5-9 s
+def test_a_specimen_whose_project_fails_is_reported_and_left_out(tmp_path, capsys):
+    path = _programme(tmp_path, "a/p.json,S1,MD,80,,,,", "a/q.json,S2,MD,80,,,,")
+    (tmp_path / "a" / "q.json").write_text("not json")
+    assert main(["programme", str(path), "--workers", "1", "--quiet"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("S1  MD  FAILED: ") and out[1].startswith("S2  MD  FAILED: ")
+    assert out[-1].startswith("0 of 2 specimens done, 2 failed (")
+    rows = _read(tmp_path / "programme.results" / "programme_specimens.csv")
+    assert [r["status"][:7] for r in rows] == ["FAILED:", "FAILED:"]
+    summary = _read(tmp_path / "programme.results" / "programme_summary.csv")
+    assert {s["n"] for s in summary} == {"0"} and {s["mean"] for s in summary} == {""}
+    page = (tmp_path / "programme.results" / "programme_report.html").read_text()
+    assert "S2: FAILED: " in page and _images(page) == []
