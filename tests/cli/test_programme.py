@@ -166,9 +166,16 @@ def test_programme_gives_each_property_and_the_statistics_per_direction(lab, cap
     root, path = lab
     out = root / "out"
     code = main(["programme", str(path), "--out", str(out), "--workers", "2", "--quiet"])
-    printed = capsys.readouterr().out.splitlines()
+    captured = capsys.readouterr()
+    printed = captured.out.splitlines()
     assert code == 0, printed
     assert printed[-1].startswith("7 of 7 specimens done, 0 failed (")
+    assert captured.err.splitlines() == [
+        "paperstrain programme: warning: 3 MD specimens; ISO 1924-2 asks for at least 10 per "
+        "direction",
+        "paperstrain programme: warning: 4 CD specimens; ISO 1924-2 asks for at least 10 per "
+        "direction",
+    ]
     m2 = next(line for line in printed if line.startswith("M2  MD  ok  nu_MD-CD at zero strain "))
     assert float(m2.split()[7].rstrip(",")) == pytest.approx(0.42, rel=REL_TOL)
     assert any(

@@ -153,6 +153,29 @@ def _say_statistic(s: dict) -> None:
     print(f"{line} (n = {s['n']})")
 
 
+#: Specimens per direction that ISO 1924-2 and TAPPI T494 ask for.
+MIN_SPECIMENS = 10
+
+
+def _warn_programme(specimens: list[Specimen]) -> None:
+    """One stderr line per departure from the standard's test plan (the results still hold)."""
+    for direction in ("MD", "CD"):
+        n = sum(s.direction == direction for s in specimens)
+        if 0 < n < MIN_SPECIMENS:
+            print(
+                f"paperstrain programme: warning: {n} {direction} specimens; ISO 1924-2 asks "
+                f"for at least {MIN_SPECIMENS} per direction",
+                file=sys.stderr,
+            )
+    conditioning = sorted({s.conditioning for s in specimens})
+    if len(conditioning) > 1:
+        print(
+            "paperstrain programme: warning: the specimens were conditioned differently "
+            f"({'; '.join(c or '(none given)' for c in conditioning)}): the statistics pool them",
+            file=sys.stderr,
+        )
+
+
 def _out_dir(args: argparse.Namespace) -> Path:
     out = Path(args.out) if args.out else Path(args.file).with_suffix(".results")
     if out.exists() and not out.is_dir():
@@ -176,6 +199,7 @@ def cmd_programme(args: argparse.Namespace) -> int:
     )
     rows = programme_rows(specimens, targets, runs)
     summary = direction_statistics(rows)
+    _warn_programme(specimens)
     for r in rows:
         _say_specimen(r)
     for s in summary:

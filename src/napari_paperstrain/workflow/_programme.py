@@ -9,7 +9,7 @@ direction: :func:`specimen_properties` reads one specimen's properties from its 
 folder, :func:`direction_statistics` gives the statistics, :func:`write_programme_tables`
 writes ``programme_specimens.csv`` and ``programme_summary.csv``.
 
-The properties (:data:`PROPERTIES`), per PN-EN ISO 1924-2:2010 (clause 3 and 10), with
+The properties (:data:`PROPERTIES`), per PN-EN ISO 1924-2 (its definitions and calculations), with
 ``F_max`` the maximum force, ``b`` the width, ``g`` the grammage, ``g_n = 9.80665 m/s^2``:
 
 - tensile strength ``S = F_max / b`` (kN/m);
@@ -423,9 +423,9 @@ def statistics(values: Iterable[float | None]) -> dict[str, float | int | None]:
     """Mean, SD, CoV and the 95 % confidence interval of the mean of the given values.
 
     ``SD`` is the sample standard deviation (n - 1), ``CoV = 100 SD / |mean|`` (%), the
-    interval ``mean -+ t(0.975, n - 1) SD / sqrt(n)`` with Student's t (ISO 1924-2 clause
-    11 asks for the mean and the confidence interval, ISO 2602). None values are left out;
-    SD and the interval need two values.
+    interval ``mean -+ t(0.975, n - 1) SD / sqrt(n)`` with Student's t (ISO 1924-2's
+    test report gives the mean and its confidence interval; ISO 2602 the estimate). None
+    values are left out; SD and the interval need two values.
 
     Parameters
     ----------

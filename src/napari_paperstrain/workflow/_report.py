@@ -613,12 +613,10 @@ def _property_figure(rows: Sequence[dict], summary: Sequence[dict]) -> Figure:
 
 
 def _specimen_table(rows: Sequence[dict]) -> str:
-    head = ("specimen", "direction", "status", *(p.key for p in PROPERTIES))
-    body = [
-        (r["specimen"], r["direction"], r["status"], *(r.get(p.key) for p in PROPERTIES))
-        for r in rows
-    ]
-    return _table(head, body, text_cols=3)
+    text = ("specimen", "direction", "status", "conditioning")
+    numbers = ("grammage_g_m2", "width_mm", *(p.key for p in PROPERTIES))
+    body = [(*(r.get(k) for k in text), *(r.get(k) for k in numbers)) for r in rows]
+    return _table((*text, *numbers), body, text_cols=len(text))
 
 
 def _summary_table(summary: Sequence[dict]) -> str:
