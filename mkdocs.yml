@@ -58,6 +58,7 @@ nav:
   - napari guide: napari.md
   - Command line: cli.md
   - Projects and batch runs: projects.md
+  - Test programmes and reports: programme.md
   - Camera geometry: geometry.md
   - Reference plates and the testing machine: rig.md
   - Accuracy and speed: accuracy.md

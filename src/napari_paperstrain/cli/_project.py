@@ -30,9 +30,9 @@ from napari_paperstrain.project import (
     results_dir,
     run_project,
 )
-from napari_paperstrain.workflow import one_line, read_done
+from napari_paperstrain.workflow import one_line, read_done, write_analysis_report
 
-__all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one"]
+__all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one", "run_projects"]
 
 #: Worker processes of the local cluster: one per core of a small lab PC.
 DEFAULT_WORKERS = 2
@@ -45,6 +45,9 @@ def _positive_int(text: str) -> int:
     return value
 
 
+_REPORT_HELP = "also write report.html (figures of the results) into each results folder"
+
+
 def add_project_commands(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` and ``batch`` subcommands to the ``paperstrain`` parser."""
     r = sub.add_parser("run", help="rerun a saved project headless and write its results")
@@ -53,6 +56,7 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         "--out", default=None, metavar="DIR", help="results folder (<project>.results beside it)"
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--report", action="store_true", help=_REPORT_HELP)
     r.set_defaults(func=cmd_run)
     b = sub.add_parser("batch", help="run many projects in parallel (dask), resumably")
     b.add_argument("projects", nargs="+", metavar="PROJECT", help="project files")
@@ -76,6 +80,7 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         help="put each <project>.results in DIR instead of beside its project",
     )
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--report", action="store_true", help=_REPORT_HELP)
     b.set_defaults(func=cmd_batch)
 
 
@@ -110,7 +115,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
         analysis = run_project(args.project, args.out, progress)
-    print_summary(analysis, Path(args.out) if args.out else results_dir(args.project), "run")
+    out = Path(args.out) if args.out else results_dir(args.project)
+    print_summary(analysis, out, "run")
+    if args.report:
+        print(f"report in {write_analysis_report(out)}")
     return 0
 
 
@@ -231,15 +239,38 @@ def _table(rows: list[tuple[str, dict]]) -> str:
     )
 
 
-def cmd_batch(args: argparse.Namespace) -> int:
-    """``paperstrain batch PROJECT... [--scheduler ADDRESS] [--workers N] [--out-root DIR]``."""
-    if args.scheduler and args.workers is not None:
-        raise ValueError(
-            "--workers sets the size of the local cluster, but an existing scheduler "
-            "(--scheduler) brings its own workers: give one of the two"
-        )
-    t0 = time.perf_counter()
-    targets = batch_targets(args.projects, args.out_root)
+def run_projects(
+    projects: list[str],
+    out_root: str | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    *,
+    quiet: bool = True,
+) -> tuple[dict[Path, Path], dict[Path, dict]]:
+    """Run the projects whose results are not current, as ``batch`` does.
+
+    Parameters
+    ----------
+    projects : list of str
+        Project files (one reached by two paths is run once).
+    out_root : str, optional
+        Put each ``<project>.results`` there instead of beside its project.
+    scheduler : str, optional
+        An existing dask scheduler's address (default: a local cluster).
+    workers : int, optional
+        Worker processes of the local cluster.
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    targets : dict
+        Project (absolute) to its results folder.
+    rows : dict
+        Project to what its run gave: ``status`` ("ok...", or "FAILED: why"), ``frames``,
+        ``markers``, ``nu0`` and ``warnings``.
+    """
+    targets = batch_targets(projects, out_root)
     rows: dict[Path, dict] = {}
     todo: dict[Path, Path] = {}
     for project, target in targets.items():
@@ -249,12 +280,29 @@ def cmd_batch(args: argparse.Namespace) -> int:
         else:
             todo[project] = target
     if todo:
-        with _client(args.scheduler, args.workers) as client:
-            rows.update(_submit_all(client, todo, args.quiet))
+        with _client(scheduler, workers) as client:
+            rows.update(_submit_all(client, todo, quiet))
+    return targets, rows
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    """``paperstrain batch PROJECT... [--scheduler ADDRESS] [--workers N] [--out-root DIR]``."""
+    if args.scheduler and args.workers is not None:
+        raise ValueError(
+            "--workers sets the size of the local cluster, but an existing scheduler "
+            "(--scheduler) brings its own workers: give one of the two"
+        )
+    t0 = time.perf_counter()
+    targets, rows = run_projects(
+        args.projects, args.out_root, args.scheduler, args.workers, quiet=args.quiet
+    )
     # Names relative to the projects' common folder: often every file is "project.json".
     common = Path(os.path.commonpath([p.parent for p in targets]))
     print(_table([(p.relative_to(common).as_posix(), rows[p]) for p in targets]))
     failed = sum(r["status"].startswith("FAILED") for r in rows.values())
+    for p in targets if args.report else ():
+        if not rows[p]["status"].startswith("FAILED"):
+            print(f"report in {write_analysis_report(targets[p])}")
     print(
         f"{len(rows) - failed} of {len(rows)} projects done, {failed} failed "
         f"({time.perf_counter() - t0:.1f} s)"
