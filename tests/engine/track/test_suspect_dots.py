@@ -27,7 +27,11 @@ def _errors(a, seq):
     t = seq.true_positions
     static = np.linalg.norm(a.positions[0] - t[0], axis=-1)
     moved = np.linalg.norm((a.positions - a.positions[0]) - (t - t[0]), axis=-1)
-    return static, np.nanmax(moved, axis=0)
+    # A deleted node is NaN in every frame: its largest error is NaN, with no warning.
+    seen = np.isfinite(moved).any(axis=0)
+    worst = np.full(moved.shape[1:], np.nan)
+    worst[seen] = np.nanmax(moved[:, seen], axis=0)
+    return static, worst
 
 
 def test_the_dots_a_fibre_crosses_are_named_and_deleting_them_mends_the_worst(demo):
