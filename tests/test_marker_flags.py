@@ -80,10 +80,12 @@ def _flags_at(rows, node):
     }
 
 
-def test_flags_is_the_last_column_after_the_contract_ones(occluded):
+def test_flags_follows_the_contract_columns_and_new_ones_come_last(occluded):
     _, out = occluded
     header = (out / "markers.csv").read_text().splitlines()[0].split(",")
-    assert tuple(header) == MARKER_COLUMNS == (*CONTRACT_COLUMNS, "flags")
+    # Columns are only ever added at the end: flags (issue 2), then the subset
+    # correlation's zncc and sigma_px (issue 16).
+    assert tuple(header) == MARKER_COLUMNS == (*CONTRACT_COLUMNS, "flags", "zncc", "sigma_px")
 
 
 def test_flags_name_the_hidden_the_fibre_and_the_recovered_markers(occluded):

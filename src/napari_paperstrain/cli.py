@@ -24,7 +24,7 @@ from .engine._decode import STDERR_LOCK
 from .engine.frames import FrameError, open_sequence
 from .engine.local_strain import local_curves
 from .engine.numbering import numbering_gaps
-from .engine.params import Parameters
+from .engine.params import REFINES, Parameters
 from .engine.pipeline import Analysis, iter_analyze
 from .engine.results import analysis_warnings, atomic_write, break_frame, write_results
 
@@ -131,6 +131,7 @@ def cmd_analyze(args) -> int:
             lens_coefficients=calibrated_lens(
                 args.lens_from, args.pitch_mm, frames.frame_shape if args.lens_from else None
             ),
+            refine=args.refine,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -279,6 +280,15 @@ def build_parser() -> argparse.ArgumentParser:
         "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
         "auto (default): balanced where mosaic gives the first frame as linear does, "
         "linear otherwise (mosaic and balanced: Bayer sensors only)",
+    )
+    a.add_argument(
+        "--refine",
+        choices=REFINES,
+        default="correlation",
+        help="how each tracked marker is measured in frames 1 on: its frame-0 subset (dot "
+        "and paper) matched by subset correlation, the dot's position where that fails "
+        "(correlation, default); the dot template alone (dots, before correlation); the "
+        "paper's elliptic paraboloid on the dot filter's maximum (paraboloid)",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -354,6 +354,9 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
     folder = Path(out_dir) if out_dir is not None else results_dir(project.path)
     with np.load(folder / "fields.npz") as fields:
         positions, valid = fields["positions_px"], fields["valid"]
+        # Folders written before the subset correlation hold neither.
+        zncc = fields["zncc"] if "zncc" in fields.files else None
+        sigma_px = fields["sigma_px"] if "sigma_px" in fields.files else None
     params, corrections = project.parameters(), project.corrections()
     frame0 = read_frame(project.frame_paths()[0], "auto")  # the route run_project takes
     first = setup_first_frame(frame0, np.array(project.roi_corners), params, corrections)
@@ -364,6 +367,7 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
         )
     strength = _read_strength(folder / "markers.csv", valid.shape)
     analysis = analyze_tracks(positions, valid, strength, first, params, corrections)
+    analysis.zncc, analysis.sigma_px = zncc, sigma_px
     try:  # the flags, gaps and re-registrations: written again byte for byte
         analysis.tracking = read_tracking(folder, valid.shape)
     except ValueError as exc:
@@ -379,6 +383,14 @@ def _read_strength(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         with open(path, newline="") as f:
             reader = csv.DictReader(f)
             for row in reader:
+                # A damaged line may still parse where it is read: its field count and
+                # every number-only column are checked (the correlation's columns are
+                # optional, folders written before them hold neither).
+                if None in row or None in row.values():
+                    raise ValueError(f"{len(reader.fieldnames)} fields expected")
+                for name in ("zncc", "sigma_px"):
+                    if row.get(name):
+                        float(row[name])
                 if row["strength"]:
                     index = int(row["frame"]), int(row["grid_row"]), int(row["grid_col"])
                     strength[index] = float(row["strength"])

@@ -10,6 +10,8 @@ __all__ = ["DOT_MM", "GEOMETRIES", "PITCH_MM", "RES_PX_PER_MM", "Parameters"]
 
 #: The pixel-to-mm mappings of :attr:`Parameters.geometry`.
 GEOMETRIES = ("scale", "projective")
+#: How a tracked marker is finally measured (:mod:`.marker_refine`).
+REFINES = ("correlation", "dots", "paraboloid")
 
 # Bounds (inclusive) no paper test can leave, so that a typo or an overflowing value (inf,
 # 1e300) is refused here in one line instead of overflowing deep in the image code or
@@ -73,6 +75,13 @@ class Parameters:
         With ``"projective"``: a lens calibrated beforehand (:func:`.camera.lens_from_image`
         on a photograph of a grid filling the view), about the image centre with radii
         over the half-diagonal, used instead of fitting one to the first frame.
+    refine : {"correlation", "dots", "paraboloid"}
+        How each tracked marker is measured after its dot is found in frames 1 on
+        (:mod:`.marker_refine`): its frame-0 subset of dot and paper matched by affine
+        subset correlation (default; the dot's position where the match fails), the
+        dot template alone (``"dots"``, before correlation), or the paper's elliptic
+        paraboloid on the dot filter's 3 x 3 maximum (``"paraboloid"``). Frame 0 is
+        always measured with the dot template.
 
     Raises
     ------
@@ -90,6 +99,7 @@ class Parameters:
     geometry: str = "scale"
     lens_distortion: bool = False
     lens_coefficients: tuple[float, float, float, float] | None = None
+    refine: str = "correlation"
 
     def __post_init__(self) -> None:
         if self.lens_coefficients is not None:
@@ -120,6 +130,10 @@ class Parameters:
             (
                 self.lens_coefficients is None or self.geometry == "projective",
                 "a calibrated lens needs geometry 'projective' (--geometry projective)",
+            ),
+            (
+                self.refine in REFINES,
+                f"refine {self.refine!r} is not one of {', '.join(REFINES)}",
             ),
             (
                 self.lens_coefficients is None or not self.lens_distortion,

@@ -219,6 +219,11 @@ class Analysis:
     mapping: PlaneMapping | None = None
     #: What tracking flagged: gaps, re-registered frames, the break (:mod:`.tracker`).
     tracking: TrackReport | None = None
+    #: (F, R, C) each marker's ZNCC with frame 0 where measured by subset correlation
+    #: (``params.refine == "correlation"``), NaN elsewhere; None when not tracked here.
+    zncc: np.ndarray | None = None
+    #: (F, R, C, 2) the correlated displacement's std (row, col) px, NaN elsewhere.
+    sigma_px: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -371,7 +376,7 @@ def iter_analyze(
     strength[0] = first.strength
     yield 1, n
     # The first frame's dot shapes and paper texture are the tracker's references.
-    tracker = Tracker.from_first_frame(first, params.pitch_mm, image0)
+    tracker = Tracker.from_first_frame(first, params.pitch_mm, image0, refine=params.refine)
     del image0  # keep one frame in memory at a time
     # The next frame is decoded in a thread while this one is analysed.
     for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):
@@ -390,6 +395,8 @@ def iter_analyze(
         yield i + 1, n
     analysis = analyze_tracks(positions, valid, strength, first, params, corrections)
     analysis.tracking = tracker.close()
+    analysis.zncc = np.stack(tracker.zncc_history).reshape(n, *shape)
+    analysis.sigma_px = np.stack(tracker.sigma_history).reshape(n, *shape, 2)
     return analysis
 
 

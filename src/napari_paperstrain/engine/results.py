@@ -7,7 +7,11 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
     ``grid_col``, ``y_px``, ``x_px``, ``y_mm``, ``x_mm``, ``dy_mm``, ``dx_mm`` (eq. 5),
     ``valid`` (1/0), ``strength`` (dot contrast, a quality measure), ``flags`` (what
     tracking saw: an integer, the sum of the :class:`~.tracker.MarkerFlag` bits, 0 for a
-    clean marker; see :func:`marker_flags`). Invalid markers have empty coordinates.
+    clean marker; see :func:`marker_flags`), then ``zncc`` (the marker's subset
+    correlation with frame 0, ``--refine correlation``) and ``sigma_px`` (its
+    displacement's std, px, the RMS of row and col), both empty where the marker was
+    not measured by correlation (frame 0, the dots' fallback, other ``--refine``).
+    Invalid markers have empty coordinates.
 ``strain.csv``
     One row per frame: ``frame``, ``file``, ``mean_strain_x``, ``mean_strain_y``
     (fractions), ``mean_strain_xy`` (tensor shear), ``poisson`` (eq. 9),
@@ -24,7 +28,8 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
     Arrays indexed [frame, grid_row, grid_col]: ``eps_x``, ``eps_y`` (eq. 8), ``exx``,
     ``eyy``, ``exy``, ``e1``, ``e2``, ``theta``, ``positions_px`` (.., 2), ``valid``,
     ``flags`` (uint8, as in markers.csv); ``profile_distance_mm`` (R,), ``profile_y`` and
-    ``profile_x`` (F, R).
+    ``profile_x`` (F, R); ``zncc`` and ``sigma_px`` (.., 2: row, col), NaN where not
+    measured by correlation.
 
 :func:`read_tracking` rebuilds the tracking report from fields.npz and summary.json, so
 that results read back from disk write the very same files again.
@@ -82,6 +87,8 @@ MARKER_COLUMNS = (
     "valid",
     "strength",
     "flags",
+    "zncc",
+    "sigma_px",
 )
 STRAIN_COLUMNS = (
     "frame",
@@ -133,10 +140,20 @@ def _csv_bytes(header: Sequence[str], rows: Iterable[Sequence]) -> bytes:
     return buf.getvalue().encode("utf-8", "surrogateescape")
 
 
+def _correlation_fields(a: Analysis) -> dict[str, np.ndarray]:
+    """fields.npz's ``zncc`` (F, R, C) and ``sigma_px`` (F, R, C, 2), NaN without them."""
+    nan = np.full(a.valid.shape, np.nan)
+    zncc = nan if a.zncc is None else a.zncc
+    sigma = np.stack([nan, nan], axis=-1) if a.sigma_px is None else a.sigma_px
+    return {"zncc": zncc, "sigma_px": sigma}
+
+
 def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray) -> Iterator[tuple]:
     pos_mm = a.strain.positions_mm
     disp = a.strain.displacement_mm
     n_rows, n_cols = a.grid_shape
+    fields = _correlation_fields(a)
+    zncc, sigma = fields["zncc"], np.sqrt(np.mean(fields["sigma_px"] ** 2, axis=-1))
     for f in range(a.n_frames):
         for r in range(n_rows):
             for c in range(n_cols):
@@ -155,6 +172,8 @@ def _marker_rows(a: Analysis, names: Sequence[str], flags: np.ndarray) -> Iterat
                     int(ok),
                     _fmt(a.strength[f, r, c]) if ok else "",
                     int(flags[f, r, c]),
+                    _fmt(zncc[f, r, c]) if ok and np.isfinite(zncc[f, r, c]) else "",
+                    _fmt(sigma[f, r, c]) if ok and np.isfinite(sigma[f, r, c]) else "",
                 )
 
 
@@ -277,6 +296,7 @@ def write_results(
         profile_distance_mm=analysis.profile_distance_mm,
         profile_y=analysis.profile_y,
         profile_x=analysis.profile_x,
+        **_correlation_fields(analysis),
     )
     atomic_write(paths["fields"], buf.getvalue())
     return paths

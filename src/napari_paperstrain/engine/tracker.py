@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .dots import dot_kernel
+from .marker_refine import CorrelationRefiner, refine_paraboloid
 from .quality import dot_asymmetry, find_break, outlier_nodes
 from .registration import compose_affine, fit_affine, texture_points
 from .track_fast import fast_match, local_texture_similarity
@@ -72,7 +73,17 @@ class Tracker:
         RES (px/mm), dot diameter (mm) and grid pitch (mm) of the first frame.
     image : ndarray of shape (M, N), optional
         The first frame: its dot shapes and its paper texture are the references (without
-        it the dot-asymmetry and texture checks are off).
+        it the dot-asymmetry and texture checks are off, and ``refine="correlation"``
+        measures with the dots).
+    refine : {"correlation", "dots", "paraboloid"}
+        How the trusted markers are finally measured (:mod:`.marker_refine`), as
+        ``Parameters.refine`` (whose default it shares).
+
+    Attributes
+    ----------
+    zncc_history, sigma_history : list of ndarray (K,), (K, 2)
+        Per frame, each marker's correlation with frame 0 and its displacement std
+        (row, col) px; NaN where not measured by correlation (frame 0 included).
 
     Examples
     --------
@@ -98,6 +109,7 @@ class Tracker:
         dot_mm: float,
         pitch_mm: float,
         image: np.ndarray | None = None,
+        refine: str = "correlation",
     ) -> None:
         self.shape = valid.shape
         self.res, self.dot_mm, self.pitch_mm = res_px_per_mm, dot_mm, pitch_mm
@@ -119,6 +131,14 @@ class Tracker:
         self._texture_values: np.ndarray | None = None
         self._texture_points = np.zeros((0, 2), int)
         self._texture_typical = np.nan
+        self.refine = refine
+        self.zncc_history = [np.full(len(pos), np.nan)]
+        self.sigma_history = [np.full((len(pos), 2), np.nan)]
+        self._correlation = None
+        self._kernel = dot_kernel(res_px_per_mm, dot_mm)
+        if image is not None and refine == "correlation":
+            radius = 0.5 * dot_mm * res_px_per_mm
+            self._correlation = CorrelationRefiner(image, pos, self.pitch_px, radius)
         if image is not None:
             image = np.asarray(image)
             radius = 0.5 * dot_mm * res_px_per_mm
@@ -145,6 +165,7 @@ class Tracker:
         pitch_mm: float,
         image: np.ndarray | None = None,
         valid: np.ndarray | None = None,
+        refine: str = "correlation",
     ) -> Tracker:
         """A tracker of the markers :func:`~.pipeline.setup_first_frame` found.
 
@@ -164,6 +185,8 @@ class Tracker:
         valid : ndarray of shape (R, C), bool, optional
             Track only these of the first frame's markers (default:
             ``first.assignment.valid``, every node with a dot).
+        refine : {"correlation", "dots", "paraboloid"}
+            How the trusted markers are finally measured (``Parameters.refine``).
 
         Returns
         -------
@@ -180,6 +203,7 @@ class Tracker:
             first.dot_mm,
             pitch_mm,
             image,
+            refine,
         )
 
     def predict(self) -> np.ndarray:
@@ -323,10 +347,26 @@ class Tracker:
         positions[odd] = np.nan
         valid &= ~odd
         flags[odd] |= np.uint8(MarkerFlag.INCONSISTENT)
+        positions = self._measure(image, positions, valid)
         self._record_gaps(valid, was, frame, flags)
         self._follow(image, match, positions - prev, sim)
         self.last_seen[valid] = frame
         return self._finish(positions, match.strength, flags, valid)
+
+    def _measure(self, image: np.ndarray, positions: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """The trusted markers' final positions (``refine``); ZNCC and std recorded."""
+        k = len(positions)
+        zncc, sigma = np.full(k, np.nan), np.full((k, 2), np.nan)
+        if self._correlation is not None:
+            positions, zncc, sigma = self._correlation.refine(image, positions, valid)
+        elif self.refine == "paraboloid" and valid.any():
+            fitted, ok = refine_paraboloid(image, positions[valid], self._kernel)
+            sel = np.flatnonzero(valid)[ok]
+            positions = positions.copy()
+            positions[sel] = fitted[ok]
+        self.zncc_history.append(zncc)
+        self.sigma_history.append(sigma)
+        return positions
 
     def _checked_match(self, image: np.ndarray, prev: np.ndarray) -> tuple[FrameMatch, float]:
         """The frame's match from the prediction, and its texture similarity to the last."""
@@ -397,6 +437,8 @@ class Tracker:
 
     def _broken(self, flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         k = len(self.tracked)
+        self.zncc_history.append(np.full(k, np.nan))
+        self.sigma_history.append(np.full((k, 2), np.nan))
         return self._finish(
             np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
         )
