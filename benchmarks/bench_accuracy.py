@@ -9,12 +9,14 @@ printed dot's centre) are scored as Table 1 of the paper: the std over markers, 
 mean over frames, x (col) / y (row) in px. The Cramér-Rao bound (CRB) is that of a
 marker's displacement from the pixels within 0.35 pitch of it (both frames noisy).
 
-Methods: (a) the engine's pipeline (``analyze``, ROI corners from the truth, RES and
-dot size given), (b) the IC-GN of ``engine/track/_correlation.py`` seeded by the
-engine's first-frame grid (equal weights; "+w" with the sensor's noise model), (c)
-trackpy.locate on the inverted frames (the nearest feature to each truth, which is
-generous to it), (d) muDIC (a finite-element DIC, Q4 mesh over the ROI, displacements
-interpolated at the markers) in its own venv ``/work/venv-mudic`` when it exists.
+Methods: (a) the engine's pipeline with the dot template (``analyze``, ROI corners
+from the truth, RES and dot size given; ``refine="dots"`` where the engine has it, and
+(a') its default, subset correlation); (b) the IC-GN of
+``engine/track/_correlation.py`` seeded by the engine's first-frame grid (equal
+weights; "+w" with the sensor's noise model); (c) trackpy.locate on the inverted
+frames (the nearest feature to each truth, which is generous to it); (d) muDIC (a
+finite-element DIC, Q4 mesh over the ROI, displacements interpolated at the markers)
+in its own venv ``/work/venv-mudic`` when it exists.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -108,45 +110,73 @@ def _strain_errors(pos, valid, analysis, truth, params):
     )
 
 
-def run_case(label, scene, deformation, n_frames, use_mudic, strains=False):
-    """Render, run every method, print one row per method."""
-    t0 = time.perf_counter()
-    seq = render(scene, deformation, n_frames=n_frames)
-    t_render = time.perf_counter() - t0
-    truth = seq.truth
+def _crb_text(seq, scene, n_frames) -> str:
+    """The CRB column: x/y over the pixels within 0.35 pitch, or empty without noise."""
+    if scene.full_well is None:
+        return ""
+    h = 0.35 * scene.pitch_px
+    c = np.stack([crb_displacement(seq, h, f) for f in range(1, n_frames)])
+    return f"{np.sqrt(np.mean(c[..., 1] ** 2)):.4f}/{np.sqrt(np.mean(c[..., 0] ** 2)):.4f}"
+
+
+def _engine_rows(seq, scene, n_frames):
+    """(a) the dot template and (a') the engine's default, with the dots' analysis."""
     params = Parameters(res_px_per_mm=scene.res_px_per_mm, dot_mm=scene.dot_mm)
+    # (a) is the dot template; where the engine has Parameters.refine, its default
+    # (subset correlation) is scored too.
+    has_refine = "refine" in {f.name for f in fields(Parameters)}
+    if has_refine:
+        params = replace(params, refine="dots")
     t0 = time.perf_counter()
     a = analyze(seq.frames, seq.corners, params)
-    t_engine = time.perf_counter() - t0
-    if a.positions.shape[1:3] != truth.shape[1:3]:
-        print(f"{label}: the engine's grid {a.positions.shape[1:3]} is not the truth's")
-        return
+    rows = {
+        "(a) dots (engine)": (a.positions, f"{(time.perf_counter() - t0) / n_frames:.2f} s/frame")
+    }
+    if has_refine:
+        t0 = time.perf_counter()
+        a_corr = analyze(seq.frames, seq.corners, replace(params, refine="correlation"))
+        note = f"{(time.perf_counter() - t0) / n_frames:.2f} s/frame"
+        rows["(a') engine default"] = (a_corr.positions, note)
+    return rows, a, params
+
+
+def _correlation_rows(seq, scene, seed, n_frames):
+    """(b) the IC-GN from the seeds, equal weights and (noisy) the noise model's."""
     half, step = subset_geometry(scene.pitch_px)
-    noisy = scene.full_well is not None
-    crb = ""
-    if noisy:
-        h = 0.35 * scene.pitch_px
-        c = np.stack([crb_displacement(seq, h, f) for f in range(1, n_frames)])
-        crb = f"{np.sqrt(np.mean(c[..., 1] ** 2)):.4f}/{np.sqrt(np.mean(c[..., 0] ** 2)):.4f}"
-    rows = {}
-    rows["(a) dots (engine)"] = (a.positions, f"{t_engine / n_frames:.2f} s/frame")
-    seed = a.positions[0].reshape(-1, 2)
     # The seeds are material points too, a few 0.01 px off the dots' centres: under a
     # strain A their displacement differs from the centres' by (A - I) times that offset,
     # which the Table 1 score counts as error. "@seed" scores the same positions against
     # the seeds' own motion (what a correlation measures; the strains are unaffected).
     seed_truth = _seed_truth(seq, seed)
     variants = [("(b) IC-GN", None)]
-    if noisy:
+    if scene.full_well is not None:
         variants.append(("(b) IC-GN +w", (1 / scene.full_well, scene.read_noise**2)))
+    rows = {}
     for name, model in variants:
         t0 = time.perf_counter()
         res = correlate_sequence(seq.frames, seed, subset_half=half, step=step, noise_model=model)
         t_c = time.perf_counter() - t0
         conv = int(res.converged.sum())
         note = f"{t_c / (n_frames - 1):.3f} s/frame, {conv}/{res.converged.size} conv"
-        rows[name] = (res.positions.reshape(truth.shape), note)
-        rows[name + " @seed"] = (res.positions.reshape(truth.shape), "", seed_truth)
+        rows[name] = (res.positions.reshape(seq.truth.shape), note)
+        rows[name + " @seed"] = (res.positions.reshape(seq.truth.shape), "", seed_truth)
+    return rows, seed_truth
+
+
+def run_case(label, scene, deformation, n_frames, use_mudic, strains=False):
+    """Render, run every method, print one row per method."""
+    t0 = time.perf_counter()
+    seq = render(scene, deformation, n_frames=n_frames)
+    t_render = time.perf_counter() - t0
+    truth = seq.truth
+    rows, a, params = _engine_rows(seq, scene, n_frames)
+    if a.positions.shape[1:3] != truth.shape[1:3]:
+        print(f"{label}: the engine's grid {a.positions.shape[1:3]} is not the truth's")
+        return
+    crb = _crb_text(seq, scene, n_frames)
+    seed = a.positions[0].reshape(-1, 2)
+    more, seed_truth = _correlation_rows(seq, scene, seed, n_frames)
+    rows.update(more)
     t0 = time.perf_counter()
     tp = _trackpy(seq.frames, truth, scene.dot_mm * scene.res_px_per_mm)
     rows["(c) trackpy"] = (tp, f"{(time.perf_counter() - t0) / n_frames:.2f} s/frame")
@@ -158,17 +188,16 @@ def run_case(label, scene, deformation, n_frames, use_mudic, strains=False):
         if not isinstance(md, str):
             rows["(d) muDIC @seed"] = (md, "", seed_truth)
     for name, (pos, note, *own) in rows.items():
-        ref = own[0] if own else truth
         if pos is None:
-            print(f"{label:34s} {name:18s} {'-':>15s} {crb:>15s}  {note or 'not installed'}")
+            print(f"{label:34s} {name:20s} {'-':>15s} {crb:>15s}  {note or 'not installed'}")
             continue
-        sx, sy = _scores(pos, ref)
+        sx, sy = _scores(pos, own[0] if own else truth)
         extra = ""
         if strains and not own:
             valid = np.isfinite(pos).all(axis=-1)
             ey, ex, enu = _strain_errors(pos, valid, a, truth, params)
             extra = f"  dSy {ey * 1e6:+7.1f} ue, dSx {ex * 1e6:+7.1f} ue, dnu {enu:+.4f}"
-        print(f"{label:34s} {name:18s} {sx:7.4f}/{sy:7.4f} {crb:>15s}  {note}{extra}")
+        print(f"{label:34s} {name:20s} {sx:7.4f}/{sy:7.4f} {crb:>15s}  {note}{extra}")
     print(f"{'':34s} (rendered in {t_render:.0f} s)", flush=True)
 
 
@@ -191,7 +220,7 @@ def main() -> None:
         f"# 60 px/mm, 12 px dots, {base.n_rows * base.n_cols} markers, {n} frames; noise: "
         f"{noisy.full_well:.0f} e- at white + {noisy.read_noise} read; blur {base.blur_px} px"
     )
-    print(f"{'sequence':34s} {'method':18s} {'std x/y px':>15s} {'CRB x/y':>15s}  notes")
+    print(f"{'sequence':34s} {'method':20s} {'std x/y px':>15s} {'CRB x/y':>15s}  notes")
     cases = [
         ("4% stretch + noise + fibres", noisy, Deformation(stretch=0.04, poisson=0.3), True),
         ("2 px shift + noise + fibres", noisy, Deformation(shift=(2.0, 2.0)), False),

@@ -7,7 +7,7 @@ A 6 x 6 marker tile of paper at 174 px/mm is rendered by ``tests/_paper_render.p
 6240 x 4160 frame, a marker per pitch: the kernel's work is that of a real frame of
 the grid. Timed: the cubic B-spline prefilter of a frame (done once per frame), the
 reference's (once per sequence), and the correlation of all markers from a guess 0.3 px
-off (a tracked frame's previous warp is closer).
+off and from one 0.02 px off (the dot's position, as the tracker seeds it).
 """
 
 from __future__ import annotations
@@ -76,25 +76,31 @@ def main() -> None:
     ref_coef = gradient_coefficients(ref, 0.7)
     raw_coef = spline_coefficients(ref)
     print(f"reference prefilters (once per sequence): {time.perf_counter() - t:.3f} s")
-    guess = np.tile(shift + 0.3, (len(centres), 1))
     kw = dict(reference_coeffs=ref_coef, raw_coeffs=raw_coef, subset_half=half, step=step)
-    correlate_subsets(ref, img, centres[:4], initial_warps=guess[:4], **kw)  # compile/load
-    times_pre, times_corr = [], []
+    correlate_subsets(ref, img, centres[:4], initial_warps=np.tile(shift, (4, 1)), **kw)  # jit
+    times_pre = []
     for _ in range(args.repeat):
         t = time.perf_counter()
         img_coef = spline_coefficients(img)
         times_pre.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        res = correlate_subsets(
-            ref, img, centres, initial_warps=guess, image_coeffs=img_coef, **kw
+    print(f"frame prefilter (once per frame): {min(times_pre):.3f} s")
+    # 0.3 px off: a guess from the previous frame; 0.02 px: the dot's position, as the
+    # tracker seeds it.
+    for off in (0.3, 0.02):
+        guess = np.tile(shift + off, (len(centres), 1))
+        times = []
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            res = correlate_subsets(
+                ref, img, centres, initial_warps=guess, image_coeffs=img_coef, **kw
+            )
+            times.append(time.perf_counter() - t)
+        err = res.positions - centres - shift
+        print(
+            f"guess {off} px off: correlation {min(times):.3f} s, converged "
+            f"{res.converged.sum()}/{len(centres)}, iterations median "
+            f"{np.median(res.iterations):.0f}, error std {np.nanstd(err, axis=0).round(4)} px"
         )
-        times_corr.append(time.perf_counter() - t)
-    err = res.positions - centres - shift
-    print(f"frame prefilter: {min(times_pre):.3f} s; correlation: {min(times_corr):.3f} s")
-    print(
-        f"converged {res.converged.sum()}/{len(centres)}, iterations median "
-        f"{np.median(res.iterations):.0f}, error std {np.nanstd(err, axis=0).round(4)} px"
-    )
 
 
 if __name__ == "__main__":

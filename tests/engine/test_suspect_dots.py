@@ -33,7 +33,8 @@ def _errors(a, seq):
 
 
 def test_the_dots_a_fibre_crosses_are_named_and_deleting_them_mends_the_worst(demo):
-    params = Parameters(pitch_mm=demo.pitch_mm)
+    # The dot template's weakness: the default subset correlation is checked below.
+    params = Parameters(pitch_mm=demo.pitch_mm, refine="dots")
     a = analyze(demo.frames, demo.corners, params)
     suspect = suspect_dots(a.first.asymmetry, a.first.assignment.valid)
     static, moved = _errors(a, demo)
@@ -51,6 +52,18 @@ def test_the_dots_a_fibre_crosses_are_named_and_deleting_them_mends_the_worst(de
     _, after = _errors(b, demo)
     assert np.nanmax(after) < 0.05 < np.nanmax(moved)
     assert not [n for n in analysis_warnings(b) if "crossed by a fibre" in n]
+
+
+def test_subset_correlation_tracks_the_dots_a_fibre_crosses(demo):
+    # The fibre is part of the marker's subset from frame 0 on, so it moves with it:
+    # measured 0.029 px worst displacement error on the crossed dots (0.092 with the dot
+    # template), 0.026 px on the others. Frame 0's positions are the template's still.
+    a = analyze(demo.frames, demo.corners, Parameters(pitch_mm=demo.pitch_mm))
+    suspect = suspect_dots(a.first.asymmetry, a.first.assignment.valid)
+    _, moved = _errors(a, demo)
+    assert suspect.sum() >= 4
+    assert np.nanmax(moved[suspect]) < 0.05
+    assert np.nanmax(moved[suspect]) < 1.5 * np.nanmax(moved[~suspect])
 
 
 def test_paper_without_fibres_has_no_suspect_dot():
