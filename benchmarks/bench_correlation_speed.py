@@ -47,6 +47,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--step", type=int, default=None, help="subset sampling step (default: rule)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--tol", type=float, default=1e-5, help="convergence tolerance, px")
     args = ap.parse_args()
     print(
         "# reproduce: PYTHONPATH=src python benchmarks/bench_correlation_speed.py "
@@ -76,7 +77,9 @@ def main() -> None:
     ref_coef = gradient_coefficients(ref, 0.7)
     raw_coef = spline_coefficients(ref)
     print(f"reference prefilters (once per sequence): {time.perf_counter() - t:.3f} s")
-    kw = dict(reference_coeffs=ref_coef, raw_coeffs=raw_coef, subset_half=half, step=step)
+    kw = dict(
+        reference_coeffs=ref_coef, raw_coeffs=raw_coef, subset_half=half, step=step, tol=args.tol
+    )
     correlate_subsets(ref, img, centres[:4], initial_warps=np.tile(shift, (4, 1)), **kw)  # jit
     times_pre = []
     for _ in range(args.repeat):
