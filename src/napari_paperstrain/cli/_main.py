@@ -24,7 +24,7 @@ from napari_paperstrain.cli._geometry import (
 from napari_paperstrain.cli._programme import add_programme_commands
 from napari_paperstrain.cli._project import add_project_commands
 from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
-from napari_paperstrain.engine import Analysis, FrameError, Parameters
+from napari_paperstrain.engine import REFINES, Analysis, FrameError, Parameters
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
     MachineLog,
@@ -152,6 +152,7 @@ def cmd_analyze(args) -> int:
             lens_coefficients=calibrated_lens(
                 args.lens_from, args.pitch_mm, frames.frame_shape if args.lens_from else None
             ),
+            refine=args.refine,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -296,6 +297,15 @@ def build_parser() -> argparse.ArgumentParser:
         "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
         "auto (default): balanced where mosaic gives the first frame as linear does, "
         "linear otherwise (mosaic and balanced: Bayer sensors only)",
+    )
+    a.add_argument(
+        "--refine",
+        choices=REFINES,
+        default="correlation",
+        help="how each tracked marker is measured in frames 1 on: its frame-0 subset (dot "
+        "and paper) matched by subset correlation, the dot's position where that fails "
+        "(correlation, default); the dot template alone (dots); the "
+        "paper's elliptic paraboloid on the dot filter's maximum (paraboloid)",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -117,6 +117,11 @@ class Tracks:
         The user's corrections of the first-frame grid, as applied.
     report : TrackReport or None
         What tracking flagged: gaps, re-registered frames, the break.
+    zncc : ndarray of shape (F, R, C), optional
+        Each marker's zero-normalised correlation with frame 0 where subset correlation
+        measured it (``Parameters.refine == "correlation"``), NaN elsewhere.
+    sigma_px : ndarray of shape (F, R, C, 2), optional
+        The correlated displacement's standard deviation (row, col) px, NaN elsewhere.
     """
 
     first: FirstFrame
@@ -126,6 +131,8 @@ class Tracks:
     strength: np.ndarray
     corrections: Corrections = field(default_factory=Corrections)
     report: TrackReport | None = None
+    zncc: np.ndarray | None = None
+    sigma_px: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -173,8 +180,14 @@ class Analysis:
     mapping : PlaneMapping or None
         The pixel-to-mm mapping of ``params.geometry == "projective"`` (None: one scale).
     tracking : TrackReport or None
-        What tracking flagged: flags, gaps, re-registered frames, the break (None for an
-        analysis made by :func:`measure` alone).
+        What tracking flagged: flags, gaps, re-registered frames, the break (None for
+        tracks without a report).
+    zncc : ndarray of shape (F, R, C) or None
+        Each marker's zero-normalised correlation with frame 0 where subset correlation
+        measured it (``params.refine == "correlation"``), NaN elsewhere; None when the
+        tracks carry none.
+    sigma_px : ndarray of shape (F, R, C, 2) or None
+        The correlated displacement's standard deviation (row, col) px, NaN elsewhere.
     """
 
     params: Parameters
@@ -193,6 +206,8 @@ class Analysis:
     corrections: Corrections = field(default_factory=Corrections)
     mapping: PlaneMapping | None = None
     tracking: TrackReport | None = None
+    zncc: np.ndarray | None = None
+    sigma_px: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -216,4 +231,6 @@ class Analysis:
             strength=self.strength,
             corrections=self.corrections,
             report=self.tracking,
+            zncc=self.zncc,
+            sigma_px=self.sigma_px,
         )

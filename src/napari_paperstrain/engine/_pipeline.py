@@ -223,6 +223,8 @@ def measure(tracks: Tracks, *, base_m: int | None = None) -> Analysis:
         corrections=tracks.corrections,
         mapping=mapping,
         tracking=tracks.report,
+        zncc=tracks.zncc,
+        sigma_px=tracks.sigma_px,
     )
 
 
@@ -293,7 +295,7 @@ def iter_track(
     strength[0] = first.strength
     yield 1, n
     # The first frame's dot shapes and paper texture are the tracker's references.
-    tracker = Tracker.from_first_frame(first, params.pitch_mm, image0)
+    tracker = Tracker.from_first_frame(first, params.pitch_mm, image0, refine=params.refine)
     del image0  # keep one frame in memory at a time
     # The next frame is decoded in a thread while this one is analysed.
     for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):
@@ -318,6 +320,8 @@ def iter_track(
         strength=strength,
         corrections=corrections or Corrections(),
         report=tracker.close(),
+        zncc=np.stack(tracker.zncc_history).reshape(n, *shape),
+        sigma_px=np.stack(tracker.sigma_history).reshape(n, *shape, 2),
     )
 
 

@@ -359,6 +359,9 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
     folder = Path(out_dir) if out_dir is not None else results_dir(project.path)
     with np.load(folder / "fields.npz") as fields:
         positions, valid = fields["positions_px"], fields["valid"]
+        # Folders written before the subset correlation hold neither.
+        zncc = fields["zncc"] if "zncc" in fields.files else None
+        sigma_px = fields["sigma_px"] if "sigma_px" in fields.files else None
     params, corrections = project.parameters(), project.corrections()
     frame0 = read_frame(project.frame_paths()[0], "auto")  # the route run_project takes
     first = setup_first_frame(frame0, np.array(project.roi_corners), params, corrections)
@@ -372,7 +375,7 @@ def load_results(project: Project, out_dir: PathLike | None = None) -> Analysis 
         report = read_tracking(folder, valid.shape)
     except ValueError as exc:
         raise ProjectError(f"results folder {folder}: {exc}; run the project again") from None
-    tracks = Tracks(first, params, positions, valid, strength, corrections, report)
+    tracks = Tracks(first, params, positions, valid, strength, corrections, report, zncc, sigma_px)
     return measure(tracks)
 
 
@@ -384,6 +387,14 @@ def _read_strength(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         with open(path, newline="") as f:
             reader = csv.DictReader(f)
             for row in reader:
+                # A damaged line may still parse where it is read: its field count and
+                # every number-only column are checked (the correlation's columns are
+                # optional, folders written before them hold neither).
+                if None in row or None in row.values():
+                    raise ValueError(f"{len(reader.fieldnames)} fields expected")
+                for name in ("zncc", "sigma_px"):
+                    if row.get(name):
+                        float(row[name])
                 if row["strength"]:
                     index = int(row["frame"]), int(row["grid_row"]), int(row["grid_col"])
                     strength[index] = float(row["strength"])

@@ -5,14 +5,29 @@ The :class:`Tracker` predicts each frame from the last ones, takes the fast path
 search (:func:`match_frame`, with whole-grid registration after a jump). Whether a
 marker is trusted (:func:`dot_asymmetry`, :func:`outlier_nodes`, :func:`find_break`,
 :func:`suspect_dots`) goes into the :class:`TrackReport` as :class:`MarkerFlag` bits.
+Each trusted marker is then measured by subset correlation (:class:`CorrelationRefiner`:
+its frame-0 subset of dot and paper matched by affine IC-GN, :func:`correlate_subsets`),
+by the dot template alone, or by the paper's paraboloid (:func:`refine_paraboloid`), as
+``Parameters.refine`` says.
 """
 
 from napari_paperstrain.engine.track._confirm import refine_confirmed
+from napari_paperstrain.engine.track._correlation import (
+    SubsetResult,
+    correlate_sequence,
+    correlate_subsets,
+)
 from napari_paperstrain.engine.track._fast import (
     fast_match,
     few_newly_lost,
     fill_smooth,
     local_texture_similarity,
+)
+from napari_paperstrain.engine.track._refine import (
+    MAX_SHIFT_RADII,
+    MIN_ZNCC,
+    CorrelationRefiner,
+    refine_paraboloid,
 )
 from napari_paperstrain.engine.track._registration import (
     Registration,
@@ -37,13 +52,19 @@ from napari_paperstrain.engine.track._trust import (
 )
 
 __all__ = [
+    "MAX_SHIFT_RADII",
+    "MIN_ZNCC",
+    "CorrelationRefiner",
     "FrameMatch",
     "MarkerFlag",
     "Registration",
+    "SubsetResult",
     "TrackReport",
     "Tracker",
     "apply_affine",
     "compose_affine",
+    "correlate_sequence",
+    "correlate_subsets",
     "distrusted",
     "dot_asymmetry",
     "fast_match",
@@ -57,6 +78,7 @@ __all__ = [
     "match_frame",
     "outlier_nodes",
     "refine_confirmed",
+    "refine_paraboloid",
     "register_pattern",
     "suspect_dots",
     "suspect_unplaced",

@@ -33,6 +33,7 @@ from napari_paperstrain.engine._params import DotGeometry
 from napari_paperstrain.engine.detect import dot_kernel
 from napari_paperstrain.engine.track._fast import fast_match, local_texture_similarity
 from napari_paperstrain.engine.track._fast import fill_smooth as _fill_smooth
+from napari_paperstrain.engine.track._refine import CorrelationRefiner, refine_paraboloid
 from napari_paperstrain.engine.track._registration import (
     compose_affine,
     fit_affine,
@@ -81,7 +82,18 @@ class Tracker:
         dot-filtered image it used.
     image : ndarray of shape (M, N), optional
         The first frame: its dot shapes and its paper texture are the references (without
-        it the dot-asymmetry and texture checks are off).
+        it the dot-asymmetry and texture checks are off, and ``refine="correlation"``
+        measures with the dots).
+    refine : {"correlation", "dots", "paraboloid"}
+        How the trusted markers are finally measured
+        (:class:`~napari_paperstrain.engine.track.CorrelationRefiner`), as
+        ``Parameters.refine`` (whose default it shares).
+
+    Attributes
+    ----------
+    zncc_history, sigma_history : list of ndarray (K,), (K, 2)
+        Per frame, each marker's correlation with frame 0 and its displacement std
+        (row, col) px; NaN where not measured by correlation (frame 0 included).
 
     Examples
     --------
@@ -105,6 +117,7 @@ class Tracker:
         *,
         dots: DotGeometry,
         image: np.ndarray | None = None,
+        refine: str = "correlation",
     ) -> None:
         self.shape = valid.shape
         self.dots = dots
@@ -127,6 +140,14 @@ class Tracker:
         self._texture_values: np.ndarray | None = None
         self._texture_points = np.zeros((0, 2), int)
         self._texture_typical = np.nan
+        self.refine = refine
+        self.zncc_history = [np.full(len(pos), np.nan)]
+        self.sigma_history = [np.full((len(pos), 2), np.nan)]
+        self._correlation = None
+        self._kernel = dot_kernel(dots.res_px_per_mm, dots.dot_mm)
+        if image is not None and refine == "correlation":
+            radius = dots.radius_px
+            self._correlation = CorrelationRefiner(image, pos, self.pitch_px, radius)
         if image is not None:
             image = np.asarray(image)
             radius = 0.5 * dots.dot_mm * dots.res_px_per_mm
@@ -153,6 +174,7 @@ class Tracker:
         pitch_mm: float,
         image: np.ndarray | None = None,
         valid: np.ndarray | None = None,
+        refine: str = "correlation",
     ) -> Tracker:
         """A tracker of the markers :func:`setup_first_frame` found.
 
@@ -172,6 +194,8 @@ class Tracker:
         valid : ndarray of shape (R, C), bool, optional
             Track only these of the first frame's markers (default:
             ``first.assignment.valid``, every node with a dot).
+        refine : {"correlation", "dots", "paraboloid"}
+            How the trusted markers are finally measured (``Parameters.refine``).
 
         Returns
         -------
@@ -185,6 +209,7 @@ class Tracker:
             first.strength,
             dots=DotGeometry(first.res_px_per_mm, pitch_mm, first.dot_mm, first.threshold),
             image=image,
+            refine=refine,
         )
 
     def predict(self) -> np.ndarray:
@@ -330,10 +355,26 @@ class Tracker:
         positions[odd] = np.nan
         valid &= ~odd
         flags[odd] |= np.uint8(MarkerFlag.INCONSISTENT)
+        positions = self._measure(image, positions, valid)
         self._record_gaps(valid, was, frame, flags)
         self._follow(image, match, positions - prev, sim)
         self.last_seen[valid] = frame
         return self._finish(positions, match.strength, flags, valid)
+
+    def _measure(self, image: np.ndarray, positions: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """The trusted markers' final positions (``refine``); ZNCC and std recorded."""
+        k = len(positions)
+        zncc, sigma = np.full(k, np.nan), np.full((k, 2), np.nan)
+        if self._correlation is not None:
+            positions, zncc, sigma = self._correlation.refine(image, positions, valid)
+        elif self.refine == "paraboloid" and valid.any():
+            fitted, ok = refine_paraboloid(image, positions[valid], self._kernel)
+            sel = np.flatnonzero(valid)[ok]
+            positions = positions.copy()
+            positions[sel] = fitted[ok]
+        self.zncc_history.append(zncc)
+        self.sigma_history.append(sigma)
+        return positions
 
     def _checked_match(self, image: np.ndarray, prev: np.ndarray) -> tuple[FrameMatch, float]:
         """The frame's match from the prediction, and its texture similarity to the last."""
@@ -404,6 +445,8 @@ class Tracker:
 
     def _broken(self, flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         k = len(self.tracked)
+        self.zncc_history.append(np.full(k, np.nan))
+        self.sigma_history.append(np.full((k, 2), np.nan))
         return self._finish(
             np.full((k, 2), np.nan), np.zeros(k), flags | np.uint8(MarkerFlag.BROKEN)
         )
