@@ -97,8 +97,12 @@ def test_analyze_with_plates_and_log_adds_columns_and_files(rig_run, tmp_path, c
     np.testing.assert_allclose(col["force_n"], truth, atol=1.2)
     np.testing.assert_allclose(col["stress_mpa"], col["force_n"] / (WIDTH * THICKNESS))
     tensile = json.loads((out / "tensile.json").read_text())
-    assert tensile["max_force_n"] == pytest.approx(col["force_n"].max())
-    assert tensile["tensile_strength_kn_m"] == pytest.approx(col["force_n"].max() / WIDTH)
+    # F_max is the log's own largest sample within the frames' span: at most one log step
+    # (0.02 s, 0.23 N) below the force interpolated at the last frame.
+    step = STIFFNESS * 0.0125 * 0.02
+    assert tensile["max_force_n"] == pytest.approx(col["force_n"].max(), abs=step)
+    assert tensile["max_force_n"] <= col["force_n"].max() + 1e-9
+    assert tensile["tensile_strength_kn_m"] == pytest.approx(tensile["max_force_n"] / WIDTH)
     assert tensile["stretch_at_break_pct"] == pytest.approx(100 * seq.true_strain_y[-1], abs=2e-3)
     assert tensile["width_mm"] == WIDTH and tensile["error"] is None
     plates = np.load(out / "plates.npz")

@@ -119,7 +119,11 @@ def test_sync_and_force_plots_show_the_engines_data_and_follow_the_frame(
         np.testing.assert_allclose(plots.curves[key].get_xdata(), 100 * mean)
         np.testing.assert_array_equal(plots.curves[key].get_ydata(), force)
     np.testing.assert_allclose(force, STIFFNESS * seq.jaw_mm, atol=1.2)  # dt's error
-    assert plots.curves["break"].get_ydata()[0] == force[rig.tensile.break_index]
+    # The break is the log's sample of maximum force, with the strain interpolated there.
+    seen = (log.time_s >= t[0] + dt) & (log.time_s <= t[-1] + dt)  # the frames' span
+    peak = log.force_n[seen].max()
+    assert plots.curves["break"].get_ydata()[0] == rig.tensile.break_force_n == peak
+    assert plots.curves["break"].get_xdata()[0] == rig.tensile.stretch_at_break_pct
 
     # Stepping frames moves both markers, blitted onto the saved background.
     qtbot.waitUntil(lambda: plots.blitter.background is not None, timeout=10000)

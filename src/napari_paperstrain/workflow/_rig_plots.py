@@ -145,8 +145,10 @@ def draw_force(
                 label=f"{key} {curve.label}",
             )  # fmt: skip
     if rig.tensile is not None:
-        b = rig.tensile.break_index
-        (lines["break"],) = ax.plot(100 * a.strain.mean_y[b], y[b], "kx", ms=8, label="break")
+        # The break is a sample of the log, between frames: its own strain and force.
+        p = rig.tensile
+        at = p.break_force_n / (rig.width_mm * rig.thickness_mm) if stress else p.break_force_n
+        (lines["break"],) = ax.plot(p.stretch_at_break_pct, at, "kx", ms=8, label="break")
     ax.set_xlabel("optical strain, mean and local (%)" if local else "mean optical strain (%)")
     ax.set_ylabel("tensile stress (MPa)" if stress else "force (N)")
     ax.legend(loc=legend_loc, fontsize=8)

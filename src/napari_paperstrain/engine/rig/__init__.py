@@ -39,7 +39,9 @@ from napari_paperstrain.engine.rig._sync import (
     read_image_time,
 )
 from napari_paperstrain.engine.rig._tensile import (
+    log_tensile_properties,
     max_sliding_slope,
+    strain_on_log,
     tensile_properties,
     tensile_stress_mpa,
 )
@@ -59,6 +61,7 @@ __all__ = [
     "image_times",
     "jaw_displacement_mm",
     "jaw_travel_mm",
+    "log_tensile_properties",
     "machine_at",
     "max_sliding_slope",
     "named_regions",
@@ -67,6 +70,7 @@ __all__ = [
     "rig_result",
     "run_rig",
     "sequence_times",
+    "strain_on_log",
     "tensile_properties",
     "tensile_stress_mpa",
     "track_plate",

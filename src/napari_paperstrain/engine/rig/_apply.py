@@ -39,7 +39,7 @@ from napari_paperstrain.engine.rig._sync import (
 )
 from napari_paperstrain.engine.rig._tensile import (
     TensileProperties,
-    tensile_properties,
+    log_tensile_properties,
     tensile_stress_mpa,
 )
 
@@ -85,8 +85,10 @@ class RigResult:
     width_mm, thickness_mm, clamp_length_mm : float or None
         As given, else from the log's header.
     tensile : TensileProperties or None
-        ISO 1924-2 values from force and the optical ``mean_strain_y``; ``tensile_error``
-        says why they are missing when a log was given.
+        ISO 1924-2 values from the log's force and crosshead at the log's rate and the
+        optical ``mean_strain_y`` interpolated onto the log's times
+        (:func:`~.tensile.log_tensile_properties`); ``tensile_error`` says why they are
+        missing when a log was given.
     """
 
     analysis: Analysis
@@ -461,9 +463,11 @@ def with_machine_log(
         why = "no specimen width (give --width-mm, or a log whose header has it)"
     else:
         try:
-            tensile = tensile_properties(
-                force, analysis.strain.mean_y, width, thickness, clamp, crosshead_mm=cross
-            )
+            # On the log's samples: the frames' times would miss the force between them.
+            tensile = log_tensile_properties(
+                times, analysis.strain.mean_y, dt, log.time_s, log.force_n, width,
+                thickness, clamp, crosshead_mm=log.crosshead_mm,
+            )  # fmt: skip
         except TensileError as exc:
             why = str(exc)
     return replace(

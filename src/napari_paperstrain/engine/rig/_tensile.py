@@ -1,7 +1,11 @@
 """Tensile properties as PN-EN ISO 1924-2 reports them, from synchronised force and strain.
 
-Inputs are per frame: the machine force at the frame (:func:`.sync.force_at`) and the optical
-mean strain in the tensile direction (``mean_strain_y``, a fraction, zero at the first frame).
+Inputs are samples of force and the optical mean strain in the tensile direction
+(``mean_strain_y``, a fraction, zero at the first frame). For a test these are the machine
+log's own samples (:func:`strain_on_log`): force, crosshead and their maximum at the log's
+rate, the strain of the images interpolated onto the log's times, so that the properties do
+not depend on the frame rate (taking the force at the frames' times instead underestimates
+the stiffness by 12 % and TEA by 5 % at one frame a second on a paper-like curve).
 With ``b`` the width, ``d`` the thickness and ``l`` the clamp length (initial test length):
 
 - tensile strength ``F_max / b`` in kN/m (N/mm);
@@ -27,7 +31,7 @@ log, are left out; indices refer to the arrays as given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -60,6 +64,12 @@ class TensileProperties:
         Tensile stiffness / thickness.
     tensile_index_nm_g, tea_index_j_g, stiffness_index_knm_g : float or None
         Divided by the grammage.
+    break_force_n : float
+        The force at the break sample.
+    break_time_s : float or None
+        Machine time of the break (:func:`strain_on_log`'s samples; None for plain inputs).
+    samples : int
+        Samples used (force and strain both finite).
     """
 
     max_force_n: float
@@ -77,6 +87,9 @@ class TensileProperties:
     tensile_index_nm_g: float | None
     tea_index_j_g: float | None
     stiffness_index_knm_g: float | None
+    break_force_n: float | None = None
+    break_time_s: float | None = None
+    samples: int | None = None
 
 
 def tensile_stress_mpa(
@@ -236,4 +249,106 @@ def tensile_properties(
         tensile_index_nm_g=None if g is None else 1000.0 * strength / g,
         tea_index_j_g=None if g is None else tea / g,
         stiffness_index_knm_g=None if g is None else float(stiffness) / g,
+        break_force_n=float(force[brk]),
+        samples=len(index),
     )
+
+
+def strain_on_log(
+    image_t: np.ndarray,
+    strain: np.ndarray,
+    dt: float,
+    machine_t: np.ndarray,
+    crosshead_mm: np.ndarray | None = None,
+) -> np.ndarray:
+    """The optical strain at each log sample, interpolated between the frames; NaN outside.
+
+    Between two frames the strain follows the crosshead far more closely than time (the
+    motion starts, stops or changes speed between frames; a line in time would put the
+    start's kink in the wrong place and raise the stiffness by 5 % at 1 frame a second). So
+    where the crosshead never runs back over the frames' span the strain is interpolated
+    along the crosshead travel, ties (the crosshead at rest) broken by time; else along time.
+
+    Parameters
+    ----------
+    image_t, strain : ndarray (F,)
+        Image times (s) and the strain per frame (NaN where not measured: left out).
+    dt : float
+        Image time + ``dt`` = machine time.
+    machine_t : ndarray (n,)
+        The log's times (s), increasing.
+    crosshead_mm : ndarray (n,), optional
+        The log's crosshead at those times.
+
+    Returns
+    -------
+    ndarray (n,)
+        NaN for log samples before the first or after the last measured frame.
+    """
+    t = np.asarray(image_t, np.float64) + float(dt)
+    e = np.asarray(strain, np.float64)
+    mt = np.asarray(machine_t, np.float64)
+    ok = np.isfinite(t) & np.isfinite(e)
+    out = np.full(mt.shape, np.nan)
+    if ok.sum() < 2:
+        return out
+    order = np.argsort(t[ok], kind="stable")
+    tf, ef = t[ok][order], e[ok][order]
+    inside = (mt >= tf[0]) & (mt <= tf[-1])
+    axis_log, axis_frames = mt, tf
+    if crosshead_mm is not None and inside.sum() >= 2:
+        cross = np.asarray(crosshead_mm, np.float64)
+        span = cross[inside]
+        if np.isfinite(span).all() and np.all(np.diff(span) >= 0) and np.ptp(span) > 0:
+            # Time as a tie-breaker far below the crosshead's resolution: ordered, not moved.
+            tie = 1e-9 * np.ptp(span) / max(float(np.ptp(mt[inside])), 1e-300)
+            axis_log = cross + tie * mt
+            axis_frames = np.interp(tf, mt[inside], axis_log[inside])
+    out[inside] = np.interp(axis_log[inside], axis_frames, ef)
+    return out
+
+
+def log_tensile_properties(
+    image_t: np.ndarray,
+    strain: np.ndarray,
+    dt: float,
+    machine_t: np.ndarray,
+    force_n: np.ndarray,
+    width_mm: float,
+    thickness_mm: float | None = None,
+    clamp_length_mm: float | None = None,
+    *,
+    crosshead_mm: np.ndarray | None = None,
+    **options,
+) -> TensileProperties:
+    """:func:`tensile_properties` over the log's samples within the frames' span.
+
+    Force and crosshead at the log's own rate, the strain per frame interpolated onto the
+    log's samples (:func:`strain_on_log`, along the crosshead when it is given); ``break_index`` and ``stiffness_window`` index the
+    log's samples in time order, ``break_time_s`` is the machine time of the break.
+
+    Parameters
+    ----------
+    image_t, strain : ndarray (F,)
+        Image times (s) and the optical strain per frame.
+    dt : float
+        Image time + ``dt`` = machine time.
+    machine_t, force_n : ndarray (n,)
+        The log's time (s) and force (N).
+    width_mm, thickness_mm, clamp_length_mm, crosshead_mm, **options
+        As :func:`tensile_properties` (``crosshead_mm`` one per log sample).
+
+    Returns
+    -------
+    TensileProperties
+    """
+    mt = np.asarray(machine_t, np.float64)
+    order = np.argsort(mt, kind="stable")
+    mt = mt[order]
+    cross = None if crosshead_mm is None else np.asarray(crosshead_mm, np.float64)[order]
+    eps = strain_on_log(image_t, strain, dt, mt, cross)
+    p = tensile_properties(
+        np.asarray(force_n, np.float64)[order], eps, width_mm, thickness_mm, clamp_length_mm,
+        crosshead_mm=cross, **options,
+    )  # fmt: skip
+    return replace(p, break_time_s=float(mt[p.break_index]))
