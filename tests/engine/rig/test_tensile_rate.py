@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _uniform import uniform_analysis
 from napari_paperstrain.engine.io import MachineLog
 from napari_paperstrain.engine.rig import (
     RigResult,
@@ -18,7 +19,6 @@ from napari_paperstrain.engine.rig import (
     tensile_properties,
     with_machine_log,
 )
-from _uniform import uniform_analysis
 
 S, EPS_Y, EPS_1, EPS_B = 1200.0, 0.004, 0.02, 0.03  # kN/m; linear end, hardening, break
 WIDTH, CLAMP = 15.0, 100.0
@@ -57,7 +57,7 @@ def at_rates():
     return log, {
         fps: with_machine_log(
             rig_at(fps), log, time_shift_s=DT, width_mm=WIDTH, clamp_length_mm=CLAMP
-        )  # fmt: skip
+        )
         for fps in (1.0, 2.0, 10.0)
     }
 

@@ -319,13 +319,13 @@ def log_tensile_properties(
     clamp_length_mm: float | None = None,
     *,
     crosshead_mm: np.ndarray | None = None,
-    **options,
+    **options: float | int | None,
 ) -> TensileProperties:
     """:func:`tensile_properties` over the log's samples within the frames' span.
 
     Force and crosshead at the log's own rate, the strain per frame interpolated onto the
-    log's samples (:func:`strain_on_log`, along the crosshead when it is given); ``break_index`` and ``stiffness_window`` index the
-    log's samples in time order, ``break_time_s`` is the machine time of the break.
+    log's samples (:func:`strain_on_log`, along the crosshead when it is given);
+    ``break_index`` and ``stiffness_window`` index the log's samples in time order, ``break_time_s`` is the machine time of the break.
 
     Parameters
     ----------
