@@ -325,7 +325,8 @@ def log_tensile_properties(
 
     Force and crosshead at the log's own rate, the strain per frame interpolated onto the
     log's samples (:func:`strain_on_log`, along the crosshead when it is given);
-    ``break_index`` and ``stiffness_window`` index the log's samples in time order, ``break_time_s`` is the machine time of the break.
+    ``break_index`` and ``stiffness_window`` index the log's samples in time order,
+    ``break_time_s`` is the machine time of the break.
 
     Parameters
     ----------
