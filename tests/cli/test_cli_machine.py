@@ -231,6 +231,34 @@ def test_log_without_moving_plate_or_shift_is_refused(rig_run, tmp_path, capsys)
     }
 
 
+def test_one_region_for_both_plates_gives_no_force_without_a_shift(rig_run, tmp_path, capsys):
+    # The moving plate's region given as the fixed one too: the jaw never moves against it,
+    # so no shift is found, and no force at a made-up shift is written.
+    seq, frames, log, _ = rig_run
+    out = tmp_path / "same"
+    args = _args(seq, frames, log, out, "--width-mm", str(WIDTH))
+    args[args.index("--fixed-plate") + 1] = _box(seq.moving_region)
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "time shift not determined" in err and "--time-shift" in err
+    sync = json.loads((out / "sync.json").read_text())
+    assert sync["found"] is False and sync["determined"] is False and sync["problem"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["time_shift"]["determined"] is False
+    assert summary["time_shift"]["forces_written"] is False
+    names, _ = _strain_rows(out)
+    assert "force_n" not in names and "stress_mpa" not in names
+    tensile = json.loads((out / "tensile.json").read_text())
+    assert tensile.get("max_force_n") is None and "not determined" in tensile["error"]
+    assert not (out / "local_strain_force.csv").exists()
+    assert not (out / "force_strain.png").exists()
+    # With the shift given, the forces are written.
+    assert main([*args, "--time-shift", str(DT)]) == 0
+    names, _ = _strain_rows(out)
+    assert "force_n" in names
+    assert json.loads((out / "summary.json").read_text())["time_shift"]["determined"] is True
+
+
 def test_matplotlib_is_imported_only_to_draw_the_plots():
     # The engine never needs it, and the CLI loads it only when it writes a plot.
     code = (

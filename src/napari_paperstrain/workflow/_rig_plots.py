@@ -44,8 +44,9 @@ LOCAL_DRAWN = ("eyy", "exx")
 
 
 def has_sync(rig: RigResult) -> bool:
-    """Whether there is a sync plot: the shift was found from the moving plate."""
-    return rig.sync is not None and rig.jaw_mm is not None
+    """Whether there is a sync plot: the shift was found from the moving plate (also when
+    not determined, which the plot shows; not when the jaw's fitted scale is nil)."""
+    return rig.sync is not None and rig.jaw_mm is not None and abs(rig.sync.scale) > 1e-3
 
 
 def has_force(rig: RigResult) -> bool:

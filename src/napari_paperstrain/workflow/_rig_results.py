@@ -112,9 +112,12 @@ def _json(value):
 
 def _sync_json(rig: RigResult) -> dict:
     s = rig.sync
-    info = {"dt_s": rig.dt_s, "found": s is not None, "time_source": rig.time_source}
+    found = s is not None and s.determined
+    info = {"dt_s": rig.dt_s, "found": found, "time_source": rig.time_source}
     if s is not None:
         info |= {
+            "determined": s.determined,
+            "problem": s.problem,
             "dt_uncertainty_s": s.dt_uncertainty,
             "residual_rms_mm": s.residual_rms_mm,
             "frames_used": s.n_used,
@@ -126,6 +129,26 @@ def _sync_json(rig: RigResult) -> dict:
     info["machine_log"] = str(rig.log.source) if rig.log.source else None
     info["log_columns"] = dict(rig.log.columns)
     return {k: _json(v) for k, v in info.items()}
+
+
+def _shift_summary(rig: RigResult) -> dict:
+    """summary.json's ``time_shift``: the shift, whence, and whether forces were taken."""
+    s = rig.sync
+    info = {
+        "dt_s": rig.dt_s,
+        "source": "given" if s is None else "moving plate",
+        "determined": s is None or s.determined,
+        "problem": None if s is None else s.problem,
+        "forces_written": rig.force_n is not None,
+    }
+    return {k: _json(v) for k, v in info.items()}
+
+
+def _add_to_summary(out: Path, entries: dict) -> None:
+    """Merge ``entries`` into ``out/summary.json`` (written by the standard results)."""
+    path = out / "summary.json"
+    data = json.loads(path.read_text()) | entries
+    atomic_write(path, json.dumps(data, indent=2).encode())
 
 
 def _tensile_json(rig: RigResult) -> dict:
@@ -189,6 +212,7 @@ def write_machine_results(
     if rig.log is None:
         return written
     atomic_write(out / "sync.json", json.dumps(_sync_json(rig), indent=2).encode())
+    _add_to_summary(out, {"time_shift": _shift_summary(rig)})
     atomic_write(out / "tensile.json", json.dumps(_tensile_json(rig), indent=2).encode())
     written += [out / "sync.json", out / "tensile.json"]
     if curves:
@@ -233,11 +257,17 @@ def _write_plates(rig: RigResult, out: Path) -> list[Path]:
 
 
 def _report_machine(rig: RigResult, say: Callable[[str], object], command: str) -> None:
-    if rig.sync is not None:
+    if rig.sync is not None and rig.sync.determined:
         s = rig.sync
         say(
             f"time shift dt = {s.dt:+.3f} s +- {s.dt_uncertainty:.3f} s "
             f"(residual {s.residual_rms_mm * 1000:.3g} um over {s.n_used} frames)"
+        )
+    elif rig.sync is not None:
+        print(
+            f"paperstrain {command}: time shift not determined ({rig.sync.problem}): no "
+            "force, stress or tensile result; give --time-shift",
+            file=sys.stderr,
         )
     if rig.tensile is not None:
         p = rig.tensile

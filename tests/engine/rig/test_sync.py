@@ -57,6 +57,7 @@ def test_time_shift_from_a_machine_log_file(tmp_path, seed):
     res = find_time_shift(t, jaw, log.time_s, log.crosshead_mm)
     # The brief's requirement: within a tenth of the frame interval.
     assert abs(res.dt - TRUE_DT) < 0.1 * INTERVAL
+    assert res.determined
     # Its uncertainty is finite, small, and covers the actual error (4 standard deviations).
     assert 0 < res.dt_uncertainty < 0.1 * INTERVAL
     assert abs(res.dt - TRUE_DT) < 4 * res.dt_uncertainty
@@ -89,6 +90,7 @@ def test_constant_speed_cannot_fix_the_shift():
     jaw = 0.05 * (t + TRUE_DT) + rng.normal(scale=0.003, size=t.shape)
     res = find_time_shift(t, jaw, mt, 0.05 * mt, dt_range=(-5.0, 5.0))
     assert not res.dt_uncertainty < 5 * INTERVAL
+    assert not res.determined and "one speed" in res.problem
 
 
 def test_frame_interval_and_bad_input():
@@ -208,5 +210,6 @@ def test_time_shift_against_the_real_zwick_log(shared_data):
     res = find_time_shift(t, jaw, log.time_s, log.crosshead_mm, fit_scale=True)
     assert abs(res.dt - TRUE_DT) < 0.1 * 1.0  # measured 0.0009 s
     assert res.dt_uncertainty < 0.01 and res.scale == pytest.approx(0.97, abs=1e-3)
+    assert res.determined and res.problem is None
     # The force at the frames is the film's: peak 86.5 N.
     assert np.nanmax(force_at(t, res, log)) == pytest.approx(86.5, abs=0.5)

@@ -8,6 +8,8 @@ rate, the strain of the frames interpolated onto the log's times.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,26 @@ def test_force_at_the_frames_alone_misses_the_curve_at_one_frame_a_second(at_rat
     assert frames_only.tea_j_m2 < 0.98 * good.tea_j_m2
     assert frames_only.stretch_at_break_pct < 0.99 * good.stretch_at_break_pct
     assert frames_only.max_force_n < 0.995 * good.max_force_n
+
+
+def test_a_shift_the_motion_cannot_fix_gives_no_force():
+    # Camera and machine both see one constant speed: any shift matches as well as another.
+    rng = np.random.default_rng(5)
+    t = np.arange(30) * 1.0
+    mt = np.arange(-20.0, 80.0, 0.01)
+    log = MachineLog(time_s=mt, force_n=900.0 * 0.01 * (mt + 20), crosshead_mm=0.01 * (mt + 20))
+    eps = 0.01 * (t + DT + 20) / CLAMP
+    jaw = 0.01 * (t + DT + 20) + rng.normal(0.0, 0.002, t.shape)
+    rig = RigResult(uniform_analysis(eps - eps[0]), jaw_mm=jaw, time_s=t, time_source="interval")
+    found = with_machine_log(rig, log, width_mm=WIDTH)
+    assert not found.sync.determined and "one speed" in found.sync.problem
+    assert found.force_n is None and found.crosshead_mm is None and found.tensile is None
+    assert "--time-shift" in found.tensile_error
+    # The same with a jaw that does not move (one region given for both plates).
+    still = with_machine_log(replace(rig, jaw_mm=rng.normal(0.0, 0.002, t.shape)), log,
+                             width_mm=WIDTH)  # fmt: skip
+    assert not still.sync.determined and "--moving-plate" in still.sync.problem
+    assert still.force_n is None and still.tensile is None
+    # Given, the shift gives forces again.
+    given = with_machine_log(rig, log, time_shift_s=DT, width_mm=WIDTH)
+    np.testing.assert_allclose(given.force_n, 900.0 * 0.01 * (t + DT + 20), rtol=1e-9)

@@ -76,7 +76,9 @@ class RigResult:
         Image times from the first frame (s); ``time_source`` says whence (exif, interval).
     log : MachineLog or None
     sync : SyncResult or None
-        None when the shift was given rather than found.
+        None when the shift was given rather than found. When it was found but is not
+        determined (:attr:`~.sync.SyncResult.determined`), there is no force, crosshead,
+        stress or tensile result, and ``tensile_error`` says why.
     dt_s : float or None
         Image time + ``dt_s`` = machine time.
     force_n, crosshead_mm, stress_mpa : ndarray (F,) or None
@@ -448,6 +450,10 @@ def with_machine_log(
         # plate need not be in the sample's plane, and a scale error would bias the shift.
         sync = find_time_shift(times, jaw, log.time_s, log.crosshead_mm, fit_scale=True)
         dt = sync.dt
+        if not sync.determined:
+            # A shift the motion cannot fix gives forces of another moment of the test.
+            why = f"the time shift is not determined: {sync.problem}; give --time-shift"
+            return replace(rig, log=log, sync=sync, dt_s=dt, tensile_error=why)
     else:
         raise RigError(
             "a machine log needs the moving plate (to find the time shift) or the shift itself"

@@ -17,7 +17,10 @@ and optionally scale, is removed), then Brent's method refines it within one ste
 uncertainty is Gauss-Newton's ``s^2 (J^T J)^-1`` (``J``: crosshead velocity at the frames,
 offset and scale columns), the cost's curvature: optimistic when residuals are correlated.
 Only speed changes (start, stop, a speed switch) fix ``dt``; at constant speed a shift is just
-an offset, and the uncertainty is infinite.
+an offset, and the uncertainty is infinite. A shift is *determined* (``SyncResult.determined``)
+only when its uncertainty is finite and at most one frame interval and the jaw moves in the
+images by more than three times the residual; otherwise ``problem`` says why, and no force
+may be taken from the log at that shift.
 """
 
 from __future__ import annotations
@@ -198,6 +201,8 @@ class SyncResult:
         Frames used, and their residuals (NaN where not used).
     grid_dt, grid_rms_mm : ndarray
         The coarse search: RMS residual against dt (inf where too few frames overlap).
+    problem : str or None
+        Why the shift is not determined (module docstring); None when it is.
     """
 
     dt: float
@@ -210,6 +215,12 @@ class SyncResult:
     residual_mm: np.ndarray
     grid_dt: np.ndarray
     grid_rms_mm: np.ndarray
+    problem: str | None = None
+
+    @property
+    def determined(self) -> bool:
+        """Whether the shift is known well enough to take forces at it."""
+        return self.problem is None
 
 
 def _monotonic(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -325,7 +336,26 @@ def find_time_shift(
     full_used[ok], full_res[ok] = fixed, residual
     unc = float(np.sqrt(var)) if var >= 0 else np.inf
     rms, offset = float(np.sqrt(ssr / n)), c + y0 - a * x0
-    return SyncResult(dt, unc, rms, int(n), offset, a, full_used, full_res, grid, np.sqrt(cost))
+    problem = _undetermined(unc, frame_dt, abs(a) * float(np.ptp(m[fixed])), rms)
+    return SyncResult(dt, unc, rms, int(n), offset, a, full_used, full_res, grid, np.sqrt(cost),
+                      problem)  # fmt: skip
+
+
+def _undetermined(unc: float, frame_dt: float, motion_mm: float, rms_mm: float) -> str | None:
+    """Why a shift is not determined (None: it is); ``motion_mm`` the fitted jaw's range."""
+    if not motion_mm > 3 * rms_mm:
+        return (
+            f"the jaw moves {motion_mm * 1000:.3g} um in the images, within 3 x the residual "
+            f"({rms_mm * 1000:.3g} um): mark the plate on the moving jaw with --moving-plate"
+        )
+    if not np.isfinite(unc):
+        return (
+            "the crosshead moves at one speed over the frames (no start, stop or speed "
+            "change to match), so a shift is only an offset"
+        )
+    if frame_dt > 0 and unc > frame_dt:
+        return f"its uncertainty {unc:.3g} s exceeds the frame interval ({frame_dt:.3g} s)"
+    return None
 
 
 def machine_at(
