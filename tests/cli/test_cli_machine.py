@@ -259,6 +259,26 @@ def test_one_region_for_both_plates_gives_no_force_without_a_shift(rig_run, tmp_
     assert json.loads((out / "summary.json").read_text())["time_shift"]["determined"] is True
 
 
+def test_a_log_whose_time_runs_backwards_is_refused_or_split(rig_run, tmp_path, capsys):
+    # An earlier run of 300 rows before the test in one file: the clock resets at row 301.
+    seq, frames, log, _ = rig_run
+    rows = log.read_text().splitlines()
+    earlier = [f"{0.02 * i:.2f},{30.0 + i:.5f},{0.004 * i:.6f}" for i in range(300)]
+    both = tmp_path / "two_runs.csv"
+    both.write_text("\n".join([rows[0], *earlier, *rows[1:]]) + "\n")
+    out = tmp_path / "o"
+    assert main(_args(seq, frames, both, out, "--width-mm", str(WIDTH))) == 2
+    err = capsys.readouterr().err
+    assert "runs backwards at data row 301" in err and "--log-segment" in err
+    assert not out.exists()  # refused before the tracking
+    assert main(_args(seq, frames, both, out, "--width-mm", str(WIDTH), "--log-segment",
+                      "last")) == 0  # fmt: skip
+    split = json.loads((out / "tensile.json").read_text())
+    assert main(_args(seq, frames, log, tmp_path / "plain", "--width-mm", str(WIDTH))) == 0
+    plain = json.loads((tmp_path / "plain" / "tensile.json").read_text())
+    assert split == plain
+
+
 def test_matplotlib_is_imported_only_to_draw_the_plots():
     # The engine never needs it, and the CLI loads it only when it writes a plot.
     code = (

@@ -90,6 +90,12 @@ def add_machine_arguments(parser: argparse.ArgumentParser) -> None:
         help="the log's columns by name or 0-based index, when they are not recognised",
     )
     g.add_argument(
+        "--log-segment",
+        choices=("first", "last"),
+        help="where the log's time runs backwards (a reset, two runs in one file): keep "
+        "the rows before the first reset or after the last one (default: refuse the log)",
+    )
+    g.add_argument(
         "--frame-interval",
         type=float,
         metavar="S",
@@ -230,6 +236,7 @@ def rig_options(args: argparse.Namespace) -> RigOptions | None:
         log_columns=_log_columns(args.log_columns) or None,
         frame_interval_s=args.frame_interval,
         time_shift_s=args.time_shift,
+        log_segment=args.log_segment,
         width_mm=args.width_mm,
         thickness_mm=args.thickness_mm,
         clamp_length_mm=args.clamp_length_mm,

@@ -68,7 +68,9 @@ def restore_rig(
     if "time_s" not in cols or len(cols["time_s"]) != analysis.n_frames:
         raise ValueError(f"{folder / 'strain.csv'} has no image time per frame; run it again")
     source = json.loads((folder / "sync.json").read_text()).get("time_source")
-    log = read_machine_log(options.log_path, columns=options.log_columns)
+    log = read_machine_log(
+        options.log_path, columns=options.log_columns, segment=options.log_segment
+    )
     rig = RigResult(analysis, jaw_mm=cols.get("jaw_mm"), time_s=cols["time_s"],
                     time_source=source)  # fmt: skip
     return with_machine_log(rig, log, **options.sync_settings())

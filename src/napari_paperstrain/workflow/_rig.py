@@ -91,6 +91,9 @@ class RigOptions:
         ``--frame-interval`` (None: EXIF capture times).
     time_shift_s : float or None
         ``--time-shift`` (None: found from the moving plate).
+    log_segment : {None, 'first', 'last'}
+        ``--log-segment``: the run of the log kept where its time runs backwards (None:
+        such a log is refused).
     width_mm, thickness_mm, clamp_length_mm : float or None
         The specimen (None: the log's header).
     """
@@ -104,6 +107,7 @@ class RigOptions:
     log_columns: dict[str, str | int] | None = None
     frame_interval_s: float | None = None
     time_shift_s: float | None = None
+    log_segment: Literal["first", "last"] | None = None
     width_mm: float | None = None
     thickness_mm: float | None = None
     clamp_length_mm: float | None = None
@@ -157,7 +161,9 @@ def apply_rig(
     rig : RigResult
     """
     if log is None and options.log_path is not None:
-        log = read_machine_log(options.log_path, columns=options.log_columns)
+        log = read_machine_log(
+            options.log_path, columns=options.log_columns, segment=options.log_segment
+        )
     times = source = None
     if log is not None or options.frame_interval_s is not None:
         if options.frame_interval_s is not None:
@@ -201,7 +207,9 @@ def check_rig_inputs(options: RigOptions | None, n_frames: int) -> MachineLog | 
         sequence_times([""] * n_frames, options.frame_interval_s)
     if options.log_path is None:
         return None
-    return read_machine_log(options.log_path, columns=options.log_columns)
+    return read_machine_log(
+        options.log_path, columns=options.log_columns, segment=options.log_segment
+    )
 
 
 def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | None:

@@ -92,9 +92,12 @@ def test_instron8852_units_in_brackets(shared_data):
 
 
 def test_zwick_txt_layout_with_doubly_encoded_names(shared_data):
-    log = read_machine_log(
-        real(shared_data, "zwick_txt_layout_random_values/DX56_D_FZ2_WR00_43.TXT")
-    )
+    path = real(shared_data, "zwick_txt_layout_random_values/DX56_D_FZ2_WR00_43.TXT")
+    # Its values are random: the time runs backwards at the second row, which a log for
+    # the sync may not do; read unchecked for the layout alone.
+    with pytest.raises(MachineError, match=r"runs backwards at data row 2 \(0.440621 s after"):
+        read_machine_log(path)
+    log = read_machine_log(path, segment="unchecked")
     assert len(log) > 5000
     assert log.columns == {
         "time_s": "Prüfzeit",

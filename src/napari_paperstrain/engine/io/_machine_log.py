@@ -18,6 +18,11 @@ units; a column without a unit is taken as in s, N or mm (else give ``units=``, 
 no command-line flag: there the file's own units are used). Other columns stay
 unconverted in ``channels``. Anything wrong raises :class:`MachineError` with a one-line
 message.
+
+The time must run forwards: a time that runs backwards (a reset, two tests in one file),
+a repeated time with other values, or a time, force or crosshead column whose name two
+columns share is refused with the data row (1-based, the table's first row is row 1) or
+the column, unless ``segment`` takes the first or last run of rising time.
 """
 
 from __future__ import annotations
@@ -283,6 +288,7 @@ def read_machine_log(
     crosshead: str | int | None = None,
     columns: Mapping[str, str | int] | None = None,
     units: Mapping[str, str] | None = None,
+    segment: str | None = None,
 ) -> MachineLog:
     """Read a testing-machine export (any of the layouts in the module docstring).
 
@@ -297,6 +303,10 @@ def read_machine_log(
         The same as a mapping, keys ``time``/``force``/``crosshead`` (or ``time_s``...).
     units : mapping, optional
         Units by role (``{"force": "kN"}``), overriding those of the file.
+    segment : {None, 'first', 'last', 'unchecked'}
+        Where the time runs backwards: refuse (None), keep the rows before the first reset
+        or after the last one (``--log-segment``), or keep every row unchecked (a file read
+        for its layout, never synchronised).
 
     Returns
     -------
@@ -342,6 +352,9 @@ def read_machine_log(
             raise MachineError(msg, path)
         chosen[role], out[role] = i, table[:, i] * factor
     header, metadata = _header(header_lines, d)
+    if segment != "unchecked":
+        rows = _time_ordered(path, names, table, chosen, want, segment)
+        table, out = table[rows], {role: values[rows] for role, values in out.items()}
     kept = [(i, n) for i, n in enumerate(names) if n is not None]
     return MachineLog(
         time_s=out["time"],
@@ -354,3 +367,69 @@ def read_machine_log(
         source=path,
         columns={f"{r}_{_ROLE_UNITS[r][0].lower()}": str(names[i]) for r, i in chosen.items()},
     )
+
+
+_SEGMENTS = (None, "first", "last", "unchecked")
+
+
+def _time_ordered(
+    path: Path,
+    names: list[str | None],
+    table: np.ndarray,
+    chosen: dict[str, int],
+    want: Mapping[str, str | int | None],
+    segment: str | None,
+) -> slice:
+    """The rows to keep: all, or the first or last run of rising time (``segment``).
+
+    Raises :class:`MachineError` for a time that runs backwards (``segment`` None), a
+    repeated time with other force or crosshead, or a channel whose name two columns share
+    with other values (the first would be taken silently).
+    """
+    if segment not in _SEGMENTS:
+        raise MachineError(f"{path.name}: log segment {segment!r}: use first or last", path)
+    for role, i in chosen.items():
+        if isinstance(want[role], int) and not isinstance(want[role], bool):
+            continue  # named by index: no doubt which column
+        base = re.sub(r" \(\d+\)$", "", str(names[i]))
+        # The reader renames a repeated name "name (field)": the twins of the chosen one.
+        twins = [j for j, n in enumerate(names) if n and re.sub(r" \(\d+\)$", "", n) == base]
+        other = [j for j in twins if not np.array_equal(table[:, j], table[:, i], True)]
+        if other:
+            msg = (
+                f"{path.name}: {len(twins)} columns are named {base!r} (fields "
+                f"{', '.join(str(j + 1) for j in twins)}) with different values; name the "
+                f"{role} column by 0-based index with --log-columns TIME,FORCE,CROSSHEAD"
+            )
+            raise MachineError(msg, path)
+    t = table[:, chosen["time"]]
+    finite = np.flatnonzero(np.isfinite(t))
+    back = finite[1:][np.diff(t[finite]) < 0]  # rows whose time is below the row before
+    rows = slice(None)
+    if len(back) and segment is None:
+        r = int(back[0])
+        before = t[finite[finite < r][-1]]
+        msg = (
+            f"{path.name}: time column {names[chosen['time']]!r} runs backwards at data row "
+            f"{r + 1} ({t[r]:g} s after {before:g} s): two runs in one file? Keep one with "
+            "--log-segment first or --log-segment last, or export the test alone"
+        )
+        raise MachineError(msg, path)
+    if len(back):
+        rows = slice(None, int(back[0])) if segment == "first" else slice(int(back[-1]), None)
+    t, kept = t[rows], table[rows]
+    finite = np.flatnonzero(np.isfinite(t))
+    same = finite[1:][np.diff(t[finite]) == 0]
+    start = 0 if rows.start is None else rows.start
+    for r in same:
+        prev = finite[finite < r][-1]
+        for role in ("force", "crosshead"):
+            a, b = kept[prev, chosen[role]], kept[r, chosen[role]]
+            if a != b and not (np.isnan(a) and np.isnan(b)):
+                msg = (
+                    f"{path.name}: data rows {start + prev + 1} and {start + r + 1} have the "
+                    f"same time {t[r]:g} s but {role} {a:g} and {b:g} in column "
+                    f"{names[chosen[role]]!r}; export the log again, or remove one of them"
+                )
+                raise MachineError(msg, path)
+    return rows
