@@ -22,7 +22,13 @@ from napari_paperstrain.cli._geometry import (
     report_geometry,
 )
 from napari_paperstrain.cli._project import add_project_commands
-from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
+from napari_paperstrain.cli._rig_flags import (
+    add_machine_arguments,
+    add_output_arguments,
+    local_nodes,
+    output_options,
+    rig_options,
+)
 from napari_paperstrain.engine import Analysis, FrameError, Parameters
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
@@ -155,6 +161,7 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
+    outputs = output_options(args)
     out = _checked_out(args.out)  # so does an output folder that cannot be written
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
@@ -163,10 +170,11 @@ def cmd_analyze(args) -> int:
     analysis = run.analysis
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
+    outputs.check(analysis)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
 
     def fill(folder: Path) -> None:
-        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes)
+        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes, outputs=outputs)
         report_geometry(analysis, folder, record)
 
     # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
@@ -299,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     add_machine_arguments(a)
+    add_output_arguments(a)
     add_geometry_arguments(a)
     a.set_defaults(func=cmd_analyze)
     d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")

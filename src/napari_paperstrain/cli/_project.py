@@ -24,6 +24,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from napari_paperstrain.cli._rig_flags import add_output_arguments, output_options
 from napari_paperstrain.project import (
     FrameChangedWarning,
     results_current,
@@ -53,6 +54,7 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         "--out", default=None, metavar="DIR", help="results folder (<project>.results beside it)"
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_output_arguments(r)
     r.set_defaults(func=cmd_run)
     b = sub.add_parser("batch", help="run many projects in parallel (dask), resumably")
     b.add_argument("projects", nargs="+", metavar="PROJECT", help="project files")
@@ -99,6 +101,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``paperstrain run PROJECT [--out DIR]``."""
     from napari_paperstrain.cli._main import print_summary  # here: cli imports this module
 
+    outputs = output_options(args)
     # cli._run_with_progress takes no corrections, so the bar is fed by run_project.
     with (
         tqdm(desc="run", unit="frame", file=sys.stderr, disable=args.quiet, leave=False) as bar,
@@ -109,7 +112,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.total = total
             bar.update(done - bar.n)
 
-        analysis = run_project(args.project, args.out, progress)
+        analysis = run_project(args.project, args.out, progress, outputs)
     print_summary(analysis, Path(args.out) if args.out else results_dir(args.project), "run")
     return 0
 

@@ -9,15 +9,22 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from napari_paperstrain.engine.strain import NodeChoice
-from napari_paperstrain.workflow import MachineOptionError, RigOptions
+from napari_paperstrain.workflow import MachineOptionError, OutputOptions, RigOptions
 
-__all__ = ["add_machine_arguments", "local_nodes", "rig_options"]
+__all__ = [
+    "add_machine_arguments",
+    "add_output_arguments",
+    "local_nodes",
+    "output_options",
+    "rig_options",
+]
 
 # The flags that make the rig apply at all (the others refine it).
 _USED = ("fixed_plate", "moving_plate", "machine_log", "frame_interval")
@@ -241,3 +248,54 @@ def rig_options(args: argparse.Namespace) -> RigOptions | None:
         thickness_mm=args.thickness_mm,
         clamp_length_mm=args.clamp_length_mm,
     )
+
+
+def add_output_arguments(parser: argparse.ArgumentParser, gauges: bool = True) -> None:
+    """``--static-frames``, ``--export`` (and ``--gauge``): results beyond the standard files."""
+    g = parser.add_argument_group("noise floor, gauges and exports")
+    g.add_argument(
+        "--static-frames",
+        type=int,
+        metavar="N",
+        help="the first N frames show the sample at rest (3 or more): its noise floor in "
+        "summary.json and the strain's uncertainty in strain.csv",
+    )
+    g.add_argument(
+        "--export",
+        metavar="h5,vtk",
+        help="the full fields also as fields.h5 (HDF5, needs h5py) and/or fields.pvd with "
+        "vtk/ (ParaView)",
+    )
+    if gauges:
+        g.add_argument(
+            "--gauge",
+            action="append",
+            metavar="R1,C1:R2,C2",
+            help="a virtual extensometer between two grid nodes (0-based, as markers.csv): "
+            "its strain per frame in gauges.csv; repeatable",
+        )
+
+
+def _gauge(text: str) -> tuple[int, int, int, int]:
+    ends = text.split(":")
+    if len(ends) != 2:
+        raise MachineOptionError(f"--gauge {text!r}: give R1,C1:R2,C2, e.g. --gauge 0,3:6,3")
+    a = _whole_numbers("--gauge", ends[0], (2,), "0,3:6,3", 0)
+    b = _whole_numbers("--gauge", ends[1], (2,), "0,3:6,3", 0)
+    return a[0], a[1], b[0], b[1]
+
+
+def output_options(args: argparse.Namespace) -> OutputOptions:
+    """``--static-frames``, ``--export`` and ``--gauge`` as options (malformed: one line)."""
+    export = tuple(v.strip().lower() for v in (args.export or "").split(",") if v.strip())
+    if bad := [v for v in export if v not in ("h5", "vtk")]:
+        raise MachineOptionError(f"--export {bad[0]!r}: give h5, vtk or h5,vtk")
+    if "h5" in export and importlib.util.find_spec("h5py") is None:
+        raise MachineOptionError(
+            "--export h5 needs h5py: pip install 'napari-paperstrain[export]' (or --export vtk)"
+        )
+    n = args.static_frames
+    if n is not None and n < 3:
+        raise MachineOptionError(f"--static-frames {n}: give 3 or more frames at rest")
+    gauges = tuple(_gauge(t) for t in getattr(args, "gauge", None) or ())
+    return OutputOptions(static_frames=n, export=export, gauges=gauges)

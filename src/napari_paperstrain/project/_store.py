@@ -61,6 +61,7 @@ from napari_paperstrain.project._schema import (
     stored_path,
 )
 from napari_paperstrain.workflow import (
+    OutputOptions,
     RunResult,
     check_rig_inputs,
     check_target,
@@ -246,6 +247,7 @@ def run_project(
     path: PathLike,
     out_dir: PathLike | None = None,
     progress: Callable[[int, int], None] | None = None,
+    outputs: OutputOptions | None = None,
 ) -> Analysis:
     """Rerun a saved project and write its results as a whole.
 
@@ -258,6 +260,8 @@ def run_project(
         the new results are complete, and only if it holds nothing but result files.
     progress : callable, optional
         ``progress(frames_done, n_frames)`` after each frame.
+    outputs : OutputOptions, optional
+        Noise floor, gauges and exports (``paperstrain run --export``).
 
     Returns
     -------
@@ -280,7 +284,7 @@ def run_project(
         progress=progress,
     )
     analysis, rig = run.analysis, run.rig
-    save_results(project, analysis, target, rig)
+    save_results(project, analysis, target, rig, outputs)
     return analysis
 
 
@@ -289,6 +293,7 @@ def save_results(
     analysis: Analysis,
     out_dir: PathLike | None = None,
     rig: RigResult | None = None,
+    outputs: OutputOptions | None = None,
 ) -> Path:
     """Write the results of ``analysis`` of a saved ``project`` as a whole; return the folder.
 
@@ -310,6 +315,8 @@ def save_results(
         The project's rig section applied to ``analysis`` (:func:`~._rig_options.apply_rig`);
         needed when that section applies, else the files would be recorded as current
         without the plate and machine results.
+    outputs : OutputOptions, optional
+        Noise floor, gauges and exports (:func:`~napari_paperstrain.workflow.write_outputs`).
     """
     if project.path is None:
         raise ProjectError("save the project before its results: they go beside it")
@@ -333,7 +340,8 @@ def save_results(
     names = [p.name for p in project.frame_paths()]
 
     def fill(folder: Path) -> None:
-        files = write_run(folder, RunResult(analysis, rig), names, quiet=True, command="run")
+        run = RunResult(analysis, rig)
+        files = write_run(folder, run, names, quiet=True, command="run", outputs=outputs)
         write_done(folder, record, dict.fromkeys(files))
 
     replace_dir(target, fill)

@@ -6,6 +6,13 @@ folder as a whole (:func:`replace_dir`), so that every shell gives the same file
 construction.
 """
 
+from napari_paperstrain.workflow._outputs import (
+    GAUGE_COLUMNS,
+    OUTPUT_FILES,
+    OutputOptions,
+    gauge_strains,
+    write_outputs,
+)
 from napari_paperstrain.workflow._results_dir import (
     DONE_FILE,
     RESULT_FILES,
@@ -33,11 +40,14 @@ from napari_paperstrain.workflow._run import RunResult, drain, iter_run, run_ana
 
 __all__ = [
     "DONE_FILE",
+    "GAUGE_COLUMNS",
     "LOCAL_COLUMNS",
     "LOCAL_DRAWN",
     "MACHINE_FILES",
+    "OUTPUT_FILES",
     "RESULT_FILES",
     "MachineOptionError",
+    "OutputOptions",
     "RigOptions",
     "RunResult",
     "apply_rig",
@@ -48,6 +58,7 @@ __all__ = [
     "drain",
     "draw_force",
     "draw_sync",
+    "gauge_strains",
     "has_force",
     "has_stress",
     "has_sync",
@@ -60,6 +71,7 @@ __all__ = [
     "run_analysis",
     "write_done",
     "write_machine_results",
+    "write_outputs",
     "write_plots",
     "write_run",
 ]

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from napari_paperstrain.engine.io import atomic_write
+from napari_paperstrain.workflow._outputs import OUTPUT_FILES
 from napari_paperstrain.workflow._rig_results import MACHINE_FILES
 
 __all__ = [
@@ -39,7 +40,7 @@ DONE_FILE = "done.json"
 RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
 #: What may be replaced without asking: a folder holding only these (or nothing). The
 #: plate and machine files are results too: a project with plates writes them.
-REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES)
+REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES) | frozenset(OUTPUT_FILES)
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
 

@@ -37,6 +37,7 @@ from napari_paperstrain.engine.grid import Corrections
 from napari_paperstrain.engine.io import MachineLog, write_results
 from napari_paperstrain.engine.rig import RigResult
 from napari_paperstrain.engine.strain import NodeChoice
+from napari_paperstrain.workflow._outputs import OutputOptions, write_outputs
 from napari_paperstrain.workflow._rig import (
     RigOptions,
     apply_rig,
@@ -206,8 +207,9 @@ def write_run(
     local_nodes: Sequence[NodeChoice] | None = None,
     quiet: bool = False,
     command: str = "analyze",
+    outputs: OutputOptions | None = None,
 ) -> list[Path]:
-    """Write a run's result files into ``folder``: the analysis's, then the rig's.
+    """Write a run's result files into ``folder``: the analysis's, the rig's, the extras.
 
     Parameters
     ----------
@@ -225,6 +227,9 @@ def write_run(
         No summary lines on stdout (problems still go to stderr).
     command : str
         The ``paperstrain`` command named in stderr messages.
+    outputs : OutputOptions, optional
+        Noise floor, gauges and exports (:mod:`._outputs`); ``bottom_row_dy_mm`` and the
+        strain rate are added to ``strain.csv`` in any case.
 
     Returns
     -------
@@ -235,4 +240,5 @@ def write_run(
     extra = write_machine_results(
         run.rig, folder, quiet=quiet, command=command, local_nodes=local_nodes
     )
+    extra += write_outputs(folder, run.analysis, run.rig, names, outputs)
     return list(dict.fromkeys(files + extra))

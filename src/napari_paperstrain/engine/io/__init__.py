@@ -10,6 +10,12 @@ files ``markers.csv``, ``strain.csv``, ``summary.json`` and ``fields.npz``
 
 from napari_paperstrain.engine.io._bayer import balanced_grey, bin_bayer, mosaic_grey
 from napari_paperstrain.engine.io._decode import STDERR_LOCK, libraw_quiet
+from napari_paperstrain.engine.io._export import (
+    EXPORT_FORMATS,
+    displacement_gradient,
+    write_h5,
+    write_vtk,
+)
 from napari_paperstrain.engine.io._frame_error import GREY_WEIGHTS
 from napari_paperstrain.engine.io._frames import (
     IMAGE_EXTENSIONS,
@@ -44,6 +50,7 @@ from napari_paperstrain.engine.io._results_tracking import (
 )
 
 __all__ = [
+    "EXPORT_FORMATS",
     "GREY_WEIGHTS",
     "IMAGE_EXTENSIONS",
     "MARKER_COLUMNS",
@@ -58,6 +65,7 @@ __all__ = [
     "bin_bayer",
     "break_frame",
     "crowded_dots_warning",
+    "displacement_gradient",
     "empty_frames_warning",
     "libraw_quiet",
     "list_frames",
@@ -75,5 +83,7 @@ __all__ = [
     "suspect_dots_warning",
     "suspect_first_dots",
     "tracking_summary",
+    "write_h5",
     "write_results",
+    "write_vtk",
 ]

@@ -21,6 +21,7 @@ from napari_paperstrain.engine.rig._apply import (
     sequence_times,
     with_machine_log,
 )
+from napari_paperstrain.engine.rig._noise import plate_noise
 from napari_paperstrain.engine.rig._plates import (
     PlateTrack,
     PlateTracker,
@@ -66,6 +67,7 @@ __all__ = [
     "max_sliding_slope",
     "named_regions",
     "plate_motion",
+    "plate_noise",
     "read_image_time",
     "rig_result",
     "run_rig",

@@ -4,7 +4,7 @@
 base of 2m pitches (eqs. 6-8) and the mean strains Sx, Sy; :func:`poisson_ratio` is eq. 9
 and :func:`fit_poisson` its linear fit against strain (Fig. 6); :func:`jaw_slip` and
 :func:`strain_profiles` (Fig. 5); :func:`local_curves` follows chosen nodes' local
-strains for the force plots.
+strains for the force plots; :func:`static_noise` is the noise floor of frames at rest.
 """
 
 from napari_paperstrain.engine.strain._local import (
@@ -18,6 +18,7 @@ from napari_paperstrain.engine.strain._local import (
     max_strain_node,
     strain_fields,
 )
+from napari_paperstrain.engine.strain._noise import NoiseFloor, static_noise
 from napari_paperstrain.engine.strain._poisson import (
     PoissonFit,
     fit_poisson,
@@ -41,6 +42,7 @@ __all__ = [
     "DEFAULT_NODES",
     "LocalCurve",
     "NodeChoice",
+    "NoiseFloor",
     "PoissonFit",
     "StrainResult",
     "centre_node",
@@ -55,6 +57,7 @@ __all__ = [
     "mean_strains",
     "poisson_ratio",
     "scale_from_grid",
+    "static_noise",
     "strain_fields",
     "strain_profiles",
     "strain_tensor",
