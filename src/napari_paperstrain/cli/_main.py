@@ -29,7 +29,7 @@ from napari_paperstrain.cli._rig_flags import (
     output_options,
     rig_options,
 )
-from napari_paperstrain.engine import Analysis, FrameError, Parameters
+from napari_paperstrain.engine import Analysis, FrameError, Parameters, measure
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
     MachineLog,
@@ -49,6 +49,7 @@ from napari_paperstrain.workflow import (
     drain,
     iter_run,
     replace_dir,
+    tracks_from_results,
     write_run,
 )
 
@@ -162,6 +163,8 @@ def cmd_analyze(args) -> int:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
     outputs = output_options(args)
+    if args.results is not None:
+        return _remeasure(args, frames, outputs)
     out = _checked_out(args.out)  # so does an output folder that cannot be written
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
@@ -180,6 +183,27 @@ def cmd_analyze(args) -> int:
     # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
     # mix of two runs, and no file of an earlier run with other options stays behind.
     replace_dir(out, fill)
+    print_summary(analysis, out)
+    return 0
+
+
+def _remeasure(args, frames, outputs) -> int:
+    """``analyze --results DIR``: the stored tracks measured again (workflow._remeasure)."""
+    if rig_options(args) is not None or args.local_node:
+        raise UsageError(
+            "--results measures stored positions again: the plate, machine and "
+            "--local-node flags need the tracking; leave them out (or run analyze without "
+            "--results)"
+        )
+    if Path(args.results).resolve() == Path(args.out).resolve():
+        raise UsageError("--results and --out are one folder: write the new results elsewhere")
+    out = _checked_out(args.out)
+    tracks = tracks_from_results(args.results, frames[0], base_m=args.base_m)
+    analysis = measure(tracks)
+    outputs.check(analysis)
+    run = RunResult(analysis)
+    replace_dir(out, lambda folder: write_run(folder, run, [p.name for p in frames.paths],
+                                              outputs=outputs))  # fmt: skip
     print_summary(analysis, out)
     return 0
 
@@ -303,6 +327,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
         "auto (default): balanced where mosaic gives the first frame as linear does, "
         "linear otherwise (mosaic and balanced: Bayer sensors only)",
+    )
+    a.add_argument(
+        "--results",
+        metavar="DIR",
+        help="measure the positions tracked into results folder DIR again (with --base-m) "
+        "instead of tracking: DIR's parameters, ROI and corrections, the first frame only",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

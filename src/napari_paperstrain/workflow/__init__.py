@@ -36,6 +36,7 @@ from napari_paperstrain.workflow._rig_results import (
     MACHINE_FILES,
     write_machine_results,
 )
+from napari_paperstrain.workflow._remeasure import tracks_from_results
 from napari_paperstrain.workflow._run import RunResult, drain, iter_run, run_analysis, write_run
 
 __all__ = [
@@ -69,6 +70,7 @@ __all__ = [
     "read_done",
     "replace_dir",
     "run_analysis",
+    "tracks_from_results",
     "write_done",
     "write_machine_results",
     "write_outputs",
