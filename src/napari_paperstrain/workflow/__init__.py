@@ -13,6 +13,7 @@ from napari_paperstrain.workflow._outputs import (
     gauge_strains,
     write_outputs,
 )
+from napari_paperstrain.workflow._remeasure import tracks_from_results
 from napari_paperstrain.workflow._results_dir import (
     DONE_FILE,
     RESULT_FILES,
@@ -36,7 +37,6 @@ from napari_paperstrain.workflow._rig_results import (
     MACHINE_FILES,
     write_machine_results,
 )
-from napari_paperstrain.workflow._remeasure import tracks_from_results
 from napari_paperstrain.workflow._run import RunResult, drain, iter_run, run_analysis, write_run
 
 __all__ = [
