@@ -1,9 +1,11 @@
 """ISO 1924-2 properties of a synchronised test do not depend on the camera's frame rate.
 
 The machine logs 100 samples a second of a paper-like curve (linear, then hardening: the
-curve of test_tensile.py) at constant crosshead speed; the camera sees the same strain at
-1, 2 or 10 frames a second. Force, crosshead and their maximum come from the log at its own
-rate, the strain of the frames interpolated onto the log's times.
+curve of test_tensile.py) at constant crosshead speed; the optical strain is the
+crosshead's less a seating of the jaws that saturates (so it is not proportional to the
+crosshead); the camera sees it at 1, 2 or 10 frames a second, the break between frames.
+Force, crosshead and their maximum come from the log at its own rate, the strain of the
+frames interpolated onto the log's samples.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from napari_paperstrain.engine.rig import (
 
 S, EPS_Y, EPS_1, EPS_B = 1200.0, 0.004, 0.02, 0.03  # kN/m; linear end, hardening, break
 WIDTH, CLAMP = 15.0, 100.0
-RATE, START, DT = 0.001, 2.0, 0.37  # strain/s, machine time of the start (s), shift (s)
+RATE, START, DT = 0.001, 2.0, 1.0  # strain/s, machine time of the start (s), shift (s)
 
 
 def per_width(eps):
@@ -32,24 +34,39 @@ def per_width(eps):
     return np.where(eps <= EPS_Y, S * eps, S * EPS_Y + b * np.tanh((eps - EPS_Y) / EPS_1))
 
 
-def strain_at(machine_t):
-    """The optical strain at machine times: still, then RATE per s up to the break."""
+SLIP, SLIP_EPS = 0.0015, 0.004  # the jaws' seating: crosshead strain the paper never sees
+
+
+def crosshead_strain(machine_t):
+    """Crosshead travel over the clamp length: still, then RATE per s."""
     return RATE * np.clip(machine_t - START, 0.0, None)
 
 
+def strain_at(machine_t):
+    """The optical strain: the crosshead's less a seating that saturates, so that the
+    strain is not proportional to the crosshead and no interpolation is exact."""
+    e = crosshead_strain(machine_t)
+    return e - SLIP * (1 - np.exp(-e / SLIP_EPS))
+
+
+# The break: the optical strain reaches EPS_B (fixed point; the seating is saturated there).
+BREAK_T = START + (EPS_B + SLIP) / RATE
+BREAK_T = START + (EPS_B + SLIP * (1 - np.exp(-(BREAK_T - START) * RATE / SLIP_EPS))) / RATE
+
+
 def machine_log() -> MachineLog:
-    mt = np.arange(0.0, START + EPS_B / RATE + 3.0, 0.01)
+    mt = np.arange(0.0, BREAK_T + 3.0, 0.01)
     eps = strain_at(mt)
     force = WIDTH * per_width(np.minimum(eps, EPS_B))
     torn = eps > EPS_B
     force[torn] *= np.exp(-(eps[torn] - EPS_B) / 2e-4)  # the tear within a fraction of a s
-    return MachineLog(time_s=mt, force_n=force, crosshead_mm=7.0 + 1.05 * eps * CLAMP)
+    return MachineLog(time_s=mt, force_n=force, crosshead_mm=7.0 + crosshead_strain(mt) * CLAMP)
 
 
 def rig_at(fps: float) -> RigResult:
-    n = int((START + EPS_B / RATE + 2.0) * fps)
+    n = int((BREAK_T + 2.0) * fps)
     t = np.arange(n) / fps
-    eps = np.minimum(strain_at(t + DT), EPS_B + 0.002)
+    eps = strain_at(np.minimum(t + DT, BREAK_T + 2.0))
     return RigResult(uniform_analysis(eps - eps[0]), time_s=t, time_source="interval")
 
 
@@ -69,24 +86,26 @@ KEYS = ("max_force_n", "tensile_stiffness_kn_m", "tea_j_m2", "stretch_at_break_p
 
 
 def test_properties_are_the_same_at_1_2_and_10_frames_a_second(at_rates):
-    _, rigs = at_rates
+    log, rigs = at_rates
     ref = rigs[10.0].tensile
     for fps, rig in rigs.items():
         for key in KEYS:
-            # Measured: within 0.01 % of each other (the strain of the tracked positions).
+            # Measured at 1 frame/s against 10: stiffness +0.22 %, the others within 0.01 %.
             assert getattr(rig.tensile, key) == pytest.approx(getattr(ref, key), rel=5e-3), (
                 fps,
                 key,
             )
     # And equal to the curve's own values: the log's maximum and its stiffness.
     p = ref
-    assert p.max_force_n == pytest.approx(WIDTH * per_width(EPS_B), rel=1e-9)
+    # The log's largest sample, within one sample (0.01 s) before the break.
+    assert p.max_force_n == pytest.approx(log.force_n.max(), rel=1e-12)
+    assert p.max_force_n == pytest.approx(WIDTH * per_width(EPS_B), rel=2e-4)
     assert p.tensile_stiffness_kn_m == pytest.approx(S, rel=5e-3)
     assert p.stretch_at_break_pct == pytest.approx(100 * EPS_B, rel=5e-3)
     u = EPS_B - EPS_Y
     tea = S * EPS_Y**2 / 2 + S * EPS_Y * u + S * EPS_1**2 * np.log(np.cosh(u / EPS_1))
     assert p.tea_j_m2 == pytest.approx(1000 * tea, rel=1e-3)  # trapezoids of 0.01 s
-    assert p.break_time_s == pytest.approx(START + EPS_B / RATE, abs=0.011)
+    assert p.break_time_s == pytest.approx(BREAK_T, abs=0.011)
 
 
 def test_force_at_the_frames_alone_misses_the_curve_at_one_frame_a_second(at_rates):
@@ -96,7 +115,7 @@ def test_force_at_the_frames_alone_misses_the_curve_at_one_frame_a_second(at_rat
     force = force_at(rig.time_s, DT, log)
     frames_only = tensile_properties(force, rig.analysis.strain.mean_y, WIDTH, None, CLAMP)
     good = rigs[1.0].tensile
-    # Measured at 1 frame/s: TEA -3.5 %, stretch at break -2.1 %, F_max -0.8 %.
+    # Measured at 1 frame/s: TEA -2.7 %, stretch at break -1.6 %, F_max -0.6 %.
     assert frames_only.tea_j_m2 < 0.98 * good.tea_j_m2
     assert frames_only.stretch_at_break_pct < 0.99 * good.stretch_at_break_pct
     assert frames_only.max_force_n < 0.995 * good.max_force_n

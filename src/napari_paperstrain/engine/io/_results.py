@@ -11,7 +11,9 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
 ``strain.csv``
     One row per frame: ``frame``, ``file``, ``mean_strain_x``, ``mean_strain_y``
     (fractions), ``mean_strain_xy`` (tensor shear), ``poisson`` (eq. 9),
-    ``jaw_slip_mm``, ``valid_markers``, ``used_in_fit`` (1/0).
+    ``jaw_slip_mm`` (the bottom dot row's y displacement: the jaw's slip plus the paper's
+    own stretch between the jaw and that row; the workflow adds it again, so named, as
+    ``bottom_row_dy_mm`` at the end), ``valid_markers``, ``used_in_fit`` (1/0).
 ``summary.json``
     Parameters given and used, estimated RES and dot size, the Poisson fit (``nu0`` is
     nu at zero strain), markers found, missing and lost; ``break_frame`` (the frame at

@@ -3,9 +3,10 @@
 Inputs are samples of force and the optical mean strain in the tensile direction
 (``mean_strain_y``, a fraction, zero at the first frame). For a test these are the machine
 log's own samples (:func:`strain_on_log`): force, crosshead and their maximum at the log's
-rate, the strain of the images interpolated onto the log's times, so that the properties do
-not depend on the frame rate (taking the force at the frames' times instead underestimates
-the stiffness by 12 % and TEA by 5 % at one frame a second on a paper-like curve).
+rate, the strain of the images interpolated onto the log's samples, so that the properties
+do not depend on the frame rate (taking the force at the frames' times instead gives TEA
+-2.7 %, stretch at break -1.6 % and F_max -0.6 % at one frame a second on a paper-like
+curve, tests/engine/rig/test_tensile_rate.py).
 With ``b`` the width, ``d`` the thickness and ``l`` the clamp length (initial test length):
 
 - tensile strength ``F_max / b`` in kN/m (N/mm);
