@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from _uniform import uniform_analysis
-from napari_paperstrain.engine.io import MachineLog
+from napari_paperstrain.engine.io import MachineLog, read_machine_log
 from napari_paperstrain.engine.rig import (
     RigResult,
     force_at,
+    log_tensile_properties,
     tensile_properties,
     with_machine_log,
 )
@@ -142,3 +143,25 @@ def test_a_shift_the_motion_cannot_fix_gives_no_force():
     # Given, the shift gives forces again.
     given = with_machine_log(rig, log, time_shift_s=DT, width_mm=WIDTH)
     np.testing.assert_allclose(given.force_n, 900.0 * 0.01 * (t + DT + 20), rtol=1e-9)
+
+
+def test_the_real_zwick_film_log_gives_the_same_properties_at_any_frame_rate(shared_data):
+    # The real testXpert film export (0.07 to 0.33 s between samples, break at 386 s), seen
+    # by a camera whose optical strain is 97 % of the crosshead's less a 0.1 % seating.
+    path = shared_data / "testing_machine" / "zwick_mts_instron"
+    log = read_machine_log(path / "example_zwick_testxpert_film.csv")
+    clamp = log.metadata["clamp_length_mm"]
+    found = {}
+    for fps in (0.5, 1.0, 10.0):
+        t = np.arange(-3.0, 392.0, 1 / fps)
+        e = 0.97 * np.interp(t + DT, log.time_s, log.crosshead_mm) / clamp
+        e = e - 0.001 * (1 - np.exp(-e / 0.01))
+        found[fps] = log_tensile_properties(
+            t, e - e[0], DT, log.time_s, log.force_n, 11.4, None, clamp,
+            crosshead_mm=log.crosshead_mm,
+        )  # fmt: skip
+    ref = found[10.0]
+    assert ref.max_force_n == pytest.approx(log.force_n.max())  # the log's own peak: 86.5 N
+    for p in found.values():
+        for key in KEYS:
+            assert getattr(p, key) == pytest.approx(getattr(ref, key), rel=5e-3), key

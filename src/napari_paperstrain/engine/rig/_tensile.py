@@ -327,7 +327,9 @@ def log_tensile_properties(
     Force and crosshead at the log's own rate, the strain per frame interpolated onto the
     log's samples (:func:`strain_on_log`, along the crosshead when it is given);
     ``break_index`` and ``stiffness_window`` index the log's samples in time order,
-    ``break_time_s`` is the machine time of the break.
+    ``break_time_s`` is the machine time of the break. Without ``window`` the stiffness
+    lines span a tenth of the time up to the break (the samples resampled at the log's
+    median interval: logs sample unevenly).
 
     Parameters
     ----------
@@ -349,8 +351,49 @@ def log_tensile_properties(
     mt = mt[order]
     cross = None if crosshead_mm is None else np.asarray(crosshead_mm, np.float64)[order]
     eps = strain_on_log(image_t, strain, dt, mt, cross)
+    force = np.asarray(force_n, np.float64)[order]
     p = tensile_properties(
-        np.asarray(force_n, np.float64)[order], eps, width_mm, thickness_mm, clamp_length_mm,
-        crosshead_mm=cross, **options,
-    )  # fmt: skip
-    return replace(p, break_time_s=float(mt[p.break_index]))
+        force, eps, width_mm, thickness_mm, clamp_length_mm, crosshead_mm=cross, **options
+    )
+    p = replace(p, break_time_s=float(mt[p.break_index]))
+    if options.get("window") is not None:
+        return p
+    return _stiffness_in_time(p, mt, force, eps, width_mm, thickness_mm, options)
+
+
+def _stiffness_in_time(
+    p: TensileProperties,
+    mt: np.ndarray,
+    force: np.ndarray,
+    eps: np.ndarray,
+    width_mm: float,
+    thickness_mm: float | None,
+    options: dict,
+) -> TensileProperties:
+    """The stiffness over windows of a tenth of the time up to the break.
+
+    Machines log more samples where the force changes fast (testXpert's film export: 0.07
+    to 0.33 s apart), so a tenth of the samples is no fixed stretch of the curve; the
+    samples are resampled at the log's median interval for the sliding line alone.
+    """
+    keep = np.isfinite(force) & np.isfinite(eps) & np.isfinite(mt)
+    t, f, e = mt[keep], force[keep], eps[keep]
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    brk_t = p.break_time_s
+    if not step > 0 or not brk_t > t[0]:
+        return p
+    tu = np.arange(t[0], brk_t + step / 2, step)
+    if len(tu) < 2:
+        return p
+    fu, eu = np.interp(tu, t, f), np.interp(tu, t, e)
+    w = min(max(5, len(tu) // 10), len(tu))
+    stiffness, first = max_sliding_slope(eu, fu / width_mm, w)
+    lo, hi = np.searchsorted(mt, [tu[first], tu[first + w - 1]])
+    g = options.get("grammage_g_m2")
+    return replace(
+        p,
+        tensile_stiffness_kn_m=float(stiffness),
+        stiffness_window=(int(min(lo, len(mt) - 1)), int(min(hi, len(mt) - 1))),
+        modulus_mpa=None if thickness_mm is None else float(stiffness) / thickness_mm,
+        stiffness_index_knm_g=None if g is None else float(stiffness) / g,
+    )
