@@ -53,12 +53,12 @@ def _col(rows, name):
     return np.array([float(r[name]) if r[name] else np.nan for r in rows])
 
 
-def test_strain_csv_gets_uncertainty_rate_and_the_bottom_row_at_the_end(lab):
+def test_strain_csv_gets_the_bottom_row_uncertainty_and_rate(lab):
     seq, out, _ = lab
     names, rows = _csv(out / "strain.csv")
     assert tuple(names[: len(STRAIN_COLUMNS)]) == STRAIN_COLUMNS
-    assert names[-4:] == ["bottom_row_dy_mm", "strain_rate_y_per_s", "mean_strain_y_u",
-                          "mean_strain_x_u"]  # fmt: skip
+    assert STRAIN_COLUMNS[-1] == "bottom_row_dy_mm"
+    assert names[-3:] == ["strain_rate_y_per_s", "mean_strain_y_u", "mean_strain_x_u"]
     np.testing.assert_array_equal(_col(rows, "bottom_row_dy_mm"), _col(rows, "jaw_slip_mm"))
     rate = _col(rows, "strain_rate_y_per_s")
     truth = np.gradient(seq.true_strain_y, INTERVAL * np.arange(len(rows)))

@@ -32,6 +32,7 @@ def _every_option_set(log: Path) -> RigOptions:
         log_columns={"time": "Time [s]", "force": 1, "crosshead": "Crosshead [mm]"},
         frame_interval_s=0.5,
         time_shift_s=-1.25,
+        log_segment="last",
         width_mm=15.0,
         thickness_mm=0.1,
         clamp_length_mm=100.0,

@@ -177,6 +177,8 @@ class RigRecord(BaseModel):
         None: the frames' EXIF capture times.
     time_shift_s : float or None
         None: found from the moving plate.
+    log_segment : {'first', 'last'} or None
+        ``--log-segment``: the run kept of a log whose time runs backwards (None: refused).
     width_mm, thickness_mm, clamp_length_mm : float or None
         None: the log's header.
     """
@@ -191,6 +193,7 @@ class RigRecord(BaseModel):
     log_columns: LogColumns | None = None
     frame_interval_s: Positive | None = None
     time_shift_s: float | None = None
+    log_segment: Literal["first", "last"] | None = None
     width_mm: Positive | None = None
     thickness_mm: Positive | None = None
     clamp_length_mm: Positive | None = None

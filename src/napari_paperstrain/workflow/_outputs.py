@@ -2,9 +2,7 @@
 exports (``paperstrain analyze``'s ``--static-frames``, ``--gauge`` and ``--export``).
 
 Added to ``strain.csv``, after every other column (the standard ones, then the rig's):
-``bottom_row_dy_mm`` always (the bottom dot row's y displacement: the same values as
-``jaw_slip_mm``, named for what they are: the jaw's slip plus the paper's own stretch
-between the jaw and that row); ``strain_rate_y_per_s`` (d mean_strain_y / dt, central
+``strain_rate_y_per_s`` (d mean_strain_y / dt, central
 differences over the image times) when the image times are known; ``mean_strain_y_u`` and
 ``mean_strain_x_u`` (the standard uncertainty of one frame's mean strains, 0 at frame 0)
 when a noise floor is known. summary.json gets ``noise_floor``: ``static_frames`` (the
@@ -171,15 +169,17 @@ def write_outputs(
     options.check(analysis)
     folder = Path(folder)
     times = rig.time_s if rig is not None else None
-    cols = {"bottom_row_dy_mm": analysis.slip_mm}
+    cols = {}
     if times is not None and len(times) == analysis.n_frames and analysis.n_frames > 1:
         cols["strain_rate_y_per_s"] = np.gradient(analysis.strain.mean_y, times)
     floors = _noise(analysis, rig, options)
     u = _uncertainty(analysis, floors)
     if u is not None:
         cols["mean_strain_y_u"], cols["mean_strain_x_u"] = u
-    _append(folder / "strain.csv", cols)
-    written = [folder / "strain.csv"]
+    written = []
+    if cols:
+        _append(folder / "strain.csv", cols)
+        written.append(folder / "strain.csv")
     if any(v is not None for v in floors.values()):
         path = folder / "summary.json"
         data = json.loads(path.read_text())

@@ -12,8 +12,8 @@ These names and columns are a contract other tools rely on (the CLI's ``--out DI
     One row per frame: ``frame``, ``file``, ``mean_strain_x``, ``mean_strain_y``
     (fractions), ``mean_strain_xy`` (tensor shear), ``poisson`` (eq. 9),
     ``jaw_slip_mm`` (the bottom dot row's y displacement: the jaw's slip plus the paper's
-    own stretch between the jaw and that row; the workflow adds it again, so named, as
-    ``bottom_row_dy_mm`` at the end), ``valid_markers``, ``used_in_fit`` (1/0).
+    own stretch between the jaw and that row), ``valid_markers``, ``used_in_fit`` (1/0),
+    ``bottom_row_dy_mm`` (the same values as ``jaw_slip_mm``, named for what they are).
 ``summary.json``
     Parameters given and used, estimated RES and dot size, the Poisson fit (``nu0`` is
     nu at zero strain), markers found, missing and lost; ``break_frame`` (the frame at
@@ -95,6 +95,7 @@ STRAIN_COLUMNS = (
     "jaw_slip_mm",
     "valid_markers",
     "used_in_fit",
+    "bottom_row_dy_mm",
 )
 
 
@@ -173,6 +174,7 @@ def _strain_rows(a: Analysis, names: Sequence[str]) -> Iterator[tuple]:
             _fmt(a.slip_mm[f]),
             int(a.valid[f].sum()),
             int(f in used),
+            _fmt(a.slip_mm[f]),
         )
 
 
