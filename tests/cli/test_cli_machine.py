@@ -97,8 +97,12 @@ def test_analyze_with_plates_and_log_adds_columns_and_files(rig_run, tmp_path, c
     np.testing.assert_allclose(col["force_n"], truth, atol=1.2)
     np.testing.assert_allclose(col["stress_mpa"], col["force_n"] / (WIDTH * THICKNESS))
     tensile = json.loads((out / "tensile.json").read_text())
-    assert tensile["max_force_n"] == pytest.approx(col["force_n"].max())
-    assert tensile["tensile_strength_kn_m"] == pytest.approx(col["force_n"].max() / WIDTH)
+    # F_max is the log's own largest sample within the frames' span: at most one log step
+    # (0.02 s, 0.23 N) below the force interpolated at the last frame.
+    step = STIFFNESS * 0.0125 * 0.02
+    assert tensile["max_force_n"] == pytest.approx(col["force_n"].max(), abs=step)
+    assert tensile["max_force_n"] <= col["force_n"].max() + 1e-9
+    assert tensile["tensile_strength_kn_m"] == pytest.approx(tensile["max_force_n"] / WIDTH)
     assert tensile["stretch_at_break_pct"] == pytest.approx(100 * seq.true_strain_y[-1], abs=2e-3)
     assert tensile["width_mm"] == WIDTH and tensile["error"] is None
     plates = np.load(out / "plates.npz")
@@ -225,6 +229,54 @@ def test_log_without_moving_plate_or_shift_is_refused(rig_run, tmp_path, capsys)
         "force_n": "Force",
         "crosshead_mm": "Crosshead",
     }
+
+
+def test_one_region_for_both_plates_gives_no_force_without_a_shift(rig_run, tmp_path, capsys):
+    # The moving plate's region given as the fixed one too: the jaw never moves against it,
+    # so no shift is found, and no force at a made-up shift is written.
+    seq, frames, log, _ = rig_run
+    out = tmp_path / "same"
+    args = _args(seq, frames, log, out, "--width-mm", str(WIDTH))
+    args[args.index("--fixed-plate") + 1] = _box(seq.moving_region)
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "time shift not determined" in err and "--time-shift" in err
+    sync = json.loads((out / "sync.json").read_text())
+    assert sync["found"] is False and sync["determined"] is False and sync["problem"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["time_shift"]["determined"] is False
+    assert summary["time_shift"]["forces_written"] is False
+    names, _ = _strain_rows(out)
+    assert "force_n" not in names and "stress_mpa" not in names
+    tensile = json.loads((out / "tensile.json").read_text())
+    assert tensile.get("max_force_n") is None and "not determined" in tensile["error"]
+    assert not (out / "local_strain_force.csv").exists()
+    assert not (out / "force_strain.png").exists()
+    # With the shift given, the forces are written.
+    assert main([*args, "--time-shift", str(DT)]) == 0
+    names, _ = _strain_rows(out)
+    assert "force_n" in names
+    assert json.loads((out / "summary.json").read_text())["time_shift"]["determined"] is True
+
+
+def test_a_log_whose_time_runs_backwards_is_refused_or_split(rig_run, tmp_path, capsys):
+    # An earlier run of 300 rows before the test in one file: the clock resets at row 301.
+    seq, frames, log, _ = rig_run
+    rows = log.read_text().splitlines()
+    earlier = [f"{0.02 * i:.2f},{30.0 + i:.5f},{0.004 * i:.6f}" for i in range(300)]
+    both = tmp_path / "two_runs.csv"
+    both.write_text("\n".join([rows[0], *earlier, *rows[1:]]) + "\n")
+    out = tmp_path / "o"
+    assert main(_args(seq, frames, both, out, "--width-mm", str(WIDTH))) == 2
+    err = capsys.readouterr().err
+    assert "runs backwards at data row 301" in err and "--log-segment" in err
+    assert not out.exists()  # refused before the tracking
+    assert main(_args(seq, frames, both, out, "--width-mm", str(WIDTH), "--log-segment",
+                      "last")) == 0  # fmt: skip
+    split = json.loads((out / "tensile.json").read_text())
+    assert main(_args(seq, frames, log, tmp_path / "plain", "--width-mm", str(WIDTH))) == 0
+    plain = json.loads((tmp_path / "plain" / "tensile.json").read_text())
+    assert split == plain
 
 
 def test_matplotlib_is_imported_only_to_draw_the_plots():

@@ -23,8 +23,14 @@ from napari_paperstrain.cli._geometry import (
 )
 from napari_paperstrain.cli._programme import add_programme_commands
 from napari_paperstrain.cli._project import add_project_commands
-from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
-from napari_paperstrain.engine import REFINES, Analysis, FrameError, Parameters
+from napari_paperstrain.cli._rig_flags import (
+    add_machine_arguments,
+    add_output_arguments,
+    local_nodes,
+    output_options,
+    rig_options,
+)
+from napari_paperstrain.engine import REFINES, Analysis, FrameError, Parameters, measure
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
     MachineLog,
@@ -33,7 +39,6 @@ from napari_paperstrain.engine.io import (
     break_frame,
     numbering_gaps,
     open_sequence,
-    write_results,
 )
 from napari_paperstrain.engine.strain import local_curves
 from napari_paperstrain.workflow import (
@@ -44,6 +49,7 @@ from napari_paperstrain.workflow import (
     drain,
     iter_run,
     replace_dir,
+    tracks_from_results,
     write_run,
 )
 
@@ -157,6 +163,9 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
+    outputs = output_options(args)
+    if args.results is not None:
+        return _remeasure(args, frames, outputs)
     out = _checked_out(args.out)  # so does an output folder that cannot be written
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
@@ -165,15 +174,37 @@ def cmd_analyze(args) -> int:
     analysis = run.analysis
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
+    outputs.check(analysis)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
 
     def fill(folder: Path) -> None:
-        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes)
+        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes, outputs=outputs)
         report_geometry(analysis, folder, record)
 
     # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
     # mix of two runs, and no file of an earlier run with other options stays behind.
     replace_dir(out, fill)
+    print_summary(analysis, out)
+    return 0
+
+
+def _remeasure(args, frames, outputs) -> int:
+    """``analyze --results DIR``: the stored tracks measured again (workflow._remeasure)."""
+    if rig_options(args) is not None or args.local_node:
+        raise UsageError(
+            "--results measures stored positions again: the plate, machine and "
+            "--local-node flags need the tracking; leave them out (or run analyze without "
+            "--results)"
+        )
+    if Path(args.results).resolve() == Path(args.out).resolve():
+        raise UsageError("--results and --out are one folder: write the new results elsewhere")
+    out = _checked_out(args.out)
+    tracks = tracks_from_results(args.results, frames[0], base_m=args.base_m)
+    analysis = measure(tracks)
+    outputs.check(analysis)
+    run = RunResult(analysis)
+    replace_dir(out, lambda folder: write_run(folder, run, [p.name for p in frames.paths],
+                                              outputs=outputs))  # fmt: skip
     print_summary(analysis, out)
     return 0
 
@@ -204,7 +235,7 @@ def cmd_demo(args) -> int:
     params = Parameters(pitch_mm=seq.pitch_mm)
     a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet).analysis
     names = [f"demo_{i:03d}" for i in range(len(seq.frames))]
-    replace_dir(out, lambda folder: write_results(a, folder, names))
+    replace_dir(out, lambda folder: write_run(folder, RunResult(a), names, command="demo"))
     print_summary(a, out, "demo")
     err_y = np.abs(a.strain.mean_y - seq.true_strain_y).max()
     err_x = np.abs(a.strain.mean_x - seq.true_strain_x).max()
@@ -307,9 +338,16 @@ def build_parser() -> argparse.ArgumentParser:
         "(correlation, default); the dot template alone (dots); the "
         "paper's elliptic paraboloid on the dot filter's maximum (paraboloid)",
     )
+    a.add_argument(
+        "--results",
+        metavar="DIR",
+        help="measure the positions tracked into results folder DIR again (with --base-m) "
+        "instead of tracking: DIR's parameters, ROI and corrections, the first frame only",
+    )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     add_machine_arguments(a)
+    add_output_arguments(a)
     add_geometry_arguments(a)
     a.set_defaults(func=cmd_analyze)
     d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")

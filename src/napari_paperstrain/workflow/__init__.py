@@ -6,6 +6,13 @@ folder as a whole (:func:`replace_dir`), so that every shell gives the same file
 construction.
 """
 
+from napari_paperstrain.workflow._outputs import (
+    GAUGE_COLUMNS,
+    OUTPUT_FILES,
+    OutputOptions,
+    gauge_strains,
+    write_outputs,
+)
 from napari_paperstrain.workflow._programme import (
     DIRECTIONS,
     PROGRAMME_COLUMNS,
@@ -24,6 +31,7 @@ from napari_paperstrain.workflow._programme import (
     statistics,
     write_programme_tables,
 )
+from napari_paperstrain.workflow._remeasure import tracks_from_results
 from napari_paperstrain.workflow._report import (
     DEFAULT_LEVELS,
     REPORT_FILE,
@@ -65,9 +73,11 @@ __all__ = [
     "DEFAULT_LEVELS",
     "DIRECTIONS",
     "DONE_FILE",
+    "GAUGE_COLUMNS",
     "LOCAL_COLUMNS",
     "LOCAL_DRAWN",
     "MACHINE_FILES",
+    "OUTPUT_FILES",
     "PROGRAMME_COLUMNS",
     "PROPERTIES",
     "REPORT_FILE",
@@ -75,6 +85,7 @@ __all__ = [
     "SPECIMEN_COLUMNS",
     "SUMMARY_COLUMNS",
     "MachineOptionError",
+    "OutputOptions",
     "Programme",
     "ProgrammeError",
     "Property",
@@ -92,6 +103,7 @@ __all__ = [
     "drain",
     "draw_force",
     "draw_sync",
+    "gauge_strains",
     "has_force",
     "has_stress",
     "has_sync",
@@ -111,9 +123,11 @@ __all__ = [
     "run_analysis",
     "specimen_properties",
     "statistics",
+    "tracks_from_results",
     "write_analysis_report",
     "write_done",
     "write_machine_results",
+    "write_outputs",
     "write_plots",
     "write_programme_report",
     "write_programme_tables",

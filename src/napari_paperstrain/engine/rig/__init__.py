@@ -21,6 +21,7 @@ from napari_paperstrain.engine.rig._apply import (
     sequence_times,
     with_machine_log,
 )
+from napari_paperstrain.engine.rig._noise import plate_noise
 from napari_paperstrain.engine.rig._plates import (
     PlateTrack,
     PlateTracker,
@@ -39,7 +40,9 @@ from napari_paperstrain.engine.rig._sync import (
     read_image_time,
 )
 from napari_paperstrain.engine.rig._tensile import (
+    log_tensile_properties,
     max_sliding_slope,
+    strain_on_log,
     tensile_properties,
     tensile_stress_mpa,
 )
@@ -59,14 +62,17 @@ __all__ = [
     "image_times",
     "jaw_displacement_mm",
     "jaw_travel_mm",
+    "log_tensile_properties",
     "machine_at",
     "max_sliding_slope",
     "named_regions",
     "plate_motion",
+    "plate_noise",
     "read_image_time",
     "rig_result",
     "run_rig",
     "sequence_times",
+    "strain_on_log",
     "tensile_properties",
     "tensile_stress_mpa",
     "track_plate",

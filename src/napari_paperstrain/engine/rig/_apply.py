@@ -39,7 +39,7 @@ from napari_paperstrain.engine.rig._sync import (
 )
 from napari_paperstrain.engine.rig._tensile import (
     TensileProperties,
-    tensile_properties,
+    log_tensile_properties,
     tensile_stress_mpa,
 )
 
@@ -79,7 +79,9 @@ class RigResult:
     log : MachineLog or None
         The testing machine's log, when one was given.
     sync : SyncResult or None
-        None when the shift was given rather than found.
+        None when the shift was given rather than found. When it was found but is not
+        determined (:attr:`~.sync.SyncResult.determined`), there is no force, crosshead,
+        stress or tensile result, and ``tensile_error`` says why.
     dt_s : float or None
         Image time + ``dt_s`` = machine time.
     force_n, crosshead_mm, stress_mpa : ndarray (F,) or None
@@ -88,7 +90,9 @@ class RigResult:
     width_mm, thickness_mm, clamp_length_mm : float or None
         As given, else from the log's header.
     tensile : TensileProperties or None
-        ISO 1924-2 values from force and the optical ``mean_strain_y``.
+        ISO 1924-2 values from the log's force and crosshead at the log's rate and the
+        optical ``mean_strain_y`` interpolated onto the log's times
+        (:func:`~.tensile.log_tensile_properties`).
     tensile_error : str or None
         Why ``tensile`` is missing when a log was given (a one-line message).
     """
@@ -518,6 +522,10 @@ def with_machine_log(
         # plate need not be in the sample's plane, and a scale error would bias the shift.
         sync = find_time_shift(times, jaw, log.time_s, log.crosshead_mm, fit_scale=True)
         dt = sync.dt
+        if not sync.determined:
+            # A shift the motion cannot fix gives forces of another moment of the test.
+            why = f"the time shift is not determined: {sync.problem}; give --time-shift"
+            return replace(rig, log=log, sync=sync, dt_s=dt, tensile_error=why)
     else:
         raise RigError(
             "a machine log needs the moving plate (to find the time shift) or the shift itself"
@@ -533,9 +541,11 @@ def with_machine_log(
         why = "no specimen width (give --width-mm, or a log whose header has it)"
     else:
         try:
-            tensile = tensile_properties(
-                force, analysis.strain.mean_y, width, thickness, clamp, crosshead_mm=cross
-            )
+            # On the log's samples: the frames' times would miss the force between them.
+            tensile = log_tensile_properties(
+                times, analysis.strain.mean_y, dt, log.time_s, log.force_n, width,
+                thickness, clamp, crosshead_mm=log.crosshead_mm,
+            )  # fmt: skip
         except TensileError as exc:
             why = str(exc)
     return replace(
