@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
@@ -26,6 +28,7 @@ from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes
 from napari_paperstrain.engine import Analysis, FrameError, Parameters
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
+    FrameSequence,
     MachineLog,
     analysis_warnings,
     atomic_write,
@@ -34,7 +37,8 @@ from napari_paperstrain.engine.io import (
     open_sequence,
     write_results,
 )
-from napari_paperstrain.engine.strain import local_curves
+from napari_paperstrain.engine.strain import NodeChoice, local_curves
+from napari_paperstrain.project import save_project
 from napari_paperstrain.workflow import (
     RigOptions,
     RunResult,
@@ -49,8 +53,13 @@ from napari_paperstrain.workflow import (
 __all__ = ["main"]
 
 
-class UsageError(Exception):
-    """Bad input: reported as one line on stderr with exit status 2."""
+class UsageError(ValueError):
+    """Bad input: reported as one line on stderr with exit status 2.
+
+    A ValueError, as every other bad input: ``python -m napari_paperstrain.cli._main``
+    runs this module twice (as ``__main__`` and imported), and another command raising the
+    imported module's class is still caught by ``main``.
+    """
 
 
 def parse_roi(text: str) -> np.ndarray:
@@ -118,26 +127,48 @@ def print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> No
         print(f"results in {out}")
 
 
-def _warn_numbering_gaps(paths) -> None:
+def _warn_numbering_gaps(paths, command: str = "analyze") -> None:
     """One stderr line when the file numbers jump: a frame is missing in the middle."""
     gaps = numbering_gaps(paths)
     if gaps:
         before, after, missing = gaps[0]
         more = f" (and {len(gaps) - 1} more gaps)" if len(gaps) > 1 else ""
         print(
-            f"paperstrain analyze: warning: {missing} frame(s) missing between {before.name} "
+            f"paperstrain {command}: warning: {missing} frame(s) missing between {before.name} "
             f"and {after.name}{more}; frame indices follow the files present",
             file=sys.stderr,
         )
 
 
-def cmd_analyze(args) -> int:
+@dataclass(frozen=True)
+class AnalyzeInputs:
+    """``analyze``'s flags, checked: what a run (or a project of it) is made of."""
+
+    frames: FrameSequence
+    params: Parameters
+    corners: np.ndarray
+    roi_record: dict
+    rig: RigOptions | None
+    log: MachineLog | None
+    nodes: tuple[NodeChoice, ...] | None
+
+
+def analyze_inputs(
+    args: argparse.Namespace, command: str = "analyze", then: Callable[[], object] | None = None
+) -> AnalyzeInputs:
+    """The frames, parameters, ROI and rig of ``analyze``'s flags, each checked.
+
+    Everything is refused here, in one line, before any frame is tracked: frames that
+    cannot be listed, a parameter out of range, a malformed flag, no ROI found, a machine
+    log that cannot be read. ``then`` runs once the flags are checked and before the ROI
+    is looked for (``analyze`` checks its ``--out`` there).
+    """
     try:
         source = args.frames if len(args.frames) > 1 else args.frames[0]
         frames = open_sequence(source, args.raw_route)
     except FrameError as exc:
         raise UsageError(str(exc)) from None
-    _warn_numbering_gaps(frames.paths)
+    _warn_numbering_gaps(frames.paths, command)
     try:
         params = Parameters(
             args.res,
@@ -155,15 +186,32 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
-    out = _checked_out(args.out)  # so does an output folder that cannot be written
+    if then is not None:
+        then()
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
-    run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
+    return AnalyzeInputs(frames, params, corners, roi_record, options, log, nodes)
+
+
+def cmd_analyze(args) -> int:
+    project = None
+    if args.save_project is not None:
+        from napari_paperstrain.cli._project_cmd import check_projectable, project_of
+
+        target = check_projectable(args, args.save_project)  # before any work
+    inputs = analyze_inputs(args, then=lambda: _checked_out(args.out))
+    out = Path(args.out)  # checked by analyze_inputs
+    if args.save_project is not None:
+        project = project_of(inputs, target)  # the frames fingerprinted as they are read
+    frames, options, log, nodes = inputs.frames, inputs.rig, inputs.log, inputs.nodes
+    run = _run_with_progress(
+        frames, inputs.corners, inputs.params, "analyze", args.quiet, rig=options, log=log
+    )
     analysis = run.analysis
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
-    record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
+    record = {**inputs.roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
 
     def fill(folder: Path) -> None:
         write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes)
@@ -173,6 +221,9 @@ def cmd_analyze(args) -> int:
     # mix of two runs, and no file of an earlier run with other options stays behind.
     replace_dir(out, fill)
     print_summary(analysis, out)
+    if project is not None:
+        save_project(project)
+        print(f"project saved to {project.path}")
     return 0
 
 
@@ -264,42 +315,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     a = sub.add_parser("analyze", help="track a sequence and write strains")
     a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
-    _add_grid_flags(
-        a,
-        "row,col of the 4 corner dots in the first frame, around the ROI (default: the "
-        "largest complete grid rectangle, recorded in summary.json)",
-    )
-    a.add_argument(
-        "--threshold",
-        type=float,
-        default=None,
-        metavar="T",
-        help="threshold on the filtered image (default: automatic)",
-    )
-    a.add_argument(
-        "--base-m", type=int, default=2, metavar="M", help="strain base of 2M pitches (2)"
-    )
-    a.add_argument(
-        "--min-strain-fraction",
-        type=float,
-        default=0.3,
-        help="Poisson fit over frames with |Sy| >= this * max |Sy| (0.3)",
-    )
-    a.add_argument(
-        "--raw-route",
-        choices=("auto", "linear", "mosaic", "balanced"),
-        default="auto",
-        help="camera RAW to grey: LibRaw's bilinear demosaic (linear); the same filter "
-        "applied to the Bayer mosaic directly, equal to 2.5e-5 and 3 times faster to read "
-        "(mosaic); the photosites balanced on the paper and one binomial filter, free of "
-        "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
-        "auto (default): balanced where mosaic gives the first frame as linear does, "
-        "linear otherwise (mosaic and balanced: Bayer sensors only)",
-    )
+    add_analyze_options(a)
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_machine_arguments(a)
-    add_geometry_arguments(a)
+    a.add_argument(
+        "--save-project",
+        default=None,
+        metavar="P.json",
+        help="also save the project of this run (a new file; run, batch and napari open it)",
+    )
     a.set_defaults(func=cmd_analyze)
     d = sub.add_parser("demo", help="analyse a built-in tensile sequence with known truth")
     d.add_argument(
@@ -324,7 +348,48 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grid_flags(v, "row,col of the 4 corner dots of --image, around the ROI", " of --image")
     v.set_defaults(func=cmd_verify)
     add_project_commands(sub)
+    from napari_paperstrain.cli._project_cmd import add_project_command  # it uses this module
+
+    add_project_command(sub)
     return p
+
+
+def add_analyze_options(parser: argparse.ArgumentParser) -> None:
+    """Every flag of ``analyze`` but its frames, ``--out`` and ``--quiet``."""
+    _add_grid_flags(
+        parser,
+        "row,col of the 4 corner dots in the first frame, around the ROI (default: the "
+        "largest complete grid rectangle, recorded in summary.json)",
+    )
+    parser.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        metavar="T",
+        help="threshold on the filtered image (default: automatic)",
+    )
+    parser.add_argument(
+        "--base-m", type=int, default=2, metavar="M", help="strain base of 2M pitches (2)"
+    )
+    parser.add_argument(
+        "--min-strain-fraction",
+        type=float,
+        default=0.3,
+        help="Poisson fit over frames with |Sy| >= this * max |Sy| (0.3)",
+    )
+    parser.add_argument(
+        "--raw-route",
+        choices=("auto", "linear", "mosaic", "balanced"),
+        default="auto",
+        help="camera RAW to grey: LibRaw's bilinear demosaic (linear); the same filter "
+        "applied to the Bayer mosaic directly, equal to 2.5e-5 and 3 times faster to read "
+        "(mosaic); the photosites balanced on the paper and one binomial filter, free of "
+        "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
+        "auto (default): balanced where mosaic gives the first frame as linear does, "
+        "linear otherwise (mosaic and balanced: Bayer sensors only)",
+    )
+    add_machine_arguments(parser)
+    add_geometry_arguments(parser)
 
 
 def _add_grid_flags(parser: argparse.ArgumentParser, roi_help: str, of: str = "") -> None:

@@ -5,12 +5,15 @@ default, or an existing scheduler), so frames are read on the worker and only a 
 come back. It is resumable: a project whose results folder holds a ``done.json`` matching
 the project as it is now is skipped, and results are written as a whole
 (:func:`~napari_paperstrain.project._store.run_project`), so a batch killed at any moment and
-started again redoes only the unfinished projects.
+started again redoes only the unfinished projects. Projects are given as files, folders
+(every project file below them) or glob patterns (:func:`expand_projects`); ``--dry-run``
+lists what would run and why, and runs nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
 import logging
 import math
 import os
@@ -25,14 +28,18 @@ from pathlib import Path
 from tqdm import tqdm
 
 from napari_paperstrain.project import (
+    CURRENT,
     FrameChangedWarning,
+    ProjectError,
+    load_project,
     results_current,
     results_dir,
+    results_status,
     run_project,
 )
 from napari_paperstrain.workflow import one_line, read_done
 
-__all__ = ["DEFAULT_WORKERS", "add_project_commands", "run_one"]
+__all__ = ["DEFAULT_WORKERS", "add_project_commands", "expand_projects", "run_one"]
 
 #: Worker processes of the local cluster: one per core of a small lab PC.
 DEFAULT_WORKERS = 2
@@ -55,7 +62,13 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     b = sub.add_parser("batch", help="run many projects in parallel (dask), resumably")
-    b.add_argument("projects", nargs="+", metavar="PROJECT", help="project files")
+    b.add_argument(
+        "projects",
+        nargs="+",
+        metavar="PROJECT",
+        help="project files, folders (every project file below them) or quoted glob "
+        "patterns ('lab/*/p.json', 'lab/**/*.json')",
+    )
     b.add_argument(
         "--scheduler",
         default=None,
@@ -76,7 +89,70 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
         help="put each <project>.results in DIR instead of beside its project",
     )
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list each project, whether it would run and why (never run, stale, "
+        "current); run nothing",
+    )
     b.set_defaults(func=cmd_batch)
+
+
+def _is_project(path: str) -> bool:
+    """Whether a JSON file is meant as a project (its errors are then the batch's to report)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+        return head.lstrip().startswith(b"{") and b'"schema_version"' in head
+    except OSError:
+        return False
+
+
+def _projects_below(folder: str) -> list[str]:
+    found = []
+    for root, dirs, files in os.walk(folder):
+        # Results folders hold JSON files of their own; hidden ones are temporary.
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and not d.endswith(".results"))
+        found += [
+            os.path.join(root, f)
+            for f in sorted(files)
+            if f.endswith(".json") and _is_project(os.path.join(root, f))
+        ]
+    return found
+
+
+def expand_projects(given: list[str]) -> list[str]:
+    """Project files, folders and glob patterns as the project files they name, in order.
+
+    A folder gives every project file below it (a JSON file holding ``schema_version``,
+    results folders and hidden folders left out), a pattern its matches (``**`` for any
+    depth), sorted; a plain path is kept as given, so a missing one is reported as such.
+
+    Raises
+    ------
+    ValueError
+        A folder holding no project, or a pattern that matches none.
+    """
+    out: list[str] = []
+    for item in given:
+        if glob.has_magic(item):
+            matches = sorted(glob.glob(item, recursive=True))
+            files = [m for m in matches if os.path.isfile(m) and _is_project(m)]
+            files += [f for m in matches if os.path.isdir(m) for f in _projects_below(m)]
+            if not files:
+                raise ValueError(f"{item!r} matches no project file; check the pattern")
+            out += files
+        elif os.path.isdir(item):
+            files = _projects_below(item)
+            if not files:
+                raise ValueError(
+                    f"folder {item} holds no project file (*.json with a schema_version); "
+                    "make them with paperstrain project new"
+                )
+            out += files
+        else:
+            out.append(item)
+    return out
 
 
 @contextmanager
@@ -239,7 +315,9 @@ def cmd_batch(args: argparse.Namespace) -> int:
             "(--scheduler) brings its own workers: give one of the two"
         )
     t0 = time.perf_counter()
-    targets = batch_targets(args.projects, args.out_root)
+    targets = batch_targets(expand_projects(args.projects), args.out_root)
+    if args.dry_run:
+        return _dry_run(targets)
     rows: dict[Path, dict] = {}
     todo: dict[Path, Path] = {}
     for project, target in targets.items():
@@ -251,12 +329,36 @@ def cmd_batch(args: argparse.Namespace) -> int:
     if todo:
         with _client(args.scheduler, args.workers) as client:
             rows.update(_submit_all(client, todo, args.quiet))
-    # Names relative to the projects' common folder: often every file is "project.json".
-    common = Path(os.path.commonpath([p.parent for p in targets]))
-    print(_table([(p.relative_to(common).as_posix(), rows[p]) for p in targets]))
+    names = _names(targets)
+    print(_table([(names[p], rows[p]) for p in targets]))
     failed = sum(r["status"].startswith("FAILED") for r in rows.values())
     print(
         f"{len(rows) - failed} of {len(rows)} projects done, {failed} failed "
         f"({time.perf_counter() - t0:.1f} s)"
     )
     return 1 if failed else 0
+
+
+def _names(targets: dict[Path, Path]) -> dict[Path, str]:
+    # Names relative to the projects' common folder: often every file is "project.json".
+    common = Path(os.path.commonpath([p.parent for p in targets]))
+    return {p: p.relative_to(common).as_posix() for p in targets}
+
+
+def _dry_run(targets: dict[Path, Path]) -> int:
+    """``batch --dry-run``: what would run and why; nothing is run or written."""
+    names = _names(targets)
+    rows = []
+    for project, target in targets.items():
+        try:
+            state, why = results_status(load_project(project, check_frames=False), target)
+        except ProjectError as exc:
+            state, why = "fails", str(exc)
+        rows.append((names[project], "skip" if state == CURRENT else "run", state, why))
+    head = ("project", "action", "state", "why")
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(3)]
+    for r in [head, *rows]:
+        print("  ".join(c.ljust(w) for c, w in zip(r[:3], widths, strict=True)) + "  " + r[3])
+    n_run = sum(r[1] == "run" for r in rows)
+    print(f"{len(rows)} projects: {n_run} would run, {len(rows) - n_run} current (dry run)")
+    return 0

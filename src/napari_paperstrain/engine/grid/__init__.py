@@ -9,6 +9,7 @@ user's :class:`Corrections` (nodes deleted, nodes placed by hand) are applied to
 from napari_paperstrain.engine.grid._assign import (
     GridAssignment,
     assign_grid,
+    dot_taken,
     grid_nodes,
     grid_shape,
     nearest_unique,
@@ -23,6 +24,7 @@ __all__ = [
     "GridAssignment",
     "apply_corrections",
     "assign_grid",
+    "dot_taken",
     "grid_nodes",
     "grid_shape",
     "nearest_unique",

@@ -27,6 +27,7 @@ __all__ = [
     "GridAssignment",
     "apply_corrections",
     "assign_grid",
+    "dot_taken",
     "grid_nodes",
     "grid_shape",
     "order_corners",
@@ -267,6 +268,42 @@ class GridAssignment:
     def missing(self) -> list[tuple[int, int]]:
         """The (grid_row, grid_col) of every node without a valid dot."""
         return [tuple(map(int, rc)) for rc in np.argwhere(~self.valid)]
+
+
+def dot_taken(
+    point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
+) -> tuple[int, int] | None:
+    """The other node whose dot ``point`` lies on (within a quarter pitch), or None.
+
+    A dot placed by hand there would be tracked by two nodes, and the strain between
+    them would be 0: napari's grid editing and ``paperstrain project set`` refuse it.
+
+    Parameters
+    ----------
+    point : array-like of shape (2,)
+        (row, col) px of the first frame.
+    node : (int, int)
+        The (grid_row, grid_col) the point is meant for (its own dot does not count).
+    assignment : GridAssignment
+        The first frame's grid.
+    pitch_px : float
+        The grid pitch in pixels.
+
+    Returns
+    -------
+    (int, int) or None
+        The (grid_row, grid_col) of the other node.
+    """
+    others = assignment.valid.copy()
+    others[node] = False
+    if not others.any():
+        return None
+    dist = np.hypot(*(assignment.positions[others] - np.asarray(point, float)).T)
+    k = int(np.argmin(dist))
+    if dist[k] > 0.25 * pitch_px:
+        return None
+    r, c = np.argwhere(others)[k]
+    return int(r), int(c)
 
 
 def assign_grid(

@@ -23,7 +23,7 @@ from napari.utils.notifications import show_error, show_warning
 from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
-from napari_paperstrain.engine.grid import Corrections, GridAssignment
+from napari_paperstrain.engine.grid import Corrections, GridAssignment, dot_taken
 from napari_paperstrain.engine.track import suspect_unplaced
 from napari_paperstrain.gui._state import (
     GRID_LAYER,
@@ -47,28 +47,12 @@ SUSPECT_LAYER = "Suspect dots (frame 0)"
 _MOVE_TOLERANCE_PX = 0.05  # below this a "move" is a click without a drag
 
 
-def _dot_taken(
-    point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
-) -> tuple[int, int] | None:
-    """The other node whose dot ``point`` lies on (within a quarter pitch), or None."""
-    others = assignment.valid.copy()
-    others[node] = False
-    if not others.any():
-        return None
-    dist = np.hypot(*(assignment.positions[others] - point).T)
-    k = int(np.argmin(dist))
-    if dist[k] > 0.25 * pitch_px:
-        return None
-    r, c = np.argwhere(others)[k]
-    return int(r), int(c)
-
-
 def _bad_move(
     point: np.ndarray, node: tuple[int, int], assignment: GridAssignment, pitch_px: float
 ) -> str | None:
     """Why the point of ``node`` cannot be dropped at ``point``, or None if it can."""
     where = f"grid point ({node[0]}, {node[1]}) was dropped"
-    taken = _dot_taken(point, node, assignment, pitch_px)
+    taken = dot_taken(point, node, assignment, pitch_px)
     if taken is not None:
         # Two nodes on one dot: both would track it, and the strain between them is 0.
         return (
@@ -153,7 +137,7 @@ def edits_to_corrections(
             )
             continue
         node = (k // n_cols, k % n_cols)
-        taken = _dot_taken(p, node, assignment, pitch_px)
+        taken = dot_taken(p, node, assignment, pitch_px)
         if taken is not None:
             problems.append(
                 f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is on the dot of grid "
