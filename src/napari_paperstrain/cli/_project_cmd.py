@@ -12,6 +12,7 @@ as it was on any error).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -32,6 +33,7 @@ from napari_paperstrain.project import (
     PARAMETER_FIELDS,
     Project,
     edit_project,
+    estimate_parameters,
     new_project,
     parameter_value,
     project_summary,
@@ -40,6 +42,14 @@ from napari_paperstrain.project import (
 )
 
 __all__ = ["add_project_command", "check_projectable", "project_of"]
+
+
+_ESTIMATE = (
+    "store RES, dot size and threshold as the engine finds them on frame 0, rounded as "
+    "napari shows them before it tracks, so that napari opens the project with these very values "
+    "(default: stored as auto and estimated by each run, the mm scaled by the grid's "
+    "spacing, as analyze does)"
+)
 
 
 def add_project_command(sub: argparse._SubParsersAction) -> None:
@@ -52,6 +62,7 @@ def add_project_command(sub: argparse._SubParsersAction) -> None:
     n.add_argument("-o", "--out", required=True, metavar="P.json", help="the project file")
     n.add_argument("--notes", default="", help="free text kept with the project")
     n.add_argument("--force", action="store_true", help="replace an existing project file")
+    n.add_argument("--estimate", action="store_true", help=_ESTIMATE)
     n.set_defaults(func=cmd_new, command="project new")
     s = cmds.add_parser("show", help="print a project: frames, ROI, parameters, results")
     s.add_argument("project", help="a project file")
@@ -92,6 +103,7 @@ def add_project_command(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="drop the deleted and placed nodes first",
     )
+    e.add_argument("--estimate", action="store_true", help=_ESTIMATE)
     e.set_defaults(func=cmd_set, command="project set")
 
 
@@ -141,7 +153,11 @@ def cmd_new(args: argparse.Namespace) -> int:
     inputs = analyze_inputs(args, "project new")
     # The first frame's grid, as the run will set it up: an ROI off the dots or too small
     # for the base is refused now, not at the end of a batch.
-    first = setup_first_frame(np.asarray(inputs.frames[0]), inputs.corners, inputs.params)
+    frame0 = np.asarray(inputs.frames[0])
+    first = setup_first_frame(frame0, inputs.corners, inputs.params)
+    if args.estimate:
+        params = estimate_parameters(frame0, inputs.corners, inputs.params, rounded=True)
+        inputs = dataclasses.replace(inputs, params=params)
     project = save_project(project_of(inputs, target, args.notes))
     rows, cols = first.assignment.valid.shape
     if inputs.roi_record.get("roi_source") == "proposed":
@@ -212,6 +228,7 @@ def cmd_set(args: argparse.Namespace) -> int:
         delete=delete,
         place=place,
         reset_corrections=args.reset_corrections,
+        estimate=args.estimate,
     )
     for message in report.warnings:
         print(f"paperstrain project set: warning: {message}", file=sys.stderr)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,6 +19,7 @@ import numpy as np
 from napari_paperstrain.engine import Parameters, setup_first_frame
 from napari_paperstrain.engine.detect import detect_dots
 from napari_paperstrain.engine.grid import Corrections
+from napari_paperstrain.project import estimate_parameters
 
 if TYPE_CHECKING:
     from napari_paperstrain.engine import FirstFrame
@@ -126,13 +127,8 @@ class PreviewResult:
 
 
 def _estimate(frame0: np.ndarray, request: PreviewRequest) -> Parameters:
-    first = setup_first_frame(frame0, request.corners, request.params, request.corrections)
-    return replace(
-        request.params,
-        res_px_per_mm=first.res_px_per_mm,
-        dot_mm=first.dot_mm,
-        threshold=first.threshold,
-    )
+    # The rule `paperstrain project new --estimate` applies too: the two agree.
+    return estimate_parameters(frame0, request.corners, request.params, request.corrections)
 
 
 def compute_preview(request: PreviewRequest, cache: FrameCache) -> PreviewResult:

@@ -9,9 +9,11 @@ or never run, and why).
 """
 
 from napari_paperstrain.project._edit import (
+    CONTROL_DECIMALS,
     PARAMETER_FIELDS,
     EditReport,
     edit_project,
+    estimate_parameters,
     parameter_value,
     set_parameters,
 )
@@ -52,6 +54,7 @@ from napari_paperstrain.project._summary import (
 from napari_paperstrain.project._view import LayerLook, ViewRecord
 
 __all__ = [
+    "CONTROL_DECIMALS",
     "CURRENT",
     "NEVER_RUN",
     "PARAMETER_FIELDS",
@@ -68,6 +71,7 @@ __all__ = [
     "RigRecord",
     "ViewRecord",
     "edit_project",
+    "estimate_parameters",
     "file_sha256",
     "format_project",
     "load_project",

@@ -32,7 +32,15 @@ from napari_paperstrain.engine.io import read_frame
 from napari_paperstrain.project._schema import FrameChangedWarning, Project, ProjectError
 from napari_paperstrain.project._store import load_project, save_project
 
-__all__ = ["PARAMETER_FIELDS", "EditReport", "edit_project", "parameter_value", "set_parameters"]
+__all__ = [
+    "CONTROL_DECIMALS",
+    "PARAMETER_FIELDS",
+    "EditReport",
+    "edit_project",
+    "estimate_parameters",
+    "parameter_value",
+    "set_parameters",
+]
 
 PathLike = str | os.PathLike[str]
 Node = tuple[int, int]
@@ -40,6 +48,15 @@ Node = tuple[int, int]
 #: The fields of the project file's ``parameters`` section (:class:`~.engine.Parameters`).
 PARAMETER_FIELDS = tuple(f.name for f in dataclasses.fields(Parameters))
 _PARAMETERS = TypeAdapter(Parameters)
+#: Decimals of napari's parameter controls (``gui/_qt/tune.py`` builds them from this):
+#: a project's value with more is shown rounded there, so its results would go stale.
+CONTROL_DECIMALS = {
+    "res_px_per_mm": 3,
+    "pitch_mm": 3,
+    "dot_mm": 3,
+    "threshold": 5,
+    "min_strain_fraction": 2,
+}
 
 
 @dataclass(frozen=True)
@@ -110,6 +127,34 @@ def set_parameters(params: Parameters, values: Mapping[str, object]) -> Paramete
             f"parameter {field}={shown}: {msg}; give it as the project file holds it "
             "(paperstrain project show --json prints them)"
         ) from None
+
+
+def estimate_parameters(
+    image: np.ndarray,
+    corners: np.ndarray,
+    params: Parameters,
+    corrections: Corrections | None = None,
+    *,
+    rounded: bool = False,
+) -> Parameters:
+    """``params`` with RES, dot size and threshold as the engine uses them on frame 0.
+
+    What napari's preview does before it tracks ("Estimate from frame 0"): a project
+    holding these values opens in napari with the very parameters it holds, where one
+    holding None would be shown (and tracked) with the estimates. Note that a RES given
+    scales the mm coordinates by itself, where None scales them by the grid's spacing
+    (:func:`~.engine.measure`): the strains agree, the mm columns do not.
+
+    With ``rounded``, the three are rounded as napari's controls show them
+    (:data:`CONTROL_DECIMALS`), which is what napari then saves and tracks with.
+    """
+    first = setup_first_frame(image, corners, params, corrections)
+    # The values used, given or estimated (a given value comes back as given).
+    used = {"res_px_per_mm": first.res_px_per_mm, "dot_mm": first.dot_mm,
+            "threshold": first.threshold}  # fmt: skip
+    if rounded:  # as Qt's spin boxes round: the decimal text of the value, read back
+        used = {k: float(f"{v:.{CONTROL_DECIMALS[k]}f}") for k, v in used.items()}
+    return dataclasses.replace(params, **used)
 
 
 def _frame0(project: Project) -> np.ndarray:
@@ -214,6 +259,7 @@ def edit_project(
     delete: Iterable[Node] = (),
     place: Iterable[tuple[Node, tuple[float, float]]] = (),
     reset_corrections: bool = False,
+    estimate: bool = False,
 ) -> EditReport:
     """Change a saved project and write it back atomically; on any error leave it as it was.
 
@@ -235,6 +281,9 @@ def edit_project(
         Nodes placed by hand on their dot, refined by the engine onto it.
     reset_corrections : bool
         Drop the corrections before applying ``delete`` and ``place``.
+    estimate : bool
+        Then fill in RES, dot size and threshold where None with the engine's estimates
+        from the first frame, as napari does (:func:`estimate_parameters`).
 
     Returns
     -------
@@ -250,9 +299,8 @@ def edit_project(
         dots for the base, a placed dot refined beyond half a pitch).
     """
     delete, place = [tuple(map(int, n)) for n in delete], list(place)
-    if not (params or roi_corners is not None or notes is not None or delete or place) and (
-        not reset_corrections
-    ):
+    asked = params or roi_corners is not None or notes is not None or delete or place
+    if not (asked or reset_corrections or estimate):
         raise ProjectError("nothing to change; give the parameters, ROI, notes or nodes to set")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FrameChangedWarning)
@@ -266,33 +314,55 @@ def edit_project(
         raise ProjectError("the ROI needs 4 corners of finite (row, col) px")
     corrections = Corrections() if reset_corrections else project.corrections()
     grid_inputs = (new_params != project.params) or (roi_corners is not None)
-    needs_frame = grid_inputs or delete or place or reset_corrections
-    first, changed = None, []
-    if needs_frame:
-        image = _frame0(project)
-        first = setup_first_frame(image, corners, new_params)
-        if not corrections.is_empty() and roi_corners is not None:
-            before = setup_first_frame(image, np.array(project.roi_corners), new_params)
-            if not _same_dots(before, first):
-                raise ProjectError(
-                    "the new ROI lies on other dots than the old one, and the corrections "
-                    "name nodes of the old grid; add --reset-corrections (and correct the "
-                    "new grid again)"
-                )
-        corrections = _corrected(first, corrections, delete, place)
-        # The engine's own check of the project as it will run (and the refined dots).
-        first = setup_first_frame(image, corners, new_params, corrections)
-    if new_params != project.params:
-        changed.append("parameters")
-    if roi_corners is not None and not np.array_equal(corners, np.array(project.roi_corners)):
-        changed.append("ROI")
-    if notes is not None and notes != project.notes:
-        changed.append("notes")
-    if corrections != project.corrections():
-        changed.append("corrections")
+    first = None
+    if grid_inputs or delete or place or reset_corrections or estimate:
+        new_params, corrections, first = _on_frame0(
+            project, corners, new_params, corrections, delete, place, estimate=estimate
+        )
     edited = project.updated(
         roi_corners=corners, params=new_params, corrections=corrections, notes=notes
     )
+    changed = _changed_parts(project, edited)
+    if not changed:  # the file stays as it is, its modification time too
+        return EditReport(project, (), (), changed_frames)
     saved = save_project(edited, Path(os.path.abspath(path)))
     placed = _placed_lines(first, place) if first is not None else []
     return EditReport(saved, tuple(changed), tuple(placed), changed_frames)
+
+
+def _on_frame0(
+    project: Project,
+    corners: np.ndarray,
+    params: Parameters,
+    corrections: Corrections,
+    delete: list[Node],
+    place: list[tuple[Node, tuple[float, float]]],
+    *,
+    estimate: bool,
+) -> tuple[Parameters, Corrections, FirstFrame]:
+    """The parameters, corrections and first frame of an edit, checked on frame 0."""
+    image = _frame0(project)
+    first = setup_first_frame(image, corners, params)
+    old = np.array(project.roi_corners)
+    if not corrections.is_empty() and not np.array_equal(corners, old):
+        if not _same_dots(setup_first_frame(image, old, params), first):
+            raise ProjectError(
+                "the new ROI lies on other dots than the old one, and the corrections "
+                "name nodes of the old grid; add --reset-corrections (and correct the "
+                "new grid again)"
+            )
+    corrections = _corrected(first, corrections, delete, place)
+    if estimate:
+        params = estimate_parameters(image, corners, params, corrections)
+    # The engine's own check of the project as it will run (and the refined dots).
+    return params, corrections, setup_first_frame(image, corners, params, corrections)
+
+
+def _changed_parts(project: Project, edited: Project) -> list[str]:
+    parts = [
+        ("parameters", project.params != edited.params),
+        ("ROI", project.roi_corners != edited.roi_corners),
+        ("notes", project.notes != edited.notes),
+        ("corrections", project.corrections() != edited.corrections()),
+    ]
+    return [name for name, differs in parts if differs]

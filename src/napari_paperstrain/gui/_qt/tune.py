@@ -44,6 +44,7 @@ from napari_paperstrain.gui._state import (
     layer_key,
     upsert_layer,
 )
+from napari_paperstrain.project import CONTROL_DECIMALS
 
 if TYPE_CHECKING:
     import napari
@@ -97,11 +98,13 @@ class TuneWidget(QWidget):
         self.schedule_preview()  # the ROI may be known already (sample data, reopened widget)
 
     def _make_controls(self) -> None:
-        self.res = _spin(0.0, 5000.0, 3, 0.1, auto=True)
-        self.pitch = _spin(0.05, 100.0, 3, 0.1, auto=False)
+        # The decimals a project made on the command line is rounded to (`--estimate`).
+        dec = CONTROL_DECIMALS
+        self.res = _spin(0.0, 5000.0, dec["res_px_per_mm"], 0.1, auto=True)
+        self.pitch = _spin(0.05, 100.0, dec["pitch_mm"], 0.1, auto=False)
         self.pitch.setValue(1.0)
-        self.dot = _spin(0.0, 50.0, 3, 0.01, auto=True)
-        self.threshold = _spin(0.0, 1e6, 5, 0.001, auto=True)
+        self.dot = _spin(0.0, 50.0, dec["dot_mm"], 0.01, auto=True)
+        self.threshold = _spin(0.0, 1e6, dec["threshold"], 0.001, auto=True)
         self.slider = QSlider(Qt.Orientation.Horizontal)
         # Position 0 would be threshold 0, which the spin box reads as "auto".
         self.slider.setRange(1, _SLIDER_STEPS)
@@ -109,7 +112,7 @@ class TuneWidget(QWidget):
         self.base_m = QSpinBox()
         self.base_m.setRange(1, 20)
         self.base_m.setValue(2)
-        self.fraction = _spin(0.0, 0.99, 2, 0.05, auto=False)
+        self.fraction = _spin(0.0, 0.99, dec["min_strain_fraction"], 0.05, auto=False)
         self.fraction.setValue(0.3)
         self.estimate_button = QPushButton("Estimate from frame 0")
         self.status = QLabel("Set the ROI to preview the dots.")
