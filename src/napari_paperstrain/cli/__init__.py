@@ -1,8 +1,9 @@
 """The ``paperstrain`` command line: one module per group of commands.
 
 ``analyze``, ``demo`` and ``verify`` (:mod:`._main`), ``run`` and ``batch`` of saved
-projects (:mod:`._project`); the camera-geometry flags (:mod:`._geometry`) and the rig's
-flags (:mod:`._rig_flags`) are shared by the commands that take them.
+projects (:mod:`._project`), ``project new|show|set`` (:mod:`._project_cmd`); the
+camera-geometry flags (:mod:`._geometry`) and the rig's flags (:mod:`._rig_flags`) are
+shared by the commands that take them.
 """
 
 from napari_paperstrain.cli._geometry import (

@@ -29,6 +29,7 @@ from napari_paperstrain.cli._main import (
 )
 from napari_paperstrain.engine import setup_first_frame
 from napari_paperstrain.project import (
+    CONTROL_DECIMALS,
     CURRENT,
     PARAMETER_FIELDS,
     Project,
@@ -158,6 +159,7 @@ def cmd_new(args: argparse.Namespace) -> int:
     if args.estimate:
         params = estimate_parameters(frame0, inputs.corners, inputs.params, rounded=True)
         inputs = dataclasses.replace(inputs, params=params)
+    _warn_rounded(inputs.params)
     project = save_project(project_of(inputs, target, args.notes))
     rows, cols = first.assignment.valid.shape
     if inputs.roi_record.get("roi_source") == "proposed":
@@ -169,6 +171,19 @@ def cmd_new(args: argparse.Namespace) -> int:
         f"{first.res_px_per_mm:.3f} px/mm; project saved to {project.path}"
     )
     return 0
+
+
+def _warn_rounded(params) -> None:
+    """One stderr line per value napari's controls would show rounded."""
+    for name, decimals in CONTROL_DECIMALS.items():
+        value = getattr(params, name)
+        if value is not None and float(f"{value:.{decimals}f}") != value:
+            print(
+                f"paperstrain project new: warning: {name} {value!r} has more decimals than "
+                f"napari shows ({decimals}): opened there, it is rounded and the project's "
+                "results go stale until tracked again",
+                file=sys.stderr,
+            )
 
 
 def _node(flag: str, text: str, example: str) -> tuple[int, int]:
@@ -256,7 +271,10 @@ def _text(summary: dict) -> str:
     elif f["changed"]:
         state = f"{len(f['changed'])} changed since saved: {f['changed'][0]}"
     corners = "; ".join(f"{y:.1f},{x:.1f}" for y, x in summary["roi_corners"])
-    params = ", ".join(f"{k} {_number(v)}" for k, v in p.items())
+    params = ", ".join(
+        f"{k} {'none' if k == 'lens_coefficients' and v is None else _number(v)}"
+        for k, v in p.items()
+    )
     deleted = " ".join(f"{a},{b}" for a, b in c["deleted"]) or "none"
     forced = "; ".join(f"{a},{b} at {y:.1f},{x:.1f}" for a, b, y, x in c["forced"]) or "none"
     rig = summary["rig"]

@@ -353,7 +353,7 @@ def _on_frame0(
             )
     corrections = _corrected(first, corrections, delete, place)
     if estimate:
-        params = estimate_parameters(image, corners, params, corrections)
+        params = estimate_parameters(image, corners, params, corrections, rounded=True)
     # The engine's own check of the project as it will run (and the refined dots).
     return params, corrections, setup_first_frame(image, corners, params, corrections)
 
