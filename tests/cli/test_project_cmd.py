@@ -141,6 +141,7 @@ def test_batch_takes_folders_and_patterns(sequence, tmp_path, capsys):
         assert message in _error_line(capsys)
 
 
+@pytest.mark.slow
 def test_project_new_checks_as_analyze_does(sequence, tmp_path, capsys):
     frames = _strip(sequence, tmp_path)
     target = tmp_path / "p.json"
@@ -250,6 +251,7 @@ def _node_to_place(path: Path, node: tuple[int, int]) -> tuple[np.ndarray, objec
     return first.assignment.positions[node], first
 
 
+@pytest.mark.slow
 def test_project_set_places_and_deletes_nodes_as_napari_does(sequence, tmp_path, capsys):
     frames = _strip(sequence, tmp_path)
     path = tmp_path / "p.json"
@@ -280,6 +282,11 @@ def test_project_set_places_and_deletes_nodes_as_napari_does(sequence, tmp_path,
     run_project(tmp_path / "api.json")
     assert_same_results(results_dir(path), results_dir(tmp_path / "api.json"))
     assert results_current(path)
+    # A node placed by hand can be deleted, a deleted one placed again (napari's edits).
+    back = f"5,6={float(placed.positions[4, 6][0]) + 22.0!r},{float(placed.positions[4, 6][1])!r}"
+    assert main(["project", "set", str(path), "--delete-node", "2,3", "--place-node", back]) == 0
+    c = load_project(path).corrections()
+    assert c.deleted == ((2, 3),) and [f[:2] for f in c.forced] == [(5, 6)]
     assert main(["project", "set", str(path), "--reset-corrections"]) == 0
     assert load_project(path).corrections() == Corrections()
     assert not results_current(path)

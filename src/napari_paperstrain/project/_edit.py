@@ -342,15 +342,17 @@ def _on_frame0(
 ) -> tuple[Parameters, Corrections, FirstFrame]:
     """The parameters, corrections and first frame of an edit, checked on frame 0."""
     image = _frame0(project)
-    first = setup_first_frame(image, corners, params)
     old = np.array(project.roi_corners)
     if not corrections.is_empty() and not np.array_equal(corners, old):
-        if not _same_dots(setup_first_frame(image, old, params), first):
+        before, after = (setup_first_frame(image, c, params) for c in (old, corners))
+        if not _same_dots(before, after):
             raise ProjectError(
                 "the new ROI lies on other dots than the old one, and the corrections "
                 "name nodes of the old grid; add --reset-corrections (and correct the "
                 "new grid again)"
             )
+    # The grid as napari shows it for editing: the corrections so far applied.
+    first = setup_first_frame(image, corners, params, corrections)
     corrections = _corrected(first, corrections, delete, place)
     if estimate:
         params = estimate_parameters(image, corners, params, corrections, rounded=True)
