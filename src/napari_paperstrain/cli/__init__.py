@@ -1,10 +1,10 @@
 """The ``paperstrain`` command line: one module per group of commands.
 
 ``analyze``, ``demo`` and ``verify`` (:mod:`._main`), ``run`` and ``batch`` of saved
-projects (:mod:`._project`), a test programme's specimens and the HTML reports
-(``programme`` and ``report``, :mod:`._programme`); the camera-geometry flags
-(:mod:`._geometry`) and the rig's flags (:mod:`._rig_flags`) are shared by the commands that
-take them.
+projects (:mod:`._project`), ``project new|show|set`` (:mod:`._project_cmd`), a test
+programme's specimens and the HTML reports (``programme`` and ``report``,
+:mod:`._programme`); the camera-geometry flags (:mod:`._geometry`) and the rig's flags
+(:mod:`._rig_flags`) are shared by the commands that take them.
 """
 
 from napari_paperstrain.cli._geometry import (
