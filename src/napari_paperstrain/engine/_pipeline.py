@@ -40,6 +40,7 @@ from napari_paperstrain.engine.strain import (
     StrainResult,
     fit_poisson,
     jaw_slip,
+    mean_strain_noise,
     poisson_ratio,
     scale_from_grid,
     strain_profiles,
@@ -201,7 +202,8 @@ def measure(tracks: Tracks, *, base_m: int | None = None) -> Analysis:
     else:
         strain = StrainResult.compute(pos, scale, first.corners[0], params.base_m)
     nu = poisson_ratio(strain.mean_x, strain.mean_y)
-    fit = fit_poisson(strain.mean_y, nu, params.min_strain_fraction)
+    noise = mean_strain_noise(strain.eps_y)
+    fit = fit_poisson(strain.mean_y, nu, params.min_strain_fraction, noise=noise)
     slip = jaw_slip(strain.displacement_mm, valid)
     distance, prof_y = strain_profiles(strain.eps_y, strain.positions_mm)
     _, prof_x = strain_profiles(strain.eps_x, strain.positions_mm)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+from skimage.measure import points_in_poly
 
 # The user's corrections are their own module; grid.Corrections stays their public name.
 from napari_paperstrain.engine.grid._corrections import Corrections, apply_corrections
@@ -194,10 +195,18 @@ def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) ->
         If a corner has no dot within half a pitch: the click was not on a dot.
     """
     if len(positions) == 0:
-        raise ValueError("no dots were detected near the ROI; lower the threshold or check RES")
+        raise ValueError("no dots were detected near the ROI; lower --threshold or check --res")
     dist, idx = cKDTree(positions).query(corners)
     bad = np.flatnonzero(dist > 0.5 * pitch_px)
     if len(bad):
+        found, expected = _dots_in_roi(corners, positions, pitch_px)
+        if found < _FEW_DOTS * expected:
+            # The corner is on a dot the threshold left out with most of the others: the
+            # corner message would send the user to click again, on the same dot.
+            raise ValueError(
+                f"only {found} dots were found in the ROI, where its corners span about "
+                f"{expected:.0f}: the threshold is too high; lower --threshold"
+            )
         names = ("top-left", "top-right", "bottom-right", "bottom-left")
         k = int(bad[0])
         y, x = corners[k]
@@ -207,6 +216,26 @@ def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) ->
             "click the centre of a corner dot"
         )
     return positions[idx]
+
+
+#: Below this fraction of the dots the ROI's corners span, the threshold missed dots.
+_FEW_DOTS = 0.8
+
+
+def _dots_in_roi(corners: np.ndarray, positions: np.ndarray, pitch_px: float) -> tuple[int, float]:
+    """Dots of ``positions`` in the ROI grown by half a pitch, and how many it should hold.
+
+    The expected number is Pick's theorem for a grid of spacing ``pitch_px``: area over
+    the cell plus half the boundary dots plus one.
+    """
+    centre = corners.mean(axis=0)
+    out = corners - centre
+    grown = centre + out * (1 + 0.5 * pitch_px / np.linalg.norm(out, axis=1).clip(1e-9))[:, None]
+    found = int(points_in_poly(positions, grown).sum())
+    y, x = corners[:, 0], corners[:, 1]
+    area = 0.5 * abs(np.dot(y, np.roll(x, 1)) - np.dot(x, np.roll(y, 1)))
+    perimeter = np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1).sum()
+    return found, area / pitch_px**2 + 0.5 * perimeter / pitch_px + 1
 
 
 def quadratic_design(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ from napari_paperstrain.engine.strain._poisson import (
     fit_poisson,
     fit_warning,
     jaw_slip,
+    mean_strain_noise,
     poisson_ratio,
     strain_profiles,
 )
@@ -52,6 +53,7 @@ __all__ = [
     "local_strain",
     "local_strains",
     "max_strain_node",
+    "mean_strain_noise",
     "mean_strains",
     "poisson_ratio",
     "scale_from_grid",

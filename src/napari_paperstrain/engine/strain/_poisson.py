@@ -14,6 +14,7 @@ __all__ = [
     "fit_poisson",
     "fit_warning",
     "jaw_slip",
+    "mean_strain_noise",
     "poisson_ratio",
     "strain_profiles",
 ]
@@ -46,7 +47,9 @@ def poisson_ratio(mean_x: np.ndarray, mean_y: np.ndarray) -> np.ndarray:
 class PoissonFit:
     """The linear fit ``nu = intercept + slope * Sy`` over the frames used (Fig. 6).
 
-    ``intercept`` is Poisson's ratio extrapolated to zero strain.
+    ``intercept`` is Poisson's ratio extrapolated to zero strain. ``sy_resolved`` is the
+    smallest ``|Sy|`` the markers' scatter resolves in the frame of largest ``|Sy|``
+    (NaN: not known); below it there is no fit.
     """
 
     intercept: float
@@ -54,6 +57,7 @@ class PoissonFit:
     frames: np.ndarray
     r_squared: float
     intercept_stderr: float
+    sy_resolved: float = float("nan")
 
 
 #: Mean strains at or below this are rounding, not strain (1e-9: a thousandth of the
@@ -61,8 +65,39 @@ class PoissonFit:
 MIN_FIT_STRAIN = 1e-9
 
 
+#: A mean strain resolves from the markers' scatter at this many standard errors: nu
+#: divides by Sy, so at 10 its error alone moves nu by a tenth.
+RESOLVE_SIGMAS = 10.0
+
+
+def mean_strain_noise(field: np.ndarray) -> np.ndarray:
+    """The standard error of each frame's mean strain, from the scatter of its markers.
+
+    Parameters
+    ----------
+    field : ndarray of shape (F, R, C)
+        A local strain field (eps_y); NaN where a node has no strain.
+
+    Returns
+    -------
+    ndarray of shape (F,)
+        ``std / sqrt(n)`` over the finite values of each frame; NaN with fewer than two.
+        Genuine strain gradients count as scatter too, so it errs on the large side.
+    """
+    flat = np.asarray(field, float).reshape(len(field), -1)
+    n = np.isfinite(flat).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dev = flat - np.nanmean(np.where(n[:, None] > 0, flat, 0.0), axis=1)[:, None]
+        std = np.sqrt(np.nansum(dev**2, axis=1) / np.maximum(n - 1, 1))
+    return np.where(n >= 2, std / np.sqrt(np.maximum(n, 1)), np.nan)
+
+
 def fit_poisson(
-    mean_y: np.ndarray, nu: np.ndarray, min_strain_fraction: float = 0.3
+    mean_y: np.ndarray,
+    nu: np.ndarray,
+    min_strain_fraction: float = 0.3,
+    *,
+    noise: np.ndarray | None = None,
 ) -> PoissonFit:
     """Fit nu against the mean tensile strain over the frames of large enough strain.
 
@@ -77,12 +112,16 @@ def fit_poisson(
         Poisson's ratio of each frame.
     min_strain_fraction : float
         Keep frames with ``|Sy| >= min_strain_fraction * max |Sy|``.
+    noise : ndarray of shape (F,), optional
+        The standard error of each frame's Sy (:func:`mean_strain_noise`): only frames
+        whose ``|Sy|`` is at least :data:`RESOLVE_SIGMAS` of it are fitted.
 
     Returns
     -------
     PoissonFit
         NaN coefficients when fewer than two frames qualify, or their strains are all
-        equal, or no frame strains by more than :data:`MIN_FIT_STRAIN` (a rigid motion).
+        equal, or no frame strains by more than :data:`MIN_FIT_STRAIN` (a rigid motion),
+        or none resolves from the noise (the same photograph five times).
     """
     sy = np.asarray(mean_y, float)
     nu = np.asarray(nu, float)
@@ -90,14 +129,22 @@ def fit_poisson(
     if not finite.any():
         return PoissonFit(np.nan, np.nan, np.array([], int), np.nan, np.nan)
     peak = np.nanmax(np.abs(sy[finite]))
+    resolved, floor = np.ones_like(finite), np.nan
+    if noise is not None:
+        noise = np.asarray(noise, float)
+        floor = float(RESOLVE_SIGMAS * noise[int(np.nanargmax(np.where(finite, np.abs(sy), -1)))])
+        # Unknown noise (too few markers) resolves nothing: the fit would be of noise.
+        with np.errstate(invalid="ignore"):
+            resolved = np.abs(sy) >= RESOLVE_SIGMAS * noise
     # A rigid motion leaves every base's length as it was: Sy is 0 or a rounding residue
     # (5.6e-17), nu = -Sx/Sy is noise over nothing, and the line through equal strains
-    # is undefined (it raised LinAlgError after the whole sequence was tracked).
-    use = finite & (np.abs(sy) >= min_strain_fraction * peak) & (peak > MIN_FIT_STRAIN)
+    # is undefined (it raised LinAlgError after the whole sequence was tracked). Frames
+    # still near zero strain give nu = noise / noise: a confident line through nothing.
+    use = finite & resolved & (np.abs(sy) >= min_strain_fraction * peak) & (peak > MIN_FIT_STRAIN)
     frames = np.flatnonzero(use)
     x, y = sy[use], nu[use]
     if len(frames) < 2 or np.ptp(x) <= 1e-9 * peak:
-        return PoissonFit(np.nan, np.nan, frames, np.nan, np.nan)
+        return PoissonFit(np.nan, np.nan, frames, np.nan, np.nan, floor)
     a = np.stack([np.ones_like(x), x], axis=1)
     (intercept, slope), *_ = np.linalg.lstsq(a, y, rcond=None)
     resid = y - a @ (intercept, slope)
@@ -109,7 +156,7 @@ def fit_poisson(
         stderr = float(np.sqrt(max(cov[0, 0], 0.0)))
     else:
         stderr = float("nan")
-    return PoissonFit(float(intercept), float(slope), frames, float(r2), stderr)
+    return PoissonFit(float(intercept), float(slope), frames, float(r2), stderr, floor)
 
 
 #: A fit on fewer frames than this has no standard error and is worth a look.
@@ -126,6 +173,12 @@ def fit_warning(mean_y: np.ndarray, fit: PoissonFit, min_strain_fraction: float)
     if len(fit.frames) >= MIN_FIT_FRAMES:
         return None
     sy = np.abs(np.asarray(mean_y, float))
+    largest = float(np.nanmax(sy)) if np.isfinite(sy).any() else 0.0
+    if not np.isfinite(fit.intercept) and largest < fit.sy_resolved:
+        return (
+            f"no Poisson fit: the largest mean strain |Sy| {largest:.2g} is below the "
+            f"{fit.sy_resolved:.2g} the markers' scatter resolves; the frames show no strain"
+        )
     strained = int((np.isfinite(sy) & (sy > MIN_FIT_STRAIN)).sum())
     if strained < MIN_FIT_FRAMES:
         have = {0: "no frame has", 1: "only 1 frame has"}.get(
