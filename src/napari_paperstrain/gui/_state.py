@@ -248,10 +248,12 @@ class AnalysisState:
         n = len(self.frames())
         return int(np.clip(step[len(step) - 3], 0, n - 1))
 
-    def set_image(self, layer: Image | None) -> None:
+    def set_image(self, layer: Image | None, *, quiet: bool = False) -> None:
+        """The frames analysed; ``quiet``: their corrections go without a warning (the
+        frames were removed, as when the viewer closes)."""
         if not same_layer(layer, self.image_layer):
             self.image_layer = layer
-            self._drop_stale_corrections()
+            self._drop_stale_corrections(quiet=quiet)
             self.image_changed.emit(layer)
             if self.analysis is not None:
                 # Results of other frames would be drawn over these, and exported as theirs.
@@ -279,7 +281,7 @@ class AnalysisState:
             self.corrections = corrections
             self.corrections_changed.emit(corrections)
 
-    def _drop_stale_corrections(self) -> None:
+    def _drop_stale_corrections(self, *, quiet: bool = False) -> None:
         """Drop the corrections once their grid is gone: other frames, or an ROI on other dots.
 
         They name grid nodes by (row, col): on another grid they would delete or move
@@ -301,6 +303,8 @@ class AnalysisState:
         what = "1 manual correction" if n == 1 else f"{n} manual corrections"
         self.corrections, self._corrections_grid = Corrections(), None
         self.corrections_changed.emit(self.corrections)
+        if quiet:
+            return
         self.corrections_dropped.emit(
             f"{reason}: dropped the {what} made on the old grid (corrections name grid "
             "nodes, which now lie on other dots); correct the new grid again"

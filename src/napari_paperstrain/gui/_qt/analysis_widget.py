@@ -54,7 +54,7 @@ class PaperStrainWidget(QScrollArea):
         self.roi = RoiWidget(viewer, self.state)
         self.tune = TuneWidget(viewer, self.state)
         self.camera_geometry = GeometryWidget(viewer, self.state)
-        self.correct = CorrectWidget(viewer, self.state)
+        self.correct = CorrectWidget(viewer, self.state, frame0=self.tune.frame0)
         self.track = TrackWidget(
             viewer,
             self.state,

@@ -4,8 +4,13 @@ The "Grid (frame 0)" Points layer shows one point per node that has a dot, with 
 node's ``grid_row`` and ``grid_col`` as features. The user edits it with napari's tools:
 
 * a deleted point (a fibre or smudge taken for a dot) deletes its node;
-* a moved point forces its node to the new place (within half a pitch of the node);
-* an added point forces the nearest node that has no dot.
+* a moved point forces its node onto the dot it was dropped on (within half a pitch of
+  the node), or is put back with the reason when no dot is there;
+* an added point forces the nearest node that has no dot, on the dot it was put on.
+
+A dropped or added point is moved onto the dot under it first (:func:`~.._snap.snap_to_dot`):
+the engine's sub-pixel refinement reaches only about a dot radius, and a point left beside
+its dot would be tracked onto the dot from frame 1 on, a false strain on every base it ends.
 
 The corrections accumulate on the shared state and are used by every later preview and
 tracking run, so they survive re-tracking with other parameters.
@@ -13,6 +18,7 @@ tracking run, so they survive re-tracking with other parameters.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -25,6 +31,7 @@ from qtpy.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidge
 
 from napari_paperstrain.engine.grid import Corrections, GridAssignment
 from napari_paperstrain.engine.track import suspect_unplaced
+from napari_paperstrain.gui._snap import SNAP_REACH, snap_to_dot
 from napari_paperstrain.gui._state import (
     GRID_LAYER,
     ROLE_KEY,
@@ -85,6 +92,56 @@ def _bad_move(
     return None
 
 
+def _moved_to(
+    p: np.ndarray,
+    node: tuple[int, int],
+    assignment: GridAssignment,
+    pitch_px: float,
+    snap: Callable[[np.ndarray], np.ndarray | None] | None,
+) -> tuple[np.ndarray | None, str | None]:
+    """Where the point of ``node``, found at ``p``, forces it: (None, None) for nowhere
+    new (left on its dot, or dragged back onto it), (None, why) for a refused drop."""
+    valid, pos = assignment.valid, assignment.positions
+    if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
+        return None, None
+    if snap is not None:
+        on_dot = snap(p)
+        if on_dot is None:
+            return None, (
+                f"grid point ({node[0]}, {node[1]}) was dropped where no dot is within "
+                f"{SNAP_REACH * pitch_px:.1f} px; drag it onto its dot, or delete it"
+            )
+        p = on_dot
+        if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
+            return None, None  # back on the dot it had
+    problem = _bad_move(p, node, assignment, pitch_px)
+    return (None, problem) if problem else (p, None)
+
+
+def _added_to(
+    p: np.ndarray, present: set[tuple[int, int]], assignment: GridAssignment, pitch_px: float
+) -> tuple[tuple[int, int], str | None]:
+    """The empty node an added point at ``p`` forces, or why it forces none."""
+    n_rows, n_cols = assignment.valid.shape
+    nodes = assignment.nodes.reshape(-1, 2)
+    free = np.array([(r, c) not in present for r, c in np.ndindex(n_rows, n_cols)])
+    dist = np.where(free, np.hypot(*(nodes - p).T), np.inf)
+    k = int(np.argmin(dist))
+    node = (k // n_cols, k % n_cols)
+    if not dist[k] <= 0.5 * pitch_px:
+        return node, (
+            f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is not within half a "
+            "pitch of an empty grid node; add points only on missing dots inside the ROI"
+        )
+    taken = _dot_taken(p, node, assignment, pitch_px)
+    if taken is not None:
+        return node, (
+            f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is on the dot of grid "
+            f"point ({taken[0]}, {taken[1]}); add points only on missing dots"
+        )
+    return node, None
+
+
 def edits_to_corrections(
     assignment: GridAssignment,
     points: np.ndarray,
@@ -92,6 +149,7 @@ def edits_to_corrections(
     cols: np.ndarray,
     previous: Corrections,
     pitch_px: float,
+    snap: Callable[[np.ndarray], np.ndarray | None] | None = None,
 ) -> tuple[Corrections, list[str]]:
     """Translate the edited grid points into corrections, on top of ``previous``.
 
@@ -107,17 +165,22 @@ def edits_to_corrections(
         The corrections the assignment already includes.
     pitch_px : float
         Grid pitch: an added point must lie within half of it from an empty node.
+    snap : callable, optional
+        ``snap(point)`` gives the centre of the dot under a moved or added point, or None
+        where there is none (a moved point is then refused; an added one kept as
+        placed, for the engine to refine). None: points are taken as placed.
 
     Returns
     -------
     corrections : Corrections
     problems : list of str
         One line per added point that could not be given a node, and per point dragged
-        onto another node's dot or beyond half a pitch from its node (left where it was).
+        onto no dot, onto another node's dot or beyond half a pitch from its node (left
+        where it was).
     """
     deleted = dict.fromkeys(previous.deleted)
     forced = {(r, c): (y, x) for r, c, y, x in previous.forced}
-    valid, pos = assignment.valid, assignment.positions
+    valid = assignment.valid
     n_rows, n_cols = valid.shape
     present: set[tuple[int, int]] = set()
     added = []
@@ -128,11 +191,10 @@ def edits_to_corrections(
             added.append(p)
             continue
         present.add(node)
-        if valid[node] and np.hypot(*(p - pos[node])) <= _MOVE_TOLERANCE_PX:
-            continue
-        problem = _bad_move(p, node, assignment, pitch_px)
+        p, problem = _moved_to(p, node, assignment, pitch_px, snap)
         if problem:
             problems.append(problem)
+        if p is None:
             continue
         forced[node] = (float(p[0]), float(p[1]))
         deleted.pop(node, None)
@@ -141,24 +203,13 @@ def edits_to_corrections(
         if node not in present:
             deleted[node] = None
             forced.pop(node, None)
-    nodes = assignment.nodes.reshape(-1, 2)
     for p in added:
-        free = np.array([(r, c) not in present for r, c in np.ndindex(n_rows, n_cols)])
-        dist = np.where(free, np.hypot(*(nodes - p).T), np.inf)
-        k = int(np.argmin(dist))
-        if not dist[k] <= 0.5 * pitch_px:
-            problems.append(
-                f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is not within half a "
-                "pitch of an empty grid node; add points only on missing dots inside the ROI"
-            )
-            continue
-        node = (k // n_cols, k % n_cols)
-        taken = _dot_taken(p, node, assignment, pitch_px)
-        if taken is not None:
-            problems.append(
-                f"the added point at (row {p[0]:.1f}, col {p[1]:.1f}) is on the dot of grid "
-                f"point ({taken[0]}, {taken[1]}); add points only on missing dots"
-            )
+        if snap is not None:
+            on_dot = snap(p)
+            p = p if on_dot is None else on_dot
+        node, problem = _added_to(p, present, assignment, pitch_px)
+        if problem:
+            problems.append(problem)
             continue
         present.add(node)
         forced[node] = (float(p[0]), float(p[1]))
@@ -177,12 +228,21 @@ class CorrectWidget(QWidget):
     ----------
     viewer : napari.viewer.Viewer
     state : AnalysisState
+    frame0 : callable, optional
+        ``frame0()`` gives the first frame, for snapping points onto its dots (default:
+        read from the state's frames; the preview's cache holds it already).
     """
 
-    def __init__(self, viewer: napari.viewer.Viewer, state: AnalysisState) -> None:
+    def __init__(
+        self,
+        viewer: napari.viewer.Viewer,
+        state: AnalysisState,
+        frame0: Callable[[], np.ndarray] | None = None,
+    ) -> None:
         super().__init__()
         self.viewer = viewer
         self.state = state
+        self._frame0 = frame0 if frame0 is not None else lambda: state.frames()[0]
         self._drawing = False
         self._layer: Points | None = None
 
@@ -325,6 +385,18 @@ class CorrectWidget(QWidget):
         if first is None or layer is None:
             return self.state.corrections
         feats = layer.features
+        frame0 = self._frame0()
+        pitch_mm = self.state.params.pitch_mm
+
+        def snap(point: np.ndarray) -> np.ndarray | None:
+            return snap_to_dot(
+                frame0,
+                point,
+                res_px_per_mm=first.res_px_per_mm,
+                dot_mm=first.dot_mm,
+                pitch_mm=pitch_mm,
+            )
+
         corrections, problems = edits_to_corrections(
             first.assignment,
             layer.data[:, -2:],
@@ -332,13 +404,15 @@ class CorrectWidget(QWidget):
             feats["grid_col"].to_numpy(int),
             self.state.corrections,
             first.pitch_px,
+            snap=snap,
         )
         for message in problems:
             show_error(message)
         if corrections != self.state.corrections:
             self.state.set_corrections(corrections)  # the preview redraws the grid
-        elif problems:
-            # Nothing changed: put the rejected point away, after napari's own handler.
+        else:
+            # Nothing changed (a point refused, or snapped back onto the dot it had): put
+            # the points where the grid has them, after napari's own handler.
             QTimer.singleShot(0, lambda: self.draw(self.state.first))
         return self.state.corrections
 

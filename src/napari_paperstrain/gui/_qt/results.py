@@ -22,6 +22,7 @@ from napari_paperstrain.gui._state import (
     remove_result_layers,
     upsert_layer,
 )
+from napari_paperstrain.gui._summary import summary_text
 
 if TYPE_CHECKING:
     import napari
@@ -155,13 +156,7 @@ class ResultsWidget(QWidget):
                 metadata={ROLE_KEY: "strain", "description": STRAIN_LAYERS[name]},
             )
             layer.affine = affine
-        fit = analysis.fit
-        self.summary.setText(
-            f"nu0 = {fit.intercept:.4f} ± {fit.intercept_stderr:.4f} (R² {fit.r_squared:.3f}, "
-            f"{len(fit.frames)} frames in the fit); max |Sy| = "
-            f"{np.nanmax(np.abs(analysis.strain.mean_y)):.4f}; RES "
-            f"{analysis.first.res_px_per_mm:.3f} px/mm"
-        )
+        self.summary.setText(summary_text(analysis))
         self._follow_frame()
 
     def _follow_frame(self, event=None) -> None:

@@ -87,20 +87,39 @@ class RoiWidget(QWidget):
         if current in names:
             self.image_combo.setCurrentText(current)
         self.image_combo.blockSignals(False)
-        self._on_image_chosen()
-        layer = self.viewer.layers[ROI_LAYER] if ROI_LAYER in self.viewer.layers else None
         # Never add layers while layers are being removed: closing the viewer removes them
         # one by one, and re-adding the ROI outline would never let it finish.
         removing = event is not None and event.type == "removed"
+        self._on_image_chosen(removed=removing)
+        layer = self.viewer.layers[ROI_LAYER] if ROI_LAYER in self.viewer.layers else None
         self._watch_roi_layer(layer if isinstance(layer, Points) else None, draw=not removing)
 
-    def _on_image_chosen(self, index: int | None = None) -> None:
+    def _on_image_chosen(self, index: int | None = None, *, removed: bool = False) -> None:
+        """The frames of the combo box become the analysed ones.
+
+        Parameters
+        ----------
+        index : int, optional
+            The combo box's (unused: its text names the layer).
+        removed : bool
+            The frames shown were removed (closing the viewer removes every layer): their
+            corrections go without a warning, and no layer is touched.
+        """
         name = self.image_combo.currentText()
         layer = self.viewer.layers[name] if name in self.viewer.layers else None
         if not same_layer(layer, self.state.image_layer):
-            self.state.set_image(layer)
+            switched = self.state.image_layer is not None and layer is not None
+            if switched and not removed and self._roi_layer is not None:
+                # The corners are dots of the other frames: here they would be off the
+                # dots, and the preview would blame a corner the user never clicked.
+                self.clear()
+            self.state.set_image(layer, quiet=removed)
             # napari opens a stack on its middle frame, but the ROI belongs to frame 0.
             self._show_frame0()
+            if switched and not removed:
+                self.status.setText(
+                    "Other frames: click their 4 corner dots on frame 0 (or Propose ROI)."
+                )
 
     def _show_frame0(self) -> None:
         if self.state.frame_ndim == 3:

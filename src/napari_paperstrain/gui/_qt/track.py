@@ -36,6 +36,7 @@ from napari_paperstrain.gui._state import (
     AnalysisState,
     upsert_layer,
 )
+from napari_paperstrain.gui._summary import fit_text
 from napari_paperstrain.workflow import RigOptions, RunResult, iter_run
 
 if TYPE_CHECKING:
@@ -248,11 +249,14 @@ class TrackWidget(QWidget):
             self._plates.analysis = analysis
         self.state.plate_pass = self._plates
         n = int(analysis.valid.sum())
+        fit = fit_text(analysis)
+        if not np.isfinite(analysis.fit.intercept):
+            fit = "no Poisson fit (see the warning)"  # said once, by the warning below
         self.status.setText(
             f"Tracked {n} marker positions in {analysis.n_frames} frames "
-            f"({self.last_run_seconds:.1f} s); nu0 = {analysis.fit.intercept:.4f}"
+            f"({self.last_run_seconds:.1f} s); {fit}"
         )
-        show_info(f"paperstrain: tracking done, nu0 = {analysis.fit.intercept:.4f}")
+        show_info(f"paperstrain: tracking done, {fit}")
         for note in analysis_warnings(analysis):
             show_warning(f"paperstrain: {note}")
 

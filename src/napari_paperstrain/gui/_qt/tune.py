@@ -87,6 +87,7 @@ class TuneWidget(QWidget):
         self._queued: PreviewRequest | None = None  # the next request, while one runs
         self._serial = 0  # of the latest request; older results are dropped
         self._frames = FrameCache()
+        self._image = state.image_layer  # the frames the values on screen are of
         self._make_controls()
         self._lay_out()
         self._timer = QTimer(self)
@@ -218,11 +219,21 @@ class TuneWidget(QWidget):
         if self.state.corners is None or self.state.image_layer is None:
             self._error("set the image and the 4 ROI corners before estimating parameters")
             return
-        for box in (self.res, self.dot, self.threshold):
-            box.blockSignals(True)
-            box.setValue(box.minimum())  # "auto"
-            box.blockSignals(False)
+        self._set_auto()
         self.update_preview()
+
+    def frame0(self) -> np.ndarray:
+        """The first frame of the chosen frames, from the preview's cache when it has it.
+
+        Raises
+        ------
+        ValueError
+            No frames are chosen.
+        """
+        layer = self.state.image_layer
+        if layer is None:
+            raise ValueError("no image layer chosen; open a frame sequence first")
+        return self._frames.get(self.state.frames(), layer.data, 0)
 
     # -- preview ---------------------------------------------------------------------
     @property
@@ -260,7 +271,21 @@ class TuneWidget(QWidget):
 
     def _on_image_changed(self, layer) -> None:
         self._first_key = None
+        previous, self._image = self._image, layer
+        if previous is not None and layer is not None:
+            # Another sequence: another camera distance, print or exposure. The values of
+            # the last one would put its dots where these have none.
+            self._set_auto()
+            self.status.setText("Other frames: RES, dot size and threshold are estimated anew.")
         self.schedule_preview()
+
+    def _set_auto(self) -> None:
+        """RES, dot size and threshold to "auto": the next preview estimates them."""
+        for box in (self.res, self.dot, self.threshold):
+            box.blockSignals(True)
+            box.setValue(box.minimum())
+            box.blockSignals(False)
+        self.slider.setEnabled(False)
 
     def update_preview(self) -> None:
         """Preview the dots of the current frame's ROI and the frame-0 grid, in a worker.

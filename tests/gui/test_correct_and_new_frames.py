@@ -1,0 +1,164 @@
+"""Corrections that land on dots, other frames that start afresh, and messages that name
+the cause: the threshold, a strain too small to fit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from napari.utils.notifications import NotificationSeverity, notification_manager
+from scipy import ndimage
+
+from napari_paperstrain.gui import GRID_LAYER, ROI_LAYER, roi_layer_kwargs
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def notes():
+    got: list = []
+    notification_manager.notification_ready.connect(got.append)
+    yield got
+    notification_manager.notification_ready.disconnect(got.append)
+
+
+def _messages(notes, severity=NotificationSeverity.ERROR) -> list[str]:
+    return [n.message for n in notes if n.severity == severity]
+
+
+def _settled(widget, qtbot):
+    qtbot.waitUntil(lambda: widget.state.first is not None, timeout=30000)
+    qtbot.waitUntil(lambda: not widget.tune.busy, timeout=30000)
+    return widget.state.first
+
+
+def _point_of(grid, node) -> int:
+    feats = grid.features
+    hit = (feats["grid_row"] == node[0]) & (feats["grid_col"] == node[1])
+    return int(np.flatnonzero(hit)[0])
+
+
+def _drag(grid, node, by) -> None:
+    data = grid.data.copy()
+    data[_point_of(grid, node), -2:] += by
+    grid.data = data  # what napari's select tool emits at the end of a drag
+
+
+def _track(widget, qtbot):
+    _settled(widget, qtbot)
+    with qtbot.waitSignal(widget.state.analysis_changed, timeout=60000):
+        assert widget.track.start() is not None
+    qtbot.waitUntil(lambda: widget.track.worker is None, timeout=10000)
+    return widget.state.analysis
+
+
+def test_a_dragged_grid_point_snaps_onto_its_dot(tracking_widget, short_demo, qtbot, notes):
+    """Node (7, 4) dragged 3 px: it goes back on its dot, and the strains stay true."""
+    first = _settled(tracking_widget, qtbot)
+    state, grid = tracking_widget.state, tracking_widget.viewer.layers[GRID_LAYER]
+    on_dot = first.assignment.positions[7, 4].copy()
+    tracking_widget.correct.start_editing()
+    _drag(grid, (7, 4), (0.0, 3.0))
+    qtbot.waitUntil(lambda: not tracking_widget.tune.busy, timeout=10000)
+    qtbot.wait(50)  # the redraw that puts the point back runs after napari's handler
+    np.testing.assert_allclose(state.first.assignment.positions[7, 4], on_dot, atol=0.05)
+    np.testing.assert_allclose(grid.data[_point_of(grid, (7, 4)), -2:], on_dot, atol=0.05)
+    a = _track(tracking_widget, qtbot)
+    # Truth -0.25 x 4 % = -1 % in the last frame; measured within 0.07 % of it (the
+    # point left 3 px off its dot read -3.4 % and +3.5 % beside it).
+    err = np.nanmax(np.abs(a.strain.eps_x[-1] - short_demo.true_strain_x[-1]))
+    assert err < 2e-3, err
+    assert _messages(notes) == []
+
+
+def test_a_point_dropped_between_dots_is_put_back_with_the_reason(tracking_widget, qtbot, notes):
+    first = _settled(tracking_widget, qtbot)
+    state, grid = tracking_widget.state, tracking_widget.viewer.layers[GRID_LAYER]
+    on_dot = first.assignment.positions[5, 5].copy()
+    tracking_widget.correct.start_editing()
+    # Half a pitch less 0.2 px: within the node's reach, but on the paper between two dots.
+    _drag(grid, (5, 5), (0.0, 0.5 * first.pitch_px - 0.2))
+    qtbot.wait(50)
+    assert state.corrections.is_empty()
+    np.testing.assert_allclose(grid.data[_point_of(grid, (5, 5)), -2:], on_dot, atol=1e-9)
+    assert _messages(notes) == [
+        f"grid point (5, 5) was dropped where no dot is within {0.4 * first.pitch_px:.1f} "
+        "px; drag it onto its dot, or delete it"
+    ]
+
+
+def test_other_frames_start_from_their_own_estimates(tracking_widget, short_demo, qtbot):
+    """A second sequence seen 1.25 times closer: RES is estimated again, not kept."""
+    first = _settled(tracking_widget, qtbot)
+    viewer, tune, roi = tracking_widget.viewer, tracking_widget.tune, tracking_widget.roi
+    zoom = 1.25
+    closer = np.stack([ndimage.zoom(f, zoom, order=1) for f in short_demo.frames[:3]])
+    viewer.add_image(closer, name="closer", contrast_limits=[0, 1])
+    roi.image_combo.setCurrentText("closer")
+    assert tracking_widget.state.image_layer.name == "closer"
+    # The old corners are the other frames' dots: gone, and the user told what to do.
+    assert len(viewer.layers[ROI_LAYER].data) == 0
+    assert "click their 4 corner dots" in roi.status.text()
+    assert tune.res.value() == 0 and tune.threshold.value() == 0  # "auto"
+    viewer.layers[ROI_LAYER].data = np.asarray(short_demo.corners) * zoom
+    qtbot.waitUntil(
+        lambda: (
+            tracking_widget.state.first is not None
+            and tracking_widget.state.first.image_shape == closer.shape[1:]
+        ),
+        timeout=30000,
+    )
+    # order=1 zoom maps px i to i * 1.25 + 0.125: RES within 1 % of 1.25 x.
+    new = tracking_widget.state.first
+    assert new.res_px_per_mm == pytest.approx(zoom * first.res_px_per_mm, rel=0.01)
+    assert tune.res.value() == pytest.approx(new.res_px_per_mm, abs=1e-3)
+
+
+def test_too_high_a_threshold_names_the_threshold(tracking_widget, qtbot, notes):
+    _settled(tracking_widget, qtbot)
+    tune = tracking_widget.tune
+    tune.threshold.setValue(2.5 * tune.threshold.value())
+    qtbot.waitUntil(lambda: "too high" in tune.status.text(), timeout=10000)
+    assert tune.status.text().startswith("only ")
+    assert tune.status.text().endswith('the threshold is too high; lower "Threshold"')
+    assert [m for m in _messages(notes) if "not on a dot" in m] == []
+
+
+def test_no_strain_gives_no_poisson_fit(make_napari_viewer, short_demo, qtbot, monkeypatch):
+    """Five copies of one frame: no nu0 on screen, one warning saying why."""
+    from napari_paperstrain.gui._qt import track as track_module
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+
+    warned = []
+    monkeypatch.setattr(track_module, "show_warning", warned.append)
+    viewer = make_napari_viewer()
+    viewer.add_image(np.stack([short_demo.frames[0]] * 5), name="still", contrast_limits=[0, 1])
+    viewer.add_points(short_demo.corners, name=ROI_LAYER, **roi_layer_kwargs())
+    widget = PaperStrainWidget(viewer)
+    viewer.window.add_dock_widget(widget)
+    a = _track(widget, qtbot)
+    assert np.isnan(a.fit.intercept)
+    fits = [w for w in warned if "Poisson fit" in w]
+    assert len(fits) == 1 and fits[0].startswith("paperstrain: no Poisson fit: the largest")
+    summary = widget.results.summary.text()
+    assert summary.startswith("no Poisson fit") and "nan" not in summary
+    assert "nan" not in widget.track.status.text()
+
+
+def test_closing_the_viewer_does_not_warn_of_dropped_corrections(
+    make_napari_viewer, short_demo, qtbot, notes
+):
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+
+    viewer = make_napari_viewer()
+    viewer.add_image(np.stack(short_demo.frames[:3]), name="demo", contrast_limits=[0, 1])
+    viewer.add_points(short_demo.corners, name=ROI_LAYER, **roi_layer_kwargs())
+    widget = PaperStrainWidget(viewer)
+    viewer.window.add_dock_widget(widget)
+    _settled(widget, qtbot)
+    grid = viewer.layers[GRID_LAYER]
+    grid.selected_data = {_point_of(grid, (5, 6))}
+    grid.remove_selected()
+    assert widget.state.corrections.deleted == ((5, 6),)
+    viewer.layers.clear()  # what closing the window does, layer by layer
+    assert widget.state.corrections.is_empty()
+    assert _messages(notes, NotificationSeverity.WARNING) == []
