@@ -162,3 +162,35 @@ def test_closing_the_viewer_does_not_warn_of_dropped_corrections(
     viewer.layers.clear()  # what closing the window does, layer by layer
     assert widget.state.corrections.is_empty()
     assert _messages(notes, NotificationSeverity.WARNING) == []
+
+
+def test_results_of_other_inputs_are_marked_and_a_new_base_recomputed(tracking_widget, qtbot):
+    from napari_paperstrain.engine import measure
+
+    a = _track(tracking_widget, qtbot)
+    results, tune, state = tracking_widget.results, tracking_widget.tune, tracking_widget.state
+    viewer, plots = tracking_widget.viewer, tracking_widget.plots
+    assert results.stale.isHidden() and not viewer.text_overlay.visible
+    tune.base_m.setValue(3)
+    qtbot.waitUntil(lambda: state.params.base_m == 3, timeout=10000)
+    line = "Results out of date: Base m changed since the run; Recompute strains (no tracking)"
+    assert results.stale.text() == line and not results.stale.isHidden()
+    assert viewer.text_overlay.visible and viewer.text_overlay.text == line
+    assert plots.figure.get_suptitle() == line
+    assert not results.recompute_button.isHidden()
+    results.recompute_button.click()
+    new = state.analysis
+    assert new is not a and new.params.base_m == 3
+    want = measure(a.tracks, base_m=3)
+    np.testing.assert_allclose(new.strain.eps_y, want.strain.eps_y, rtol=1e-12, equal_nan=True)
+    assert results.stale.isHidden() and not viewer.text_overlay.visible
+    assert plots.figure.get_suptitle() == ""
+    assert state.analysis_is_current()
+    # A correction moves tracked dots: only tracking again brings the results up to date.
+    grid = viewer.layers[GRID_LAYER]
+    grid.selected_data = {_point_of(grid, (5, 6))}
+    grid.remove_selected()
+    assert results.stale.text() == (
+        "Results out of date: corrections changed since the run; Track again"
+    )
+    assert results.recompute_button.isHidden()

@@ -98,11 +98,24 @@ class PaperStrainWidget(QScrollArea):
         self.setMinimumWidth(340)
 
         self.plots_button.clicked.connect(self.show_plots)
+        state = self.state
+        for signal in (
+            state.params_changed,
+            state.corners_changed,
+            state.corrections_changed,
+            state.image_changed,
+            state.analysis_changed,
+        ):
+            signal.connect(self._mark_stale)
         self.state.analysis_changed.connect(lambda a: a is not None and self.show_plots())
         # Plates applied (or opened): the sync and force plots, beside the strain plots.
         self.state.analysis_changed.connect(
             lambda a: self.state.shown_rig is not None and self.machine_plots.dock()
         )
+
+    def _mark_stale(self, *args) -> None:
+        """Results whose inputs changed are marked out of date in the box and the plots."""
+        self.plots.mark_stale(self.results.refresh_staleness().message())
 
     def _local_node(self) -> tuple[int, int] | None:
         choice = self.machine_plots.local.choice()

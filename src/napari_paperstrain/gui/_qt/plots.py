@@ -68,6 +68,15 @@ class PlotsWidget(QWidget):
         state.analysis_changed.connect(self.show_analysis)
         viewer.dims.events.current_step.connect(self._on_step)
 
+    def mark_stale(self, message: str) -> None:
+        """Title the figure with ``message`` (results out of date), or clear it ("")."""
+        title = self.figure.get_suptitle() if hasattr(self.figure, "get_suptitle") else None
+        if (title or "") == message:
+            return
+        self.figure.suptitle(message, color="#d03030", fontsize=9)
+        self.blitter.forget()  # the background holds the old title
+        self.canvas.draw_idle()
+
     def _frame_artists(self) -> list:
         artists = (self.frame_marker, self._prof_y, self._prof_x, self.frame_label)
         return [a for a in artists if a is not None]

@@ -8,6 +8,7 @@ follows the specimen as it stretches.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -15,7 +16,10 @@ import numpy as np
 from napari.utils.notifications import show_error, show_info
 from qtpy.QtWidgets import QFileDialog, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
+from napari_paperstrain.engine import measure
+from napari_paperstrain.gui._messages import in_gui_terms
 from napari_paperstrain.gui._reader import FRAME_PATHS_KEY
+from napari_paperstrain.gui._stale import Staleness, staleness
 from napari_paperstrain.gui._state import (
     ROLE_KEY,
     AnalysisState,
@@ -106,6 +110,16 @@ class ResultsWidget(QWidget):
 
         self.summary = QLabel("No results yet: track the frames first.")
         self.summary.setWordWrap(True)
+        self.stale = QLabel("")
+        self.stale.setWordWrap(True)
+        self.stale.setStyleSheet("color: #ff6060; font-weight: bold")
+        self.stale.hide()
+        self.recompute_button = QPushButton("Recompute strains")
+        self.recompute_button.setToolTip(
+            "Measure the same tracks over the new Base m / fit fraction (no tracking)"
+        )
+        self.recompute_button.hide()
+        self._overlay_text: str | None = None  # what this widget put on the canvas
         self.export_button = QPushButton("Export results...")
         self.figure_button = QPushButton("Save figure...")
         self.export_button.setEnabled(False)
@@ -114,8 +128,11 @@ class ResultsWidget(QWidget):
         row.addWidget(self.export_button)
         row.addWidget(self.figure_button)
         layout = QVBoxLayout(self)
+        layout.addWidget(self.stale)
+        layout.addWidget(self.recompute_button)
         layout.addWidget(self.summary)
         layout.addLayout(row)
+        self.recompute_button.clicked.connect(self.recompute)
 
         self.export_button.clicked.connect(self._ask_export)
         self.figure_button.clicked.connect(self._ask_figure)
@@ -158,6 +175,60 @@ class ResultsWidget(QWidget):
             layer.affine = affine
         self.summary.setText(summary_text(analysis))
         self._follow_frame()
+
+    def refresh_staleness(self, *args) -> Staleness:
+        """Mark the results out of date when their inputs are no longer those on screen.
+
+        The mark is a red line over the summary and the same line on the canvas; when
+        only the strain base or the fit's fraction changed, "Recompute strains" measures
+        the same tracks again.
+        """
+        state = self.state
+        if state.analysis is None or state.image_layer is None:
+            now = Staleness()
+        else:
+            now = staleness(state.analysis_inputs, state.inputs())
+        message = now.message()
+        self.stale.setText(message)
+        self.stale.setVisible(not now.current)
+        # Plates applied: measuring again would drop them; tracking again re-applies them.
+        plain = state.rig is None and state.restored_rig is None
+        self.recompute_button.setVisible(now.remeasure and plain)
+        self._show_on_canvas(message)
+        return now
+
+    def _show_on_canvas(self, message: str) -> None:
+        overlay = getattr(self.viewer, "text_overlay", None)
+        if overlay is None:
+            return
+        if message:
+            overlay.text, overlay.color, overlay.visible = message, "#ff6060", True
+            overlay.position = "top_center"
+            self._overlay_text = message
+        elif self._overlay_text is not None:
+            if overlay.text == self._overlay_text:  # the user's own text stays
+                overlay.visible, overlay.text = False, ""
+            self._overlay_text = None
+
+    def recompute(self) -> None:
+        """Measure the tracks of the results shown over the Base m and fraction on screen."""
+        a, params = self.state.analysis, self.state.params
+        if a is None:
+            return
+        tracks = a.tracks
+        if tracks.params.min_strain_fraction != params.min_strain_fraction:
+            fraction = params.min_strain_fraction
+            tracks = replace(tracks, params=replace(tracks.params, min_strain_fraction=fraction))
+        try:
+            new = measure(tracks, base_m=params.base_m)
+        except ValueError as exc:
+            show_error(f"Recomputing failed: {in_gui_terms(' '.join(str(exc).split()))}")
+            return
+        run = self.state.analysis_inputs
+        if run is not None:
+            # The same frames, corners and corrections: only what was measured differs.
+            self.state.begin_run(replace(run, params=self.state.inputs().params))
+        self.state.set_analysis(new)
 
     def _follow_frame(self, event=None) -> None:
         a = self.state.analysis
