@@ -194,3 +194,94 @@ def test_results_of_other_inputs_are_marked_and_a_new_base_recomputed(tracking_w
         "Results out of date: corrections changed since the run; Track again"
     )
     assert results.recompute_button.isHidden()
+
+
+def test_export_follows_the_command_lines_rules_for_a_results_folder(
+    tracking_widget, qtbot, tmp_path, monkeypatch, notes
+):
+    from qtpy.QtWidgets import QFileDialog, QMessageBox
+
+    _track(tracking_widget, qtbot)
+    results = tracking_widget.results
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    (frames / "IMG_1.tif").write_bytes(b"the user's frame")
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory", lambda *a, **k: str(frames))
+    results.export_button.click()
+    assert sorted(p.name for p in frames.iterdir()) == ["IMG_1.tif"]  # nothing written
+    (error,) = _messages(notes)
+    assert error.startswith(f"Export failed: results folder {frames} holds other files")
+    out = tmp_path / "results"
+    first = results.export_results(out)
+    assert sorted(p.name for p in first.values()) == [
+        "fields.npz",
+        "markers.csv",
+        "strain.csv",
+        "summary.json",
+    ]
+    assert all(p.parent == out and p.is_file() for p in first.values())
+    # A second export into it asks first: "No" leaves the results as they were.
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory", lambda *a, **k: str(out))
+    stamp = (out / "summary.json").stat().st_mtime_ns
+    asked = []
+
+    def answer(reply):
+        def question(*args, **kwargs):
+            asked.append(args[2])
+            return reply
+
+        return question
+
+    monkeypatch.setattr(QMessageBox, "question", answer(QMessageBox.StandardButton.No))
+    results.export_button.click()
+    assert asked == [f"{out} holds results already. Replace them?"]
+    assert (out / "summary.json").stat().st_mtime_ns == stamp
+    with pytest.raises(ValueError, match="holds results already"):
+        results.export_results(out)
+    monkeypatch.setattr(QMessageBox, "question", answer(QMessageBox.StandardButton.Yes))
+    results.export_button.click()
+    assert len(asked) == 2 and (out / "summary.json").stat().st_mtime_ns != stamp
+    assert len(_messages(notes)) == 1  # only the refused frames folder
+
+
+def test_geometry_warnings_name_the_controls_and_the_units():
+    from napari_paperstrain.engine import Parameters
+    from napari_paperstrain.gui._qt.geometry import format_report
+
+    report = {
+        "residual_px": 0.1,
+        "residual_max_px": 0.2,
+        "tilt_deg": {"total": 6.0, "about_x": 6.0, "about_y": 0.0},
+        "focal_px": 1000.0,
+        "focal_estimated": True,
+        "distortion_estimated": True,
+        "distortion_px": 1.5,
+        "pitch_uniformity": 0.001,
+        "missing_nodes": 0,
+        # Two of the engine's own lines (engine.geometry quality_report).
+        "warnings": [
+            "the optical axis is 6.0 deg from the sample normal (limit 2): with one scale "
+            "(eq. 4) a 1 mm motion of the sample shows as ~100 microstrain; map markers "
+            "with the grid homography",
+            "the grid departs from a projective square grid by 0.300 px RMS: lens "
+            "distortion (~1.5 px at the image corner, a 1 mm motion shows as ~50 "
+            "microstrain) or a sample that is not flat; correct the lens with "
+            "estimate_distortion",
+        ],
+    }
+    text = format_report(report, Parameters())
+    assert "(limit 2 deg)" in text and 'choose "Grid homography" as the Geometry' in text
+    assert 'tick "Correct lens distortion"' in text and "estimate_distortion" not in text
+
+
+def test_the_corners_layer_leaves_add_mode_at_the_fourth_corner(tracking_widget, qtbot):
+    roi = tracking_widget.roi
+    layer = tracking_widget.viewer.layers[ROI_LAYER]
+    corners = layer.data.copy()
+    roi.clear()
+    roi.start_picking()
+    assert layer.mode == "add"
+    for k, corner in enumerate(corners):
+        layer.add(corner)
+        qtbot.wait(20)
+        assert layer.mode == ("add" if k < 3 else "select"), k

@@ -12,7 +12,7 @@ from napari_paperstrain.gui._frame_cache import (
     cache_of,
     showing_blank,
 )
-from napari_paperstrain.gui._messages import in_gui_terms
+from napari_paperstrain.gui._messages import geometry_in_gui_terms, in_gui_terms
 from napari_paperstrain.gui._plate_pass import PlatePass
 from napari_paperstrain.gui._preview import (
     FrameCache,
@@ -77,6 +77,7 @@ __all__ = [
     "capture_view",
     "compute_preview",
     "demo_tensile_test",
+    "geometry_in_gui_terms",
     "in_gui_terms",
     "layer_key",
     "lazy_stack",

@@ -24,6 +24,7 @@ from qtpy.QtWidgets import QCheckBox, QComboBox, QFormLayout, QLabel, QWidget
 
 from napari_paperstrain.engine import GEOMETRIES, Parameters
 from napari_paperstrain.engine.geometry import grid_quality
+from napari_paperstrain.gui._messages import geometry_in_gui_terms
 from napari_paperstrain.gui._state import AnalysisState
 
 if TYPE_CHECKING:
@@ -72,7 +73,7 @@ def format_report(report: dict, params: Parameters) -> str:
     ]
     warnings = report["warnings"]
     lines.append("Warnings:" if warnings else "No warnings.")
-    lines += [f"- {w}" for w in warnings]
+    lines += [f"- {geometry_in_gui_terms(w)}" for w in warnings]
     return "\n".join(lines)
 
 

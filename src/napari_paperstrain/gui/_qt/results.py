@@ -14,7 +14,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from napari.utils.notifications import show_error, show_info
-from qtpy.QtWidgets import QFileDialog, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
+from qtpy.QtWidgets import (
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QMessageBox,
+    QPushButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 from napari_paperstrain.engine import measure
 from napari_paperstrain.gui._messages import in_gui_terms
@@ -79,6 +87,11 @@ def grid_affine(positions: np.ndarray, valid: np.ndarray, stack: bool = True) ->
     m3 = np.eye(4)
     m3[1:, 1:] = m2
     return m3
+
+
+def holds_results(folder: Path) -> bool:
+    """Whether ``folder`` is a folder with files in it (results, or anything else)."""
+    return folder.is_dir() and any(folder.iterdir())
 
 
 def _limit(field: np.ndarray) -> float:
@@ -243,24 +256,77 @@ class ResultsWidget(QWidget):
             if name in self.viewer.layers:
                 self.viewer.layers[name].affine = affine
 
-    def export_results(self, folder: str | Path) -> dict[str, Path]:
-        """Write markers.csv, strain.csv, summary.json and fields.npz into ``folder``."""
+    def export_results(self, folder: str | Path, *, replace: bool = False) -> dict[str, Path]:
+        """Write markers.csv, strain.csv, summary.json and fields.npz as the folder ``folder``.
+
+        The command line's rules for a results folder (``--out``): the folder is written
+        as a whole, and only a folder of result files (or an empty one) is replaced.
+
+        Parameters
+        ----------
+        folder : path
+            The results folder (created if missing).
+        replace : bool
+            Replace the results a folder already holds (the user was asked).
+
+        Returns
+        -------
+        dict
+            File role to its path in ``folder``.
+
+        Raises
+        ------
+        ValueError
+            Nothing to export, a folder holding other files (the frames' own folder) or
+            not writable, or results there and ``replace`` False (one line each).
+        """
         from napari_paperstrain.engine.io import write_results
+        from napari_paperstrain.workflow import check_target, replace_dir
 
         a = self.state.analysis
         if a is None:
             raise ValueError("nothing to export: track the frames first")
+        target = Path(folder)
+        check_target(target)
+        if not replace and holds_results(target):
+            raise ValueError(
+                f"results folder {target} holds results already; replace them, or choose "
+                "another folder"
+            )
         layer = self.state.image_layer
         paths = layer.metadata.get(FRAME_PATHS_KEY) if layer is not None else None
         names = [Path(p).name for p in paths] if paths and len(paths) == a.n_frames else None
-        return write_results(a, folder, names)
+        written: dict[str, Path] = {}
+
+        def fill(tmp: Path) -> None:
+            written.update(write_results(a, tmp, names))
+
+        replace_dir(target, fill)
+        return {role: target / path.name for role, path in written.items()}
 
     def _ask_export(self) -> None:
         folder = QFileDialog.getExistingDirectory(self, "Export results to folder")
         if not folder:
             return
+        from napari_paperstrain.workflow import check_target
+
         try:
-            written = self.export_results(folder)
+            check_target(Path(folder))  # the frames' folder, say: refused, not asked about
+        except ValueError as exc:
+            show_error(f"Export failed: {' '.join(str(exc).split())}")
+            return
+        replace = False
+        if holds_results(Path(folder)):
+            answer = QMessageBox.question(
+                self,
+                "Replace results?",
+                f"{folder} holds results already. Replace them?",
+            )
+            if answer != QMessageBox.StandardButton.Yes:
+                return
+            replace = True
+        try:
+            written = self.export_results(folder, replace=replace)
         except (OSError, ValueError) as exc:
             show_error(f"Export failed: {' '.join(str(exc).split())}")
             return

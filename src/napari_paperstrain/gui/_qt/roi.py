@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from napari.layers import Image, Points
 from napari.utils.notifications import show_error
+from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QWidget
 
 from napari_paperstrain.engine.detect import corner_outside
@@ -195,10 +196,18 @@ class RoiWidget(QWidget):
                 # Off the frame: the preview reports it (once); this label must not read
                 # like a good ROI meanwhile.
                 self.status.setText(_outside(corners, self.state) or _described(corners))
+                self._stop_adding()
         self._draw(corners if draw else None)
         if not _same(corners, self.state.corners):
             self.state.set_corners(corners)
         return corners
+
+    def _stop_adding(self) -> None:
+        """The fourth corner is in: leave add mode, or the next click adds a fifth."""
+        layer = self._roi_layer
+        if layer is not None and layer.mode == "add":
+            # After napari's own handler of this click, which still expects add mode.
+            QTimer.singleShot(0, lambda: layer.mode == "add" and setattr(layer, "mode", "select"))
 
     def _draw(self, corners: np.ndarray | None) -> None:
         exists = ROI_SHAPE_LAYER in self.viewer.layers
