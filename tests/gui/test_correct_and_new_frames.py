@@ -285,3 +285,25 @@ def test_the_corners_layer_leaves_add_mode_at_the_fourth_corner(tracking_widget,
         layer.add(corner)
         qtbot.wait(20)
         assert layer.mode == ("add" if k < 3 else "select"), k
+
+
+def test_open_frames_opens_a_folder_and_a_broken_one_is_one_line(
+    tracking_widget, demo_folder, shared_data, qtbot, notes
+):
+    from napari.utils.notifications import ErrorNotification
+
+    roi, viewer = tracking_widget.roi, tracking_widget.viewer
+    roi.open_frames.folder.value = demo_folder
+    roi.open_frames()
+    layer = viewer.layers[demo_folder.name]
+    assert layer.data.shape[0] == len(list(demo_folder.glob("*.tif")))
+    assert tracking_widget.state.image_layer is layer  # chosen as the frames
+    n_layers = len(viewer.layers)
+    broken = shared_data / "raw" / "broken"
+    roi.open_frames.folder.value = broken
+    roi.open_frames()
+    assert len(viewer.layers) == n_layers
+    errors = [n for n in notes if n.severity == NotificationSeverity.ERROR]
+    assert len(errors) == 1 and not isinstance(errors[0], ErrorNotification)  # no traceback
+    assert errors[0].message.startswith("paperstrain: cannot open the frames: ")
+    assert "\n" not in errors[0].message

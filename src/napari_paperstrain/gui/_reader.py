@@ -17,7 +17,13 @@ through the sequence finds the frame ready instead of freezing the window for a 
 
 A frame that cannot be read (a damaged file among good ones) is shown blank, with one
 warning naming the file (:class:`ShownStack`); tracking and the preview still stop at it
-with its error, as ``paperstrain analyze`` does.
+with its error, as ``paperstrain analyze`` does. A first frame that cannot be read opens
+nothing, with one error line naming the file.
+
+napari asks which reader to use when several accept a file (its own image reader takes
+TIFF and PNG too): choose "Paper strain" and tick "Remember this choice" once, or set it
+under File > Preferences > Plugins > File extension readers; the analysis widget's
+"Open frames" opens a folder with this reader directly.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from typing import Any
 
 import dask.array as da
 import numpy as np
-from napari.utils.notifications import show_warning
+from napari.utils.notifications import show_error, show_warning
 
 from napari_paperstrain.engine import FrameError
 from napari_paperstrain.engine.io import IMAGE_EXTENSIONS, RAW_EXTENSIONS, list_frames
@@ -71,7 +77,25 @@ def napari_get_reader(path: PathOrPaths) -> Callable[[PathOrPaths], list[LayerDa
     except FrameError:
         # A folder holding no frames is not ours to open; napari reports "no reader".
         return None
-    return read_sequence
+    return _read_for_napari
+
+
+#: napari's "read but nothing to add" answer: the reader said why itself.
+_NOTHING_READ = [(None,)]
+
+
+def _read_for_napari(path: PathOrPaths) -> list:
+    """:func:`read_sequence` for napari: a file that cannot be read is one error line.
+
+    A frame sequence whose first file is damaged or not an image is the user's input,
+    not a bug: raised, napari would show a toast with "View Traceback" and print the
+    whole traceback. Any other exception is a bug and still reaches napari as one.
+    """
+    try:
+        return read_sequence(path)
+    except FrameError as exc:
+        show_error(f"paperstrain: cannot open the frames: {' '.join(str(exc).split())}")
+        return _NOTHING_READ
 
 
 class ShownStack(da.Array):

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from magicgui import magicgui
 from napari.layers import Image, Points
 from napari.utils.notifications import show_error
 from qtpy.QtCore import QTimer
@@ -50,6 +52,22 @@ class RoiWidget(QWidget):
         self._last_error = ""
 
         self.image_combo = QComboBox()
+
+        def open_folder(folder=Path()) -> None:
+            self._open_folder(folder)
+
+        # The real type, not this module's postponed string, for magicgui to pick a widget.
+        open_folder.__annotations__ = {"folder": Path, "return": None}
+        self.open_frames = magicgui(
+            open_folder,
+            call_button="Open frames",
+            folder={"mode": "d", "label": "Folder"},
+        )
+        self.open_frames.tooltip = (
+            "Open a folder of frames (images or camera RAW) with this plugin's reader, "
+            "without napari's reader choice"
+        )
+        self.open_frames.margins = (0, 0, 0, 0)
         self.pick_button = QPushButton("Click corners")
         self.pick_button.setToolTip("Add the 4 corner dots of the grid on frame 0, in any order")
         self.clear_button = QPushButton("Clear")
@@ -59,6 +77,7 @@ class RoiWidget(QWidget):
         buttons.addWidget(self.pick_button)
         buttons.addWidget(self.clear_button)
         form = QFormLayout(self)
+        form.addRow(self.open_frames.native)
         form.addRow("Frames", self.image_combo)
         form.addRow(buttons)
         form.addRow(self.status)
@@ -72,6 +91,21 @@ class RoiWidget(QWidget):
         self.propose_button = add_propose_button(self)
 
     # -- frames ---------------------------------------------------------------------
+    def _open_folder(self, folder: Path) -> None:
+        """Open ``folder`` as one frame sequence and analyse it (its frames chosen)."""
+        if not folder.is_dir() or folder == Path():
+            show_error(f"Open frames: choose a folder of frames ({folder} is not one)")
+            return
+        try:
+            layers = self.viewer.open(str(folder), plugin="napari-paperstrain")
+        except ValueError as exc:
+            # A folder without frames: no reader takes it (one line, as the reader's own).
+            show_error(f"Open frames: {' '.join(str(exc).split())}")
+            return
+        images = [x for x in layers if isinstance(x, Image)]
+        if images:
+            self.image_combo.setCurrentText(images[-1].name)
+
     def _image_layers(self) -> list[Image]:
         return [
             layer
