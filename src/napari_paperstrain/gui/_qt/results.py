@@ -186,6 +186,7 @@ class ResultsWidget(QWidget):
                 metadata={ROLE_KEY: "strain", "description": STRAIN_LAYERS[name]},
             )
             layer.affine = affine
+            layer.events.visible.connect(self._follow_frame)  # once: napari ignores repeats
         self.summary.setText(summary_text(analysis))
         self._follow_frame()
 
@@ -254,7 +255,11 @@ class ResultsWidget(QWidget):
             return  # the dots of this frame were lost: keep the last placement
         for name in STRAIN_LAYERS:
             if name in self.viewer.layers:
-                self.viewer.layers[name].affine = affine
+                layer = self.viewer.layers[name]
+                # A hidden map follows when it is shown (its visible event): moving all
+                # three on every step cost a redraw each, and a step 4 times bare napari.
+                if layer.visible:
+                    layer.affine = affine
 
     def export_results(self, folder: str | Path, *, replace: bool = False) -> dict[str, Path]:
         """Write markers.csv, strain.csv, summary.json and fields.npz as the folder ``folder``.

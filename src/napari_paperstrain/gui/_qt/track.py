@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 from napari.qt.threading import GeneratorWorker, thread_worker
-from napari.utils import progress
 from napari.utils.notifications import show_error, show_info, show_warning
 from qtpy.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWidget
 
@@ -153,7 +152,6 @@ class TrackWidget(QWidget):
         self._plates: PlatePass | None = None
         self.worker: GeneratorWorker | None = None
         self.last_run_seconds = float("nan")
-        self._progress: progress | None = None
         self._t0 = 0.0
 
         self.track_button = QPushButton("Track all frames")
@@ -211,7 +209,6 @@ class TrackWidget(QWidget):
         self.worker = worker
         self.bar.setRange(0, len(frames))
         self.bar.setValue(0)
-        self._progress = progress(total=len(frames), desc="Tracking dots")
         self.track_button.setEnabled(False)
         self.cancel_button.setEnabled(True)
         self.status.setText(f"Tracking {len(frames)} frames...")
@@ -228,8 +225,6 @@ class TrackWidget(QWidget):
     def _on_yielded(self, value: tuple[int, int]) -> None:
         done, _ = value
         self.bar.setValue(done)
-        if self._progress is not None:
-            self._progress.update(done - self._progress.n)
 
     def _on_returned(self, run: RunResult) -> None:
         analysis = run.analysis
@@ -273,9 +268,6 @@ class TrackWidget(QWidget):
         self.worker = None
         self.track_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
-        if self._progress is not None:
-            self._progress.close()
-            self._progress = None
 
     def add_layers(self, analysis: Analysis) -> None:
         """Show ``analysis`` as the tracked-marker Points and the Tracks layers.
