@@ -307,3 +307,24 @@ def test_open_frames_opens_a_folder_and_a_broken_one_is_one_line(
     assert len(errors) == 1 and not isinstance(errors[0], ErrorNotification)  # no traceback
     assert errors[0].message.startswith("paperstrain: cannot open the frames: ")
     assert "\n" not in errors[0].message
+
+
+def test_a_frame_step_after_tracking_moves_only_what_is_shown(tracking_widget, qtbot):
+    from napari_paperstrain.gui import MAXIMA_LAYER
+
+    _track(tracking_widget, qtbot)
+    viewer, tune = tracking_widget.viewer, tracking_widget.tune
+    maxima = viewer.layers[MAXIMA_LAYER]
+    assert not maxima.visible  # the tracked markers show what was found
+    hidden, shown = viewer.layers["eps_x"], viewer.layers["eps_y"]
+    assert not hidden.visible and shown.visible
+    before = hidden.affine.affine_matrix.copy()
+    viewer.dims.set_current_step(0, 6)
+    assert not tune.busy  # no detection for a hidden preview
+    assert not np.allclose(shown.affine.affine_matrix, before)  # the grid stretched
+    np.testing.assert_array_equal(hidden.affine.affine_matrix, before)
+    hidden.visible = True  # shown: it joins the frame
+    np.testing.assert_allclose(hidden.affine.affine_matrix, shown.affine.affine_matrix)
+    maxima.visible = True  # and the preview gives this frame's maxima
+    qtbot.waitUntil(lambda: not tune.busy, timeout=10000)
+    assert len(maxima.data) and np.all(maxima.data[:, 0] == 6)

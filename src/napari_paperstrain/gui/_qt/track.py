@@ -29,6 +29,7 @@ from napari_paperstrain.engine.track import MarkerFlag
 from napari_paperstrain.gui._messages import in_gui_terms
 from napari_paperstrain.gui._plate_pass import PlatePass
 from napari_paperstrain.gui._state import (
+    MAXIMA_LAYER,
     ROLE_KEY,
     TRACKED_LAYER,
     TRACKS_LAYER,
@@ -50,6 +51,7 @@ VALID_COLOUR = (0.2, 1.0, 0.2, 1.0)
 RECOVERED_COLOUR = (0.2, 0.8, 1.0, 1.0)
 DISTRUSTED_COLOUR = (1.0, 0.6, 0.0, 1.0)
 INVALID_COLOUR = (1.0, 0.2, 0.2, 1.0)
+_BAR_INTERVAL_S = 0.25
 _DISTRUSTED = MarkerFlag.WEAK | MarkerFlag.ASYMMETRIC | MarkerFlag.INCONSISTENT
 
 
@@ -152,6 +154,8 @@ class TrackWidget(QWidget):
         self._plates: PlatePass | None = None
         self.worker: GeneratorWorker | None = None
         self.last_run_seconds = float("nan")
+        self._shown_at = 0.0  # when the progress bar last changed
+        self._done = 0  # frames the running worker has tracked
         self._t0 = 0.0
 
         self.track_button = QPushButton("Track all frames")
@@ -209,6 +213,7 @@ class TrackWidget(QWidget):
         self.worker = worker
         self.bar.setRange(0, len(frames))
         self.bar.setValue(0)
+        self._done, self._shown_at = 0, time.perf_counter()
         self.track_button.setEnabled(False)
         self.cancel_button.setEnabled(True)
         self.status.setText(f"Tracking {len(frames)} frames...")
@@ -223,7 +228,14 @@ class TrackWidget(QWidget):
             self.status.setText("Cancelling...")
 
     def _on_yielded(self, value: tuple[int, int]) -> None:
-        done, _ = value
+        done, total = value
+        self._done = done
+        now = time.perf_counter()
+        # QProgressBar repaints at once on every new value, the window with it: a few
+        # times a second is progress enough, where every frame stalled the event loop.
+        if done < total and now - self._shown_at < _BAR_INTERVAL_S:
+            return
+        self._shown_at = now
         self.bar.setValue(done)
 
     def _on_returned(self, run: RunResult) -> None:
@@ -239,6 +251,10 @@ class TrackWidget(QWidget):
             show_warning(f"paperstrain: {message}")
             return
         self.add_layers(analysis)
+        if MAXIMA_LAYER in self.viewer.layers:
+            # The tracked markers show what was found; the maxima preview would follow
+            # every frame step (a detection and a redraw each). Ticked, it shows again.
+            self.viewer.layers[MAXIMA_LAYER].visible = False
         self.state.set_analysis(analysis)
         if self._plates is not None:
             self._plates.analysis = analysis
@@ -265,6 +281,7 @@ class TrackWidget(QWidget):
         self.status.setText(f"Tracking cancelled; {kept}.")
 
     def _on_finished(self) -> None:
+        self.bar.setValue(self._done)  # the frames done, whatever the bar last showed
         self.worker = None
         self.track_button.setEnabled(True)
         self.cancel_button.setEnabled(False)

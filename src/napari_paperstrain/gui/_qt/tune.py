@@ -141,7 +141,18 @@ class TuneWidget(QWidget):
         self.state.corners_changed.connect(self.schedule_preview)
         self.state.image_changed.connect(self._on_image_changed)
         self.state.corrections_changed.connect(self.schedule_preview)
-        self.viewer.dims.events.current_step.connect(self.schedule_preview)
+        self.viewer.dims.events.current_step.connect(self._on_step)
+
+    def _on_step(self, event=None) -> None:
+        """Another frame shown: its maxima, unless their layer is hidden.
+
+        Hidden (as it is once results are shown), the maxima of every frame stepped
+        through would cost a detection and a redraw each for nothing on screen; shown
+        again, the layer gets the frame's maxima (its visible event).
+        """
+        layer = self.viewer.layers[MAXIMA_LAYER] if MAXIMA_LAYER in self.viewer.layers else None
+        if layer is None or layer.visible:
+            self.schedule_preview()
 
     # -- parameters ----------------------------------------------------------------
     def parameters(self) -> Parameters:
@@ -381,7 +392,7 @@ class TuneWidget(QWidget):
         ndim = self.state.frame_ndim
         if ndim == 3:
             maxima = np.column_stack([np.full(len(maxima), request.index), maxima])
-        upsert_layer(
+        layer = upsert_layer(
             self.viewer,
             MAXIMA_LAYER,
             "points",
@@ -394,6 +405,7 @@ class TuneWidget(QWidget):
             opacity=0.8,
             metadata={ROLE_KEY: "preview"},
         )
+        layer.events.visible.connect(self._on_step)  # once: napari ignores repeats
 
     def _clear_maxima(self) -> None:
         if MAXIMA_LAYER in self.viewer.layers:
