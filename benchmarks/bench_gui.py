@@ -102,7 +102,7 @@ def main() -> None:
         ticks.start()
         t0 = time.perf_counter()
         worker = track.start()
-        worker.returned.connect(lambda *_: arrived.append(time.perf_counter()))
+        worker.returned.connect(lambda *_, got=arrived: got.append(time.perf_counter()))
         wait(lambda: track.worker is None)
         painted(viewer)
         t1 = time.perf_counter()
