@@ -328,3 +328,34 @@ def test_a_frame_step_after_tracking_moves_only_what_is_shown(tracking_widget, q
     maxima.visible = True  # and the preview gives this frame's maxima
     qtbot.waitUntil(lambda: not tune.busy, timeout=10000)
     assert len(maxima.data) and np.all(maxima.data[:, 0] == 6)
+
+
+def test_a_damaged_frame_is_one_warning_not_a_warning_and_an_error(
+    make_napari_viewer, short_demo, notes, qtbot, tmp_path
+):
+    import tifffile
+
+    from napari_paperstrain.gui._qt.analysis_widget import PaperStrainWidget
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, frame in enumerate(short_demo.frames):
+        tifffile.imwrite(folder / f"IMG_{i + 1}.tif", np.asarray(frame, np.float32))
+    bad = 2
+    (folder / f"IMG_{bad + 1}.tif").write_bytes(b"not a tiff" * 100)
+    viewer = make_napari_viewer()
+    viewer.open(folder, plugin="napari-paperstrain")
+    viewer.dims.set_current_step(0, 0)
+    viewer.add_points(short_demo.corners, name=ROI_LAYER, **roi_layer_kwargs())
+    widget = PaperStrainWidget(viewer)
+    viewer.window.add_dock_widget(widget)
+    _settled(widget, qtbot)
+    viewer.dims.set_current_step(0, bad)  # napari shows it blank, and warns
+    qtbot.waitUntil(lambda: "not a readable image" in widget.tune.status.text(), timeout=30000)
+    assert widget.tune.status.text().startswith(f"IMG_{bad + 1}.tif: not a readable image")
+    assert _messages(notes) == []
+    warnings = _messages(notes, NotificationSeverity.WARNING)
+    assert len(warnings) == 1 and warnings[0].endswith(
+        f"(frame {bad} is shown blank; tracking stops at it)"
+    )
+    assert widget.state.first is not None  # the frame-0 grid still stands

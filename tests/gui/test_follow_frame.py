@@ -29,10 +29,12 @@ def test_stepping_the_frame_slider_moves_the_plot_marker(tracking_widget, qtbot)
         _, profile = plots._prof_y.get_data()
         np.testing.assert_allclose(profile, a.profile_y[f], equal_nan=True)
         assert plots.frame_label.get_text() == f"frame {f}"
-        # The strain maps sit on the dots of the frame shown.
+        # The strain maps shown sit on the dots of the frame shown (a hidden one joins
+        # it when shown: test_a_frame_step_after_tracking_moves_only_what_is_shown).
         want = grid_affine(a.positions[f], a.valid[f])
         for name in STRAIN_LAYERS:
-            np.testing.assert_allclose(viewer.layers[name].affine.affine_matrix, want)
+            if viewer.layers[name].visible:
+                np.testing.assert_allclose(viewer.layers[name].affine.affine_matrix, want)
         # The affine is a least-squares fit: each node within a small part of its dot.
         node = a.positions[f, 3, 4]
         np.testing.assert_allclose(eps_y.data_to_world([f, 3, 4])[1:], node, atol=0.25)

@@ -59,26 +59,30 @@ def _node(grid, row: int, col: int) -> int:
 
 
 def _correct(widget: PaperStrainWidget, qtbot) -> None:
-    """Delete node (5, 6), drag node (2, 3), delete node (8, 8) and add its dot back."""
+    """Delete node (5, 6), and delete nodes (2, 3) and (8, 8) and add their dots back.
+
+    A point dragged or added is snapped onto the dot under it: dragged beside its own
+    dot it goes back (no correction), so the hand-placed nodes are added ones.
+    """
     state, grid = widget.state, widget.viewer.layers[GRID_LAYER]
     widget.correct.start_editing()
     with qtbot.waitSignal(state.first_changed, timeout=10000):
         grid.selected_data = {_node(grid, 5, 6)}
         grid.remove_selected()
-    with qtbot.waitSignal(state.first_changed, timeout=10000):
-        data = grid.data.copy()
-        data[_node(grid, 2, 3), 1:] += (1.0, -0.8)
-        grid.data = data
-    y, x = state.first.assignment.positions[8, 8]
-    with qtbot.waitSignal(state.first_changed, timeout=10000):
-        grid.selected_data = {_node(grid, 8, 8)}
-        grid.remove_selected()
-    with qtbot.waitSignal(state.first_changed, timeout=10000):
-        grid.add([0.0, y + 1.2, x - 0.9])
+    on_dot = {}
+    for node, click in (((2, 3), (1.0, -0.8)), ((8, 8), (1.2, -0.9))):
+        y, x = on_dot[node] = state.first.assignment.positions[node].copy()
+        with qtbot.waitSignal(state.first_changed, timeout=10000):
+            grid.selected_data = {_node(grid, *node)}
+            grid.remove_selected()
+        with qtbot.waitSignal(state.first_changed, timeout=10000):
+            grid.add([0.0, y + click[0], x + click[1]])
     c = state.corrections
     assert c.deleted == ((5, 6),)
     assert [f[:2] for f in c.forced] == [(2, 3), (8, 8)]
-    assert c.forced[1][2:] == pytest.approx((y + 1.2, x - 0.9))
+    # Stored where the dot is (the demo's dots are found within 0.05 px by the preview).
+    for (_, _, y, x), node in zip(c.forced, on_dot, strict=True):
+        assert (y, x) == pytest.approx(tuple(on_dot[node]), abs=0.05)
     assert not state.first.assignment.valid[5, 6] and state.first.assignment.valid[8, 8]
 
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from napari_paperstrain.engine import Parameters, setup_first_frame
+from napari_paperstrain.engine import FrameError, Parameters, setup_first_frame
 from napari_paperstrain.engine.detect import detect_dots
 from napari_paperstrain.engine.grid import Corrections
 
@@ -113,6 +113,9 @@ class PreviewResult:
         ``request.params`` had ``None`` values (nothing else is computed then).
     error : str
         Why the preview failed (an engine ``ValueError``: ROI off the dots, ...), or "".
+    unreadable : bool
+        The frame shown could not be read (a damaged file): napari showed it blank and
+        warned already, naming the file.
     seconds : float
         Time spent computing.
     """
@@ -123,6 +126,7 @@ class PreviewResult:
     estimated: Parameters | None = None
     error: str = ""
     seconds: float = 0.0
+    unreadable: bool = False
 
 
 def _estimate(frame0: np.ndarray, request: PreviewRequest) -> Parameters:
@@ -164,6 +168,11 @@ def compute_preview(request: PreviewRequest, cache: FrameCache) -> PreviewResult
         lo = request.corners.min(axis=0) - pitch_px
         hi = request.corners.max(axis=0) + pitch_px
         det = detect_dots(image, p.res_px_per_mm, p.dot_mm, p.pitch_mm, p.threshold, (*lo, *hi))
+    except FrameError as exc:
+        unreadable = request.index != 0  # frame 0 is read when the frames are opened
+        return PreviewResult(
+            request, error=str(exc), seconds=time.perf_counter() - t0, unreadable=unreadable
+        )
     except ValueError as exc:
         return PreviewResult(request, error=str(exc), seconds=time.perf_counter() - t0)
     maxima = det.maxima.astype(float).reshape(-1, 2)

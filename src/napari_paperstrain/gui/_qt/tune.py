@@ -368,6 +368,11 @@ class TuneWidget(QWidget):
             return
         if result.maxima is not None:
             self._show_maxima(result.maxima, request)
+        if result.unreadable:
+            # The reader warned, naming the file, when napari showed the frame blank: a
+            # second toast would say it again. The grid of frame 0 still stands.
+            self.status.setText(in_gui_terms(result.error))
+            return
         if result.error:
             self._first_key = None
             self.state.set_first(None)
