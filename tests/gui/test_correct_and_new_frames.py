@@ -170,12 +170,13 @@ def test_results_of_other_inputs_are_marked_and_a_new_base_recomputed(tracking_w
     a = _track(tracking_widget, qtbot)
     results, tune, state = tracking_widget.results, tracking_widget.tune, tracking_widget.state
     viewer, plots = tracking_widget.viewer, tracking_widget.plots
-    assert results.stale.isHidden() and not viewer.text_overlay.visible
+    overlay = viewer.canvas.overlays["text"]
+    assert results.stale.isHidden() and not overlay.visible
     tune.base_m.setValue(3)
     qtbot.waitUntil(lambda: state.params.base_m == 3, timeout=10000)
     line = "Results out of date: Base m changed since the run; Recompute strains (no tracking)"
     assert results.stale.text() == line and not results.stale.isHidden()
-    assert viewer.text_overlay.visible and viewer.text_overlay.text == line
+    assert overlay.visible and overlay.text == line
     assert plots.figure.get_suptitle() == line
     assert not results.recompute_button.isHidden()
     results.recompute_button.click()
@@ -183,7 +184,7 @@ def test_results_of_other_inputs_are_marked_and_a_new_base_recomputed(tracking_w
     assert new is not a and new.params.base_m == 3
     want = measure(a.tracks, base_m=3)
     np.testing.assert_allclose(new.strain.eps_y, want.strain.eps_y, rtol=1e-12, equal_nan=True)
-    assert results.stale.isHidden() and not viewer.text_overlay.visible
+    assert results.stale.isHidden() and not overlay.visible
     assert plots.figure.get_suptitle() == ""
     assert state.analysis_is_current()
     # A correction moves tracked dots: only tracking again brings the results up to date.

@@ -211,8 +211,17 @@ class ResultsWidget(QWidget):
         self._show_on_canvas(message)
         return now
 
+    def _text_overlay(self):
+        """The canvas's text overlay (napari >= 0.9 ``canvas.overlays``, else the older
+        ``text_overlay``), or None."""
+        canvas = getattr(self.viewer, "canvas", None)
+        overlays = getattr(canvas, "overlays", None)
+        if overlays is not None and "text" in overlays:
+            return overlays["text"]
+        return getattr(self.viewer, "text_overlay", None)
+
     def _show_on_canvas(self, message: str) -> None:
-        overlay = getattr(self.viewer, "text_overlay", None)
+        overlay = self._text_overlay()
         if overlay is None:
             return
         if message:
