@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from magicgui import magicgui
 from napari.layers import Image, Points
 from napari.utils.notifications import show_error
+from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QWidget
 
 from napari_paperstrain.engine.detect import corner_outside
@@ -49,6 +52,22 @@ class RoiWidget(QWidget):
         self._last_error = ""
 
         self.image_combo = QComboBox()
+
+        def open_folder(folder=Path()) -> None:
+            self._open_folder(folder)
+
+        # The real type, not this module's postponed string, for magicgui to pick a widget.
+        open_folder.__annotations__ = {"folder": Path, "return": None}
+        self.open_frames = magicgui(
+            open_folder,
+            call_button="Open frames",
+            folder={"mode": "d", "label": "Folder"},
+        )
+        self.open_frames.tooltip = (
+            "Open a folder of frames (images or camera RAW) with this plugin's reader, "
+            "without napari's reader choice"
+        )
+        self.open_frames.margins = (0, 0, 0, 0)
         self.pick_button = QPushButton("Click corners")
         self.pick_button.setToolTip("Add the 4 corner dots of the grid on frame 0, in any order")
         self.clear_button = QPushButton("Clear")
@@ -58,6 +77,7 @@ class RoiWidget(QWidget):
         buttons.addWidget(self.pick_button)
         buttons.addWidget(self.clear_button)
         form = QFormLayout(self)
+        form.addRow(self.open_frames.native)
         form.addRow("Frames", self.image_combo)
         form.addRow(buttons)
         form.addRow(self.status)
@@ -71,6 +91,21 @@ class RoiWidget(QWidget):
         self.propose_button = add_propose_button(self)
 
     # -- frames ---------------------------------------------------------------------
+    def _open_folder(self, folder: Path) -> None:
+        """Open ``folder`` as one frame sequence and analyse it (its frames chosen)."""
+        if not folder.is_dir() or folder == Path():
+            show_error(f"Open frames: choose a folder of frames ({folder} is not one)")
+            return
+        try:
+            layers = self.viewer.open(str(folder), plugin="napari-paperstrain")
+        except ValueError as exc:
+            # A folder without frames: no reader takes it (one line, as the reader's own).
+            show_error(f"Open frames: {' '.join(str(exc).split())}")
+            return
+        images = [x for x in layers if isinstance(x, Image)]
+        if images:
+            self.image_combo.setCurrentText(images[-1].name)
+
     def _image_layers(self) -> list[Image]:
         return [
             layer
@@ -87,20 +122,39 @@ class RoiWidget(QWidget):
         if current in names:
             self.image_combo.setCurrentText(current)
         self.image_combo.blockSignals(False)
-        self._on_image_chosen()
-        layer = self.viewer.layers[ROI_LAYER] if ROI_LAYER in self.viewer.layers else None
         # Never add layers while layers are being removed: closing the viewer removes them
         # one by one, and re-adding the ROI outline would never let it finish.
         removing = event is not None and event.type == "removed"
+        self._on_image_chosen(removed=removing)
+        layer = self.viewer.layers[ROI_LAYER] if ROI_LAYER in self.viewer.layers else None
         self._watch_roi_layer(layer if isinstance(layer, Points) else None, draw=not removing)
 
-    def _on_image_chosen(self, index: int | None = None) -> None:
+    def _on_image_chosen(self, index: int | None = None, *, removed: bool = False) -> None:
+        """The frames of the combo box become the analysed ones.
+
+        Parameters
+        ----------
+        index : int, optional
+            The combo box's (unused: its text names the layer).
+        removed : bool
+            The frames shown were removed (closing the viewer removes every layer): their
+            corrections go without a warning, and no layer is touched.
+        """
         name = self.image_combo.currentText()
         layer = self.viewer.layers[name] if name in self.viewer.layers else None
         if not same_layer(layer, self.state.image_layer):
-            self.state.set_image(layer)
+            switched = self.state.image_layer is not None and layer is not None
+            if switched and not removed and self._roi_layer is not None:
+                # The corners are dots of the other frames: here they would be off the
+                # dots, and the preview would blame a corner the user never clicked.
+                self.clear()
+            self.state.set_image(layer, quiet=removed)
             # napari opens a stack on its middle frame, but the ROI belongs to frame 0.
             self._show_frame0()
+            if switched and not removed:
+                self.status.setText(
+                    "Other frames: click their 4 corner dots on frame 0 (or Propose ROI)."
+                )
 
     def _show_frame0(self) -> None:
         if self.state.frame_ndim == 3:
@@ -176,10 +230,18 @@ class RoiWidget(QWidget):
                 # Off the frame: the preview reports it (once); this label must not read
                 # like a good ROI meanwhile.
                 self.status.setText(_outside(corners, self.state) or _described(corners))
+                self._stop_adding()
         self._draw(corners if draw else None)
         if not _same(corners, self.state.corners):
             self.state.set_corners(corners)
         return corners
+
+    def _stop_adding(self) -> None:
+        """The fourth corner is in: leave add mode, or the next click adds a fifth."""
+        layer = self._roi_layer
+        if layer is not None and layer.mode == "add":
+            # After napari's own handler of this click, which still expects add mode.
+            QTimer.singleShot(0, lambda: layer.mode == "add" and setattr(layer, "mode", "select"))
 
     def _draw(self, corners: np.ndarray | None) -> None:
         exists = ROI_SHAPE_LAYER in self.viewer.layers

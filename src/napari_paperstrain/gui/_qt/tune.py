@@ -88,6 +88,7 @@ class TuneWidget(QWidget):
         self._queued: PreviewRequest | None = None  # the next request, while one runs
         self._serial = 0  # of the latest request; older results are dropped
         self._frames = FrameCache()
+        self._image = state.image_layer  # the frames the values on screen are of
         self._make_controls()
         self._lay_out()
         self._timer = QTimer(self)
@@ -143,7 +144,18 @@ class TuneWidget(QWidget):
         self.state.corners_changed.connect(self.schedule_preview)
         self.state.image_changed.connect(self._on_image_changed)
         self.state.corrections_changed.connect(self.schedule_preview)
-        self.viewer.dims.events.current_step.connect(self.schedule_preview)
+        self.viewer.dims.events.current_step.connect(self._on_step)
+
+    def _on_step(self, event=None) -> None:
+        """Another frame shown: its maxima, unless their layer is hidden.
+
+        Hidden (as it is once results are shown), the maxima of every frame stepped
+        through would cost a detection and a redraw each for nothing on screen; shown
+        again, the layer gets the frame's maxima (its visible event).
+        """
+        layer = self.viewer.layers[MAXIMA_LAYER] if MAXIMA_LAYER in self.viewer.layers else None
+        if layer is None or layer.visible:
+            self.schedule_preview()
 
     # -- parameters ----------------------------------------------------------------
     def parameters(self) -> Parameters:
@@ -221,11 +233,21 @@ class TuneWidget(QWidget):
         if self.state.corners is None or self.state.image_layer is None:
             self._error("set the image and the 4 ROI corners before estimating parameters")
             return
-        for box in (self.res, self.dot, self.threshold):
-            box.blockSignals(True)
-            box.setValue(box.minimum())  # "auto"
-            box.blockSignals(False)
+        self._set_auto()
         self.update_preview()
+
+    def frame0(self) -> np.ndarray:
+        """The first frame of the chosen frames, from the preview's cache when it has it.
+
+        Raises
+        ------
+        ValueError
+            No frames are chosen.
+        """
+        layer = self.state.image_layer
+        if layer is None:
+            raise ValueError("no image layer chosen; open a frame sequence first")
+        return self._frames.get(self.state.frames(), layer.data, 0)
 
     # -- preview ---------------------------------------------------------------------
     @property
@@ -263,7 +285,21 @@ class TuneWidget(QWidget):
 
     def _on_image_changed(self, layer) -> None:
         self._first_key = None
+        previous, self._image = self._image, layer
+        if previous is not None and layer is not None:
+            # Another sequence: another camera distance, print or exposure. The values of
+            # the last one would put its dots where these have none.
+            self._set_auto()
+            self.status.setText("Other frames: RES, dot size and threshold are estimated anew.")
         self.schedule_preview()
+
+    def _set_auto(self) -> None:
+        """RES, dot size and threshold to "auto": the next preview estimates them."""
+        for box in (self.res, self.dot, self.threshold):
+            box.blockSignals(True)
+            box.setValue(box.minimum())
+            box.blockSignals(False)
+        self.slider.setEnabled(False)
 
     def update_preview(self) -> None:
         """Preview the dots of the current frame's ROI and the frame-0 grid, in a worker.
@@ -335,6 +371,11 @@ class TuneWidget(QWidget):
             return
         if result.maxima is not None:
             self._show_maxima(result.maxima, request)
+        if result.unreadable:
+            # The reader warned, naming the file, when napari showed the frame blank: a
+            # second toast would say it again. The grid of frame 0 still stands.
+            self.status.setText(in_gui_terms(result.error))
+            return
         if result.error:
             self._first_key = None
             self.state.set_first(None)
@@ -359,7 +400,7 @@ class TuneWidget(QWidget):
         ndim = self.state.frame_ndim
         if ndim == 3:
             maxima = np.column_stack([np.full(len(maxima), request.index), maxima])
-        upsert_layer(
+        layer = upsert_layer(
             self.viewer,
             MAXIMA_LAYER,
             "points",
@@ -372,6 +413,7 @@ class TuneWidget(QWidget):
             opacity=0.8,
             metadata={ROLE_KEY: "preview"},
         )
+        layer.events.visible.connect(self._on_step)  # once: napari ignores repeats
 
     def _clear_maxima(self) -> None:
         if MAXIMA_LAYER in self.viewer.layers:
