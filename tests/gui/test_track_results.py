@@ -50,6 +50,13 @@ def test_tracking_in_the_worker_equals_the_engine(tracking_widget, short_demo, q
     np.testing.assert_array_equal(markers.data[:, 0], f)
     np.testing.assert_allclose(markers.data[:, 1:], a.positions[f, r, c])
     assert markers.features["valid"].all()
+    # The subset correlation's figures, as markers.csv has them: none in frame 0 (the dot
+    # template), and on the clean demo every later marker correlates (ZNCC >= 0.8) with
+    # a std of a few thousandths of a pixel.
+    zncc, sigma = markers.features["zncc"].to_numpy(), markers.features["sigma_px"].to_numpy()
+    assert np.isnan(zncc[f == 0]).all() and np.isnan(sigma[f == 0]).all()
+    np.testing.assert_allclose(zncc[f > 0], a.zncc[f, r, c][f > 0])
+    assert (zncc[f > 0] >= 0.8).all() and (sigma[f > 0] < 0.05).all()
     assert len(viewer.layers[TRACKS_LAYER].data) == len(markers.data)
 
     # Strain maps: (F, R, C) with each node's value over its dot.

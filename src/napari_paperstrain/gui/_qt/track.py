@@ -89,9 +89,11 @@ def marker_points(analysis: Analysis, stack: bool = True) -> tuple[np.ndarray, p
     points : ndarray (K, 3) or (K, 2)
         One point per marker per frame where it has a position, or a gap position.
     features : DataFrame
-        ``frame``, ``grid_row``, ``grid_col``, ``valid`` and ``flags`` (the
-        :class:`~napari_paperstrain.engine.track._tracker.MarkerFlag` bits of markers.csv) per
-        point.
+        ``frame``, ``grid_row``, ``grid_col``, ``valid``, ``flags`` (the
+        :class:`~napari_paperstrain.engine.track.MarkerFlag` bits of markers.csv), and
+        ``zncc`` and ``sigma_px`` (the subset correlation with frame 0 and the
+        displacement's std, px, as in markers.csv; NaN where not measured by correlation)
+        per point.
     """
     flags = marker_flags(analysis)
     valid = analysis.valid & np.isfinite(analysis.positions).all(axis=-1)
@@ -109,9 +111,22 @@ def marker_points(analysis: Analysis, stack: bool = True) -> tuple[np.ndarray, p
             "grid_col": c,
             "valid": valid[f, r, c],
             "flags": flags[f, r, c].astype(int),
+            "zncc": _per_marker(analysis.zncc, f, r, c),
+            "sigma_px": _per_marker(_rms(analysis.sigma_px), f, r, c),
         }
     )
     return points, features
+
+
+def _rms(sigma: np.ndarray | None) -> np.ndarray | None:
+    # One figure per marker, as markers.csv's sigma_px: the RMS of the row and col std.
+    return None if sigma is None else np.sqrt(np.mean(np.square(sigma), axis=-1))
+
+
+def _per_marker(values: np.ndarray | None, f, r, c) -> np.ndarray:
+    if values is None:
+        return np.full(len(f), np.nan)
+    return np.asarray(values, float)[f, r, c]
 
 
 def point_colours(features: pd.DataFrame) -> np.ndarray:
