@@ -160,20 +160,31 @@ def cmd_analyze(args) -> int:
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
     run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
+    write_analysis(args, out, run, frames, nodes, roi_record)
+    return 0
+
+
+def write_analysis(
+    args, out: Path, run: RunResult, frames, nodes, roi_record: dict, command: str = "analyze",
+    extra=None,
+) -> None:  # fmt: skip
+    """``analyze``'s results folder of a run (``watch`` writes the same): ``extra(folder)``
+    adds files of its own."""
     analysis = run.analysis
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
 
     def fill(folder: Path) -> None:
-        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes)
+        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes, command=command)
         report_geometry(analysis, folder, record)
+        if extra is not None:
+            extra(folder)
 
     # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
     # mix of two runs, and no file of an earlier run with other options stays behind.
     replace_dir(out, fill)
-    print_summary(analysis, out)
-    return 0
+    print_summary(analysis, out, command)
 
 
 def _checked_out(path: str) -> Path:
@@ -324,6 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grid_flags(v, "row,col of the 4 corner dots of --image, around the ROI", " of --image")
     v.set_defaults(func=cmd_verify)
     add_project_commands(sub)
+    from napari_paperstrain.cli._watch import add_watch_command  # it reuses this module
+
+    add_watch_command(sub, a)
     return p
 
 

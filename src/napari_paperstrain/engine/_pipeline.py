@@ -233,11 +233,15 @@ def iter_track(
     corrections: Corrections | None = None,
     *,
     on_frame: Callable[[int, np.ndarray], None] | None = None,
+    on_tracked: Callable[[Tracks], None] | None = None,
 ) -> Generator[tuple[int, int], None, Tracks]:
     """Steps 2 to 5 over a sequence: frame 0 set up, every later frame tracked.
 
     Yields ``(frames_done, n_frames)`` after each frame, so that callers own the progress
-    display.
+    display. A source whose ``growing`` attribute is true (a folder a camera is still
+    writing into, :class:`~napari_paperstrain.workflow.LiveFrames`) is read through its
+    ``follow(start)`` iterator, which waits for each next frame and ends when the source
+    does; ``n_frames`` is then the number of frames known so far.
 
     Parameters
     ----------
@@ -254,6 +258,10 @@ def iter_track(
         ``on_frame(i, frame)`` for every frame, in order, while it is in memory: whatever
         else the frames show (the reference plates, :class:`~.rig.PlateTracker`) is
         measured without a second read of the sequence.
+    on_tracked : callable, optional
+        ``on_tracked(tracks)`` once each frame is tracked, with the :class:`Tracks` of the
+        frames so far (read-only views, no report yet): a live display of the strains
+        measures them (:func:`measure`) as the sequence is tracked.
 
     Returns
     -------
@@ -270,7 +278,8 @@ def iter_track(
         A frame of a :class:`~.io.FrameSequence` that cannot be read, at that frame.
     """
     n = len(frames)
-    if n == 0:
+    growing = bool(getattr(frames, "growing", False))
+    if n == 0 and not growing:
         raise ValueError("the sequence holds no frames")
     image0 = np.asarray(frames[0])
     first = setup_first_frame(image0, corners, params, corrections)
@@ -285,18 +294,30 @@ def iter_track(
         on_frame(0, image0)
     shape0 = image0.shape
     shape = first.assignment.valid.shape
-    positions = np.full((n, *shape, 2), np.nan)
-    valid = np.zeros((n, *shape), bool)
-    strength = np.zeros((n, *shape))
+    capacity = max(n, 16) if growing else n
+    positions = np.full((capacity, *shape, 2), np.nan)
+    valid = np.zeros((capacity, *shape), bool)
+    strength = np.zeros((capacity, *shape))
     positions[0] = first.assignment.positions
     valid[0] = first.assignment.valid
     strength[0] = first.strength
-    yield 1, n
+    corrections = corrections or Corrections()
+
+    def so_far(count: int) -> Tracks:
+        views = (_read_only(a[:count]) for a in (positions, valid, strength))
+        return Tracks(first, params, *views, corrections=corrections)
+
+    if on_tracked is not None:
+        on_tracked(so_far(1))
+    yield 1, max(n, len(frames))
     # The first frame's dot shapes and paper texture are the tracker's references.
     tracker = Tracker.from_first_frame(first, params.pitch_mm, image0)
     del image0  # keep one frame in memory at a time
-    # The next frame is decoded in a thread while this one is analysed.
-    for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):
+    # The next frame is decoded in a thread while this one is analysed (a growing source
+    # decodes each frame as it checks that its file is complete).
+    later = frames.follow(1) if growing else prefetch(frames, start=1)
+    count = 1
+    for i, raw_frame in enumerate(later, start=1):
         frame = np.asarray(raw_frame)
         del raw_frame  # one reference: the frame is freed as soon as it is analysed
         if frame.shape != shape0:
@@ -304,21 +325,41 @@ def iter_track(
                 f"frame {i} is {frame.shape[0]}x{frame.shape[1]} px but the first frame is "
                 f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
             )
+        if i == len(positions):  # a growing source: room for as many frames again
+            positions, valid, strength = (_doubled(a, fill) for a, fill in (
+                (positions, np.nan), (valid, False), (strength, 0.0)))  # fmt: skip
         # Tracker.step tries the fast path first (track_fast), then the full search.
         positions[i], valid[i], strength[i] = tracker.step(frame)
         if on_frame is not None:
             on_frame(i, frame)
         del frame
-        yield i + 1, n
+        count = i + 1
+        if on_tracked is not None:
+            on_tracked(so_far(count))
+        yield count, max(n, len(frames))
+    if growing:
+        positions, valid, strength = (a[:count].copy() for a in (positions, valid, strength))
     return Tracks(
         first=first,
         params=params,
         positions=positions,
         valid=valid,
         strength=strength,
-        corrections=corrections or Corrections(),
+        corrections=corrections,
         report=tracker.close(),
     )
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+def _doubled(a: np.ndarray, fill: float | bool) -> np.ndarray:
+    grown = np.full((2 * len(a), *a.shape[1:]), fill, a.dtype)
+    grown[: len(a)] = a
+    return grown
 
 
 def iter_analyze(

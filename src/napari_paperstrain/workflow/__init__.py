@@ -3,7 +3,8 @@
 Check the rig's inputs, track the sequence with the plates followed, remove the camera's
 motion, measure, apply the machine's log (:func:`run_analysis`), and write the results
 folder as a whole (:func:`replace_dir`), so that every shell gives the same files by
-construction.
+construction. :class:`LiveFrames` is a folder the camera is still writing into, tracked
+by the same run as its frames come (:class:`LiveLog`: the machine's export meanwhile).
 """
 
 from napari_paperstrain.workflow._results_dir import (
@@ -17,6 +18,7 @@ from napari_paperstrain.workflow._results_dir import (
     replace_dir,
     write_done,
 )
+from napari_paperstrain.workflow._live import LiveFrames, LiveLog
 from napari_paperstrain.workflow._rig import (
     MachineOptionError,
     RigOptions,
@@ -35,6 +37,8 @@ __all__ = [
     "DONE_FILE",
     "LOCAL_COLUMNS",
     "LOCAL_DRAWN",
+    "LiveFrames",
+    "LiveLog",
     "MACHINE_FILES",
     "RESULT_FILES",
     "MachineOptionError",

@@ -39,7 +39,7 @@ DONE_FILE = "done.json"
 RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
 #: What may be replaced without asking: a folder holding only these (or nothing). The
 #: plate and machine files are results too: a project with plates writes them.
-REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES)
+REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES) | {"live.csv"}  # watch's lines
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
 

@@ -204,8 +204,10 @@ def check_rig_inputs(options: RigOptions | None, n_frames: int) -> MachineLog | 
     return read_machine_log(options.log_path, columns=options.log_columns)
 
 
-def plate_tracker(options: RigOptions | None, n_frames: int) -> PlateTracker | None:
+def plate_tracker(options: RigOptions | None, n_frames: int | None) -> PlateTracker | None:
     """The plates of ``options`` to follow while the sequence is analysed, or None.
+
+    ``n_frames`` None: a sequence that grows while it is analysed.
 
     Pass its ``step`` as ``iter_track``'s ``on_frame`` and the tracker to
     :func:`apply_rig`: the plates then cost no second read of the frames.

@@ -119,6 +119,7 @@ def iter_run(
     log: MachineLog | None = None,
     paths: Sequence[str | os.PathLike[str]] | None = None,
     on_frame: Callable[[int, np.ndarray], None] | None = None,
+    on_tracked: Callable[[Tracks], None] | None = None,
 ) -> Generator[tuple[int, int], None, RunResult]:
     """The whole run of one sequence, yielding ``(frames_done, n_frames)`` after each frame.
 
@@ -142,22 +143,36 @@ def iter_run(
         frames have them).
     on_frame : callable, optional
         ``on_frame(i, frame)`` for every frame while it is in memory, besides the plates.
+    on_tracked : callable, optional
+        ``on_tracked(tracks)`` with the tracks so far once each frame is tracked
+        (:func:`~napari_paperstrain.engine.iter_track`).
 
     Returns
     -------
     RunResult
         As the generator's return value (``StopIteration.value``).
+
+    Notes
+    -----
+    A growing source (:class:`~napari_paperstrain.workflow.LiveFrames`, a folder the camera
+    is writing into) is tracked as its frames come; the machine's log, which grows during
+    the test as well, is then read once the frames end (``log`` is not used), and the
+    caller checks the rig's inputs up front.
     """
     n = len(frames)
-    if log is None:
+    growing = bool(getattr(frames, "growing", False))
+    if growing:
+        log = None  # the export is still being written: apply_rig reads it at the end
+    elif log is None:
         log = check_rig_inputs(rig, n)
-    plates = plate_tracker(rig, n)
+    plates = plate_tracker(rig, None if growing else n)
     tracks: Tracks = yield from iter_track(
         frames,
         corners,
         params,
         corrections,
         on_frame=_chain(on_frame, None if plates is None else plates.step),
+        on_tracked=on_tracked,
     )
     if rig is None or not rig.applies():
         return RunResult(measure(tracks))

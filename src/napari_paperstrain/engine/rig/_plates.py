@@ -125,6 +125,11 @@ class _Follower:
             fitted = ref @ motion[:2, :2].T + motion[:2, 2]
             pos[np.linalg.norm(pos - fitted.reshape(pos.shape), axis=-1) > 0.1 * side] = np.nan
             h.append(motion)
+        if f >= len(self.corners):  # a growing sequence: room for as many frames again
+            grown = np.full((2 * len(self.corners), *self.first.shape), np.nan)
+            grown[: len(self.corners)] = self.corners
+            self.corners = grown
+            self.reacquired = np.concatenate([self.reacquired, np.zeros(len(self.reacquired), bool)])
         self.corners[f] = pos
 
     def track(self) -> PlateTrack:
@@ -145,7 +150,9 @@ class PlateTracker:
         Each plate's region in frame 0 (:func:`find_chessboard_corners`).
     pattern : (int, int), optional
         The boards' inner corners; the largest board in each region when omitted.
-    n_frames : int
+    n_frames : int or None
+        The sequence's length; None for a sequence that grows while it is followed (a
+        folder a camera writes into): its tracks then hold the frames fed so far.
     names : sequence of str, optional
         What to call each plate in an error (default "plate 1", "plate 2", ...).
     """
@@ -154,10 +161,12 @@ class PlateTracker:
         self,
         regions: Sequence,
         pattern: tuple[int, int] | None = None,
-        n_frames: int = 1,
+        n_frames: int | None = 1,
         names: Sequence[str] | None = None,
     ) -> None:
-        self.regions, self.pattern, self.n_frames = list(regions), pattern, int(n_frames)
+        self.growing = n_frames is None
+        self.regions, self.pattern = list(regions), pattern
+        self.n_frames = 16 if n_frames is None else int(n_frames)
         self.names = list(names or (f"plate {i + 1}" for i in range(len(self.regions))))
         self._followers: list[_Follower] = []
         self._next = 0
@@ -179,7 +188,7 @@ class PlateTracker:
         PlateError
             Frame 0 shows no chessboard in a region (named).
         """
-        if f != self._next or f >= self.n_frames:
+        if f != self._next or (f >= self.n_frames and not self.growing):
             raise ValueError(f"plates fed frame {f}, expected {self._next} of {self.n_frames}")
         if f == 0:
             # Frame 0 is searched whole; the later frames are only read around the corners.
@@ -197,7 +206,7 @@ class PlateTracker:
     @property
     def complete(self) -> bool:
         """Whether every frame has been fed."""
-        return self._next == self.n_frames
+        return not self.growing and self._next == self.n_frames
 
     def tracks(self) -> list[PlateTrack]:
         """One :class:`PlateTrack` per region, in order (frames not fed yet are NaN).
@@ -207,7 +216,11 @@ class PlateTracker:
         list of PlateTrack
             In the order of the regions.
         """
-        return [follower.track() for follower in self._followers]
+        tracks = [follower.track() for follower in self._followers]
+        if self.growing:
+            n = self._next
+            return [PlateTrack(t.corners[:n], t.valid[:n], t.reacquired[:n]) for t in tracks]
+        return tracks
 
 
 def track_plates(
