@@ -4,8 +4,8 @@ The camera (tethered shooting) writes each frame into FOLDER as it is taken; ``w
 tracks each frame once its file is complete (:class:`~napari_paperstrain.workflow.LiveFrames`),
 prints one line per frame and appends it to ``DIR/live.csv`` (flushed per line), and stops
 on Ctrl-C, after ``--idle-timeout`` or, with ``--stop-at-break``, at the break. It then
-writes ``analyze``'s results folder, from the same run (:func:`~napari_paperstrain.workflow.iter_run`
-over the growing folder): the files are those ``analyze`` gives on the folder afterwards.
+writes ``analyze``'s results folder from the same run (``iter_run`` over the growing
+folder): the files are those ``analyze`` gives on the folder afterwards.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ class _Lines:
             self.log = LiveLog(options.log_path, options.log_columns)
         self.dt = None if options is None else options.time_shift_s
         self.interval = None if options is None else options.frame_interval_s
-        self.fh = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 -- closed by close()
+        self.fh = open(path, "w", newline="", encoding="utf-8")
         self.csv = csv.writer(self.fh)
         self.csv.writerow(LIVE_COLUMNS)
         self.fh.flush()
@@ -232,12 +232,18 @@ def cmd_watch(args) -> int:
     source = frames
     final = frames.final_paths
     if final != list(frames.paths):
-        # A late file: the final results are of the whole folder in file order, as analyze.
-        _say("a frame came late: the sequence is tracked again in file order")
+        # A late file, or files taken by capture time against their names' order: the
+        # final results are of every complete frame in file order, as analyze's.
+        _say(
+            "the frames were tracked in another order than their names' (a late file or "
+            "capture times out of name order): the sequence is tracked again in file order"
+        )
         source = FrameSequence(final, args.raw_route)
         corners, roi_record = choose_corners(roi, source)
         log = check_rig_inputs(options, len(source))
-        run = _run_with_progress(source, corners, params, "watch", args.quiet, rig=options, log=log)
+        run = _run_with_progress(
+            source, corners, params, "watch", args.quiet, rig=options, log=log
+        )
     _warn_numbering_gaps(source.paths)
 
     def keep_lines(tmp: Path) -> None:

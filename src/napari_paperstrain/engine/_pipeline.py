@@ -44,7 +44,7 @@ from napari_paperstrain.engine.strain import (
     scale_from_grid,
     strain_profiles,
 )
-from napari_paperstrain.engine.track import Tracker, dot_asymmetry
+from napari_paperstrain.engine.track import Tracker, TrackReport, dot_asymmetry
 
 __all__ = ["analyze", "iter_analyze", "iter_track", "measure", "setup_first_frame"]
 
@@ -293,22 +293,8 @@ def iter_track(
     if on_frame is not None:
         on_frame(0, image0)
     shape0 = image0.shape
-    shape = first.assignment.valid.shape
-    capacity = max(n, 16) if growing else n
-    positions = np.full((capacity, *shape, 2), np.nan)
-    valid = np.zeros((capacity, *shape), bool)
-    strength = np.zeros((capacity, *shape))
-    positions[0] = first.assignment.positions
-    valid[0] = first.assignment.valid
-    strength[0] = first.strength
-    corrections = corrections or Corrections()
-
-    def so_far(count: int) -> Tracks:
-        views = (_read_only(a[:count]) for a in (positions, valid, strength))
-        return Tracks(first, params, *views, corrections=corrections)
-
-    if on_tracked is not None:
-        on_tracked(so_far(1))
+    rows = _Rows(first, params, corrections or Corrections(), n, growing)
+    rows.put(0, first.assignment.positions, first.assignment.valid, first.strength, on_tracked)
     yield 1, max(n, len(frames))
     # The first frame's dot shapes and paper texture are the tracker's references.
     tracker = Tracker.from_first_frame(first, params.pitch_mm, image0)
@@ -316,7 +302,6 @@ def iter_track(
     # The next frame is decoded in a thread while this one is analysed (a growing source
     # decodes each frame as it checks that its file is complete).
     later = frames.follow(1) if growing else prefetch(frames, start=1)
-    count = 1
     for i, raw_frame in enumerate(later, start=1):
         frame = np.asarray(raw_frame)
         del raw_frame  # one reference: the frame is freed as soon as it is analysed
@@ -325,29 +310,62 @@ def iter_track(
                 f"frame {i} is {frame.shape[0]}x{frame.shape[1]} px but the first frame is "
                 f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
             )
-        if i == len(positions):  # a growing source: room for as many frames again
-            positions, valid, strength = (_doubled(a, fill) for a, fill in (
-                (positions, np.nan), (valid, False), (strength, 0.0)))  # fmt: skip
         # Tracker.step tries the fast path first (track_fast), then the full search.
-        positions[i], valid[i], strength[i] = tracker.step(frame)
+        found = tracker.step(frame)
         if on_frame is not None:
             on_frame(i, frame)
         del frame
-        count = i + 1
+        rows.put(i, *found, on_tracked)
+        yield i + 1, max(n, len(frames))
+    return rows.tracks(tracker.close())
+
+
+class _Rows:
+    """Positions, validity and strengths per frame as they are tracked: room for ``n``
+    frames, grown as needed for a growing source."""
+
+    def __init__(
+        self,
+        first: FirstFrame,
+        params: Parameters,
+        corrections: Corrections,
+        n: int,
+        growing: bool,
+    ) -> None:
+        self.first, self.params, self.corrections = first, params, corrections
+        self.growing, self.count = growing, 0
+        shape = first.assignment.valid.shape
+        rows = max(n, 16) if growing else n
+        self.positions = np.full((rows, *shape, 2), np.nan)
+        self.valid = np.zeros((rows, *shape), bool)
+        self.strength = np.zeros((rows, *shape))
+
+    def put(
+        self,
+        i: int,
+        positions: np.ndarray,
+        valid: np.ndarray,
+        strength: np.ndarray,
+        on_tracked: Callable[[Tracks], None] | None,
+    ) -> None:
+        if i == len(self.positions):  # a growing source: room for as many frames again
+            self.positions = _doubled(self.positions, np.nan)
+            self.valid = _doubled(self.valid, False)
+            self.strength = _doubled(self.strength, 0.0)
+        self.positions[i], self.valid[i], self.strength[i] = positions, valid, strength
+        self.count = i + 1
         if on_tracked is not None:
-            on_tracked(so_far(count))
-        yield count, max(n, len(frames))
-    if growing:
-        positions, valid, strength = (a[:count].copy() for a in (positions, valid, strength))
-    return Tracks(
-        first=first,
-        params=params,
-        positions=positions,
-        valid=valid,
-        strength=strength,
-        corrections=corrections,
-        report=tracker.close(),
-    )
+            views = (_read_only(a[: self.count]) for a in self._arrays())
+            on_tracked(Tracks(self.first, self.params, *views, corrections=self.corrections))
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.positions, self.valid, self.strength
+
+    def tracks(self, report: TrackReport) -> Tracks:
+        arrays = self._arrays()
+        if self.growing:
+            arrays = tuple(a[: self.count].copy() for a in arrays)
+        return Tracks(self.first, self.params, *arrays, self.corrections, report)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ construction. :class:`LiveFrames` is a folder the camera is still writing into, 
 by the same run as its frames come (:class:`LiveLog`: the machine's export meanwhile).
 """
 
+from napari_paperstrain.workflow._live import LiveFrames, LiveLog
 from napari_paperstrain.workflow._results_dir import (
     DONE_FILE,
     RESULT_FILES,
@@ -18,7 +19,6 @@ from napari_paperstrain.workflow._results_dir import (
     replace_dir,
     write_done,
 )
-from napari_paperstrain.workflow._live import LiveFrames, LiveLog
 from napari_paperstrain.workflow._rig import (
     MachineOptionError,
     RigOptions,
@@ -37,10 +37,10 @@ __all__ = [
     "DONE_FILE",
     "LOCAL_COLUMNS",
     "LOCAL_DRAWN",
-    "LiveFrames",
-    "LiveLog",
     "MACHINE_FILES",
     "RESULT_FILES",
+    "LiveFrames",
+    "LiveLog",
     "MachineOptionError",
     "RigOptions",
     "RunResult",

@@ -18,10 +18,11 @@ A file is taken only when complete:
 A file that stays unreadable for ``unreadable_s`` gets one warning and is left out (taken
 again if it changes later). Files complete at the same time are taken in capture-time
 order (:func:`~napari_paperstrain.engine.rig.read_image_time`, by name without one). A
-file that completes after a later one (by name, the order ``analyze`` uses) has been
-tracked is *late*: the live pass cannot go back for it, so it is left out of the live view
-and :attr:`LiveFrames.final_paths` holds it in its place; the caller then runs the
-sequence again in that order for the final results.
+file that completes after a later one (by capture time, else by name) has been tracked is
+*late*: the live pass cannot go back for it, so it is left out of the live view. The
+final results are of :attr:`LiveFrames.final_paths`, every complete frame in ``analyze``'s
+order (by name); when the frames were taken in another order, the caller runs the
+sequence again in that order.
 
 The frames are decoded at most ``ahead`` files ahead of the tracking (memory: that many
 frames); when they complete faster than they are tracked, :meth:`LiveFrames.lag` says by
@@ -76,6 +77,8 @@ class _Seen:
     state: str = "new"  # new, ready, queued, taken, late, skipped
     completed_at: float = 0.0
     capture_s: float | None = field(default=None)
+    timed: bool = False  # capture time looked for
+    retry_at: float = 0.0  # a failed decode is tried again from then
 
 
 class LiveFrames(collections.abc.Sequence):
@@ -188,7 +191,7 @@ class LiveFrames(collections.abc.Sequence):
             pending = sum(s.state in ("ready", "queued") for s in self._seen.values())
             return len(self._taken) + pending
 
-    def __getitem__(self, index):  # noqa: ANN001 -- int, as a Sequence's
+    def __getitem__(self, index):
         if isinstance(index, slice):
             raise TypeError("a live sequence cannot be sliced; use its paths")
         i = int(index)
@@ -259,7 +262,9 @@ class LiveFrames(collections.abc.Sequence):
         the seconds since the oldest of them completed (0 when caught up)."""
         now = time.monotonic()
         with self._cond:
-            waiting = [s.completed_at for s in self._seen.values() if s.state in ("ready", "queued")]
+            waiting = [
+                s.completed_at for s in self._seen.values() if s.state in ("ready", "queued")
+            ]
         return len(waiting), (now - min(waiting)) if waiting else 0.0
 
     def stop(self, reason: str = "stopped") -> None:
@@ -325,30 +330,31 @@ class LiveFrames(collections.abc.Sequence):
             name = entry.name
             if name.startswith(".") or os.path.splitext(name)[1].lower() not in _KNOWN:
                 continue
-            try:
-                st = entry.stat()
-            except OSError:
-                continue  # renamed or removed meanwhile
-            if not entry.is_file():
-                continue
-            path = self.folder / name
-            stat = (st.st_size, st.st_mtime_ns)
-            seen = self._seen.get(path)
-            if seen is None or seen.stat != stat:
-                if seen is not None and seen.state in ("taken", "queued", "ready"):
-                    continue  # rewritten after it was read: the frame read stays
-                # New, or changed (a file left out is looked at again when it changes).
-                with self._cond:
-                    self._seen[path] = seen = _Seen(stat, now)
-            # By this process's clock: file times may be seconds coarse (FAT, SMB) or skewed.
-            if seen.state != "new" or st.st_size == 0 or now - seen.since < self.settle_s:
-                continue
-            if _locked(path):
-                continue
-            seen.completed_at = seen.completed_at or now
+            with contextlib.suppress(OSError):  # renamed or removed meanwhile
+                if entry.is_file():
+                    self._look(self.folder / name, entry.stat(), now)
+
+    def _look(self, path: Path, st: os.stat_result, now: float) -> None:
+        """Mark ``path`` ready once its size and time have settled and no lock holds it."""
+        stat = (st.st_size, st.st_mtime_ns)
+        seen = self._seen.get(path)
+        if seen is None or seen.stat != stat:
+            if seen is not None and seen.state in ("taken", "queued", "ready"):
+                return  # rewritten after it was read: the frame read stays
+            # New, or changed (a file left out is looked at again when it changes).
             with self._cond:
-                seen.state = "ready"
+                self._seen[path] = seen = _Seen(stat, now)
+        # By this process's clock: file times may be seconds coarse (FAT, SMB) or skewed.
+        settled = st.st_size > 0 and now - seen.since >= self.settle_s
+        if seen.state != "new" or not settled or now < seen.retry_at or _locked(path):
+            return
+        seen.completed_at = seen.completed_at or now
+        with self._cond:
+            seen.state = "ready"
+        if seen.failed_at is None:
             self._last_new = now
+        if not seen.timed:
+            seen.timed = True
             with contextlib.suppress(Exception):  # no capture time: ordered by name
                 seen.capture_s = read_image_time(path).time_s
 
@@ -378,9 +384,14 @@ class LiveFrames(collections.abc.Sequence):
 
     def _take(self, path: Path) -> None:
         seen = self._seen[path]
-        newest = max((natural_sort_key(p) for p, s in self._seen.items()
-                      if s.state in ("taken", "queued")), default=None)  # fmt: skip
-        late = newest is not None and natural_sort_key(path) < newest
+        handed = [(p, s) for p, s in self._seen.items() if s.state in ("taken", "queued")]
+        # Before a frame handed out already: by capture time where both have one, else by
+        # name. The tracking cannot go back for it.
+        if seen.capture_s is not None:
+            times = [s.capture_s for _, s in handed if s.capture_s is not None]
+            late = bool(times) and seen.capture_s < max(times)
+        else:
+            late = any(natural_sort_key(path) < natural_sort_key(p) for p, _ in handed)
         kind = "raw" if path.suffix.lower() in RAW_EXTENSIONS else "image"
         if self._kind is not None and kind != self._kind:
             seen.state = "skipped"
@@ -410,7 +421,7 @@ class LiveFrames(collections.abc.Sequence):
             seen.state = "late"
             self._warn(
                 f"{path.name} completed after a later frame was tracked: it is left out of "
-                "the live view and the sequence is tracked again in file order at the end"
+                "the live view, and the sequence is tracked again in file order at the end"
             )
             return
         self._route, self._kind = route, kind
@@ -428,6 +439,7 @@ class LiveFrames(collections.abc.Sequence):
         seen.why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         if now - seen.failed_at < self.unreadable_s and not self._stopping.is_set():
             seen.state = "new"  # perhaps still being written in place: read it again
+            seen.retry_at = now + 0.2
             return
         seen.state = "skipped"
         self._warn(f"{seen.why}; it is left out (fix or remove it: analyze refuses it)")
@@ -483,11 +495,11 @@ class LiveLog:
         self._stat: tuple[int, int] | None = None
         self._read_at = -np.inf
 
-    def read(self) -> MachineLog | None:
-        """The log so far (re-read when it changed and ``min_interval_s`` has passed);
-        None while the file is missing or holds no table yet (:attr:`error` says why)."""
-        now = time.monotonic()
-        if now - self._read_at < self.min_interval_s:
+    def read(self, *, now: bool = False) -> MachineLog | None:
+        """The log so far (re-read when it changed and ``min_interval_s`` has passed, or
+        ``now``); None while the file is missing or holds no table yet (:attr:`error`
+        says why)."""
+        if not now and time.monotonic() - self._read_at < self.min_interval_s:
             return self.log
         try:
             st = self.path.stat()
@@ -496,7 +508,7 @@ class LiveLog:
             return self.log
         if (st.st_size, st.st_mtime_ns) == self._stat:
             return self.log
-        self._read_at, t0 = now, time.perf_counter()
+        self._read_at, t0 = time.monotonic(), time.perf_counter()
         try:
             data = self.path.read_bytes()
         except OSError as exc:
@@ -517,6 +529,8 @@ class LiveLog:
     def force(self, image_t: float, dt: float) -> float:
         """The force (N) at machine time ``image_t + dt``; NaN until the log reaches it."""
         log = self.read()
+        if log is None or not len(log) or np.nanmax(log.time_s) < image_t + dt:
+            log = self.read(now=True)  # the frame is newer than the log read: read it again
         if log is None or not len(log):
             return float("nan")
         return float(force_at(np.array([image_t]), dt, log)[0])

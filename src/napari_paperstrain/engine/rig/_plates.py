@@ -129,7 +129,9 @@ class _Follower:
             grown = np.full((2 * len(self.corners), *self.first.shape), np.nan)
             grown[: len(self.corners)] = self.corners
             self.corners = grown
-            self.reacquired = np.concatenate([self.reacquired, np.zeros(len(self.reacquired), bool)])
+            self.reacquired = np.concatenate(
+                [self.reacquired, np.zeros(len(self.reacquired), bool)]
+            )
         self.corners[f] = pos
 
     def track(self) -> PlateTrack:
