@@ -39,7 +39,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -463,12 +463,15 @@ def _locked(path: Path) -> bool:
 
 
 class LiveLog:
-    """The testing machine's export while the test runs: read again as it grows.
+    """The testing machine's export while the test runs, read incrementally as it grows.
 
-    Each read parses the file so far (its complete lines: a row half written is left for
-    the next read) with :func:`~napari_paperstrain.engine.io.read_machine_log`, at most
-    every ``min_interval_s`` and only when the file has changed; the machine's few samples
-    a second keep that to milliseconds (benchmarks/bench_live.py prints it).
+    The first read parses the file so far with
+    :func:`~napari_paperstrain.engine.io.read_machine_log`; each later one parses only the
+    complete lines added since (a row half written is left for the next read), under the
+    file's own header, and appends them, so that a read costs the new rows only
+    (benchmarks/bench_live.py prints both). A chunk that does not read as the same table
+    makes the whole file be read again. Reads happen at most every ``min_interval_s`` and
+    only when the file has changed.
 
     Parameters
     ----------
@@ -494,9 +497,11 @@ class LiveLog:
         self.read_s = 0.0  # how long the last read took
         self._stat: tuple[int, int] | None = None
         self._read_at = -np.inf
+        self._header = b""  # the lines above the table
+        self._done = 0  # bytes of complete lines read
 
     def read(self, *, now: bool = False) -> MachineLog | None:
-        """The log so far (re-read when it changed and ``min_interval_s`` has passed, or
+        """The log so far (read on when it changed and ``min_interval_s`` has passed, or
         ``now``); None while the file is missing or holds no table yet (:attr:`error`
         says why)."""
         if not now and time.monotonic() - self._read_at < self.min_interval_s:
@@ -510,21 +515,52 @@ class LiveLog:
             return self.log
         self._read_at, t0 = time.monotonic(), time.perf_counter()
         try:
-            data = self.path.read_bytes()
+            with open(self.path, "rb") as fh:
+                if self.log is not None and st.st_size >= self._done:
+                    fh.seek(self._done)
+                    new = fh.read()
+                else:  # the first read, or a file written anew
+                    self.log, self._done, new = None, 0, fh.read()
         except OSError as exc:
             self.error = f"{self.path.name}: {exc.strerror or exc}"
             return self.log
-        data = data[: data.rfind(b"\n") + 1]  # complete lines only
+        new = new[: new.rfind(b"\n") + 1]  # complete lines only
+        if new:
+            self._add(new)
+        self._stat = (st.st_size, st.st_mtime_ns)
+        self.read_s = time.perf_counter() - t0
+        return self.log
+
+    def _parse(self, data: bytes) -> MachineLog | None:
         with tempfile.TemporaryDirectory(prefix="paperstrain-log-") as tmp:
             part = Path(tmp) / self.path.name
             part.write_bytes(data)
             try:
-                self.log, self.error = read_machine_log(part, columns=self.columns), None
-            except MachineError as exc:  # too few lines yet
+                return read_machine_log(part, columns=self.columns)
+            except MachineError as exc:  # too few lines yet, or a chunk of another table
                 self.error = str(exc).splitlines()[0]
-        self._stat = (st.st_size, st.st_mtime_ns)
-        self.read_s = time.perf_counter() - t0
-        return self.log
+                return None
+
+    def _add(self, new: bytes) -> None:
+        if self.log is not None:
+            chunk = self._parse(self._header + new)
+            if chunk is not None and chunk.columns == self.log.columns:
+                self.log = _joined(self.log, chunk)
+                self._done += len(new)
+                self.error = None
+                return
+            self.log, self._done = None, 0  # read the whole file again
+            with open(self.path, "rb") as fh:
+                new = fh.read()
+            new = new[: new.rfind(b"\n") + 1]
+        log = self._parse(new)
+        if log is None:
+            return
+        # The table is the file's last lines (the export grows at its end): above them,
+        # the header that every later chunk is read under.
+        lines = new.splitlines(keepends=True)
+        self._header = b"".join(lines[: max(len(lines) - len(log), 0)])
+        self.log, self._done, self.error = log, len(new), None
 
     def force(self, image_t: float, dt: float) -> float:
         """The force (N) at machine time ``image_t + dt``; NaN until the log reaches it."""
@@ -534,3 +570,19 @@ class LiveLog:
         if log is None or not len(log):
             return float("nan")
         return float(force_at(np.array([image_t]), dt, log)[0])
+
+
+def _joined(log: MachineLog, more: MachineLog) -> MachineLog:
+    """``log`` with the rows of ``more`` (the same columns) after its own."""
+    channels = {
+        k: np.concatenate([v, more.channels[k]])
+        for k, v in log.channels.items()
+        if k in more.channels
+    }
+    return replace(
+        log,
+        time_s=np.concatenate([log.time_s, more.time_s]),
+        force_n=np.concatenate([log.force_n, more.force_n]),
+        crosshead_mm=np.concatenate([log.crosshead_mm, more.crosshead_mm]),
+        channels=channels,
+    )
