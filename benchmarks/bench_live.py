@@ -34,7 +34,8 @@ from pathlib import Path
 import numpy as np
 import rawpy
 
-sys.path.insert(0, str(Path(__file__).parent))
+# The full-size DNGs (benchmarks/) and the TIFF writer of the tests (tests/_frames.py).
+sys.path[:0] = [str(Path(__file__).parent), str(Path(__file__).resolve().parents[1] / "tests")]
 
 from napari_paperstrain.cli import main  # noqa: E402
 from napari_paperstrain.engine import synth  # noqa: E402
@@ -130,8 +131,10 @@ def bench_log() -> None:
         force = log.force(600.5, 0.0)
         step = time.perf_counter() - t0
     assert len(log.log) == len(rows) and abs(force - 6005.0) < 1e-6, (len(log.log), force)
-    print(f"\nmachine log of {n} rows (10 min at 50 Hz): first read {whole:.3f} s; "
-          f"1 s more ({len(rows) - n} rows) read on in {step * 1e3:.1f} ms")
+    print(
+        f"\nmachine log of {n} rows (10 min at 50 Hz): first read {whole:.3f} s; "
+        f"1 s more ({len(rows) - n} rows) read on in {step * 1e3:.1f} ms"
+    )
 
 
 def main_bench() -> None:
@@ -143,7 +146,7 @@ def main_bench() -> None:
     print(f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
     seq = synth.demo_sequence(n_frames=args.demo_frames)
     with tempfile.TemporaryDirectory() as tmp:
-        from tests_frames import write_tiffs  # tests/_frames.py
+        from _frames import write_tiffs
 
         folder = write_tiffs(seq.frames, Path(tmp))
         files = sorted(folder.iterdir(), key=lambda q: int(q.stem[4:]))
@@ -165,7 +168,4 @@ def main_bench() -> None:
 
 
 if __name__ == "__main__":
-    tests = Path(__file__).resolve().parents[1] / "tests"
-    sys.path.insert(0, str(tests))
-    sys.modules["tests_frames"] = __import__("_frames")
     main_bench()

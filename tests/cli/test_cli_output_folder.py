@@ -35,13 +35,13 @@ def _args(frames, out) -> list[str]:
 def _tracked(monkeypatch) -> list[int]:
     """Count the frames the CLI tracks, to show a refusal came before the tracking."""
     calls: list[int] = []
-    real = cli._run_with_progress
+    real = cli.run_with_progress
 
     def counting(frames, *args, **kwargs):
         calls.append(len(frames))
         return real(frames, *args, **kwargs)
 
-    monkeypatch.setattr(cli, "_run_with_progress", counting)
+    monkeypatch.setattr(cli, "run_with_progress", counting)
     return calls
 
 

@@ -70,7 +70,7 @@ def parse_roi(text: str) -> np.ndarray:
     return np.array(values).reshape(4, 2)
 
 
-def _run_with_progress(
+def run_with_progress(
     frames,
     corners,
     params,
@@ -118,7 +118,7 @@ def print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> No
         print(f"results in {out}")
 
 
-def _warn_numbering_gaps(paths) -> None:
+def warn_numbering_gaps(paths) -> None:
     """One stderr line when the file numbers jump: a frame is missing in the middle."""
     gaps = numbering_gaps(paths)
     if gaps:
@@ -137,7 +137,7 @@ def cmd_analyze(args) -> int:
         frames = open_sequence(source, args.raw_route)
     except FrameError as exc:
         raise UsageError(str(exc)) from None
-    _warn_numbering_gaps(frames.paths)
+    warn_numbering_gaps(frames.paths)
     try:
         params = Parameters(
             args.res,
@@ -155,11 +155,11 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
-    out = _checked_out(args.out)  # so does an output folder that cannot be written
+    out = checked_out(args.out)  # so does an output folder that cannot be written
     corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
-    run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
+    run = run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
     write_analysis(args, out, run, frames, nodes, roi_record)
     return 0
 
@@ -187,7 +187,7 @@ def write_analysis(
     print_summary(analysis, out, command)
 
 
-def _checked_out(path: str) -> Path:
+def checked_out(path: str) -> Path:
     """``--out``, refused before any work unless it can be written as a whole."""
     out = Path(path)
     try:
@@ -201,7 +201,7 @@ def cmd_demo(args) -> int:
     from napari_paperstrain.engine import synth
 
     t0 = time.perf_counter()
-    out = _checked_out(args.out)  # the default, ./paperstrain-demo, may be the user's
+    out = checked_out(args.out)  # the default, ./paperstrain-demo, may be the user's
     seq = synth.demo_sequence()
     if not args.quiet:
         rows, cols = seq.frames[0].shape
@@ -211,7 +211,7 @@ def cmd_demo(args) -> int:
             f"{time.perf_counter() - t0:.1f} s"
         )
     params = Parameters(pitch_mm=seq.pitch_mm)
-    a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet).analysis
+    a = run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet).analysis
     names = [f"demo_{i:03d}" for i in range(len(seq.frames))]
     replace_dir(out, lambda folder: write_results(a, folder, names))
     print_summary(a, out, "demo")

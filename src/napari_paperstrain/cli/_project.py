@@ -99,7 +99,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``paperstrain run PROJECT [--out DIR]``."""
     from napari_paperstrain.cli._main import print_summary  # here: cli imports this module
 
-    # cli._run_with_progress takes no corrections, so the bar is fed by run_project.
+    # cli.run_with_progress takes no corrections, so the bar is fed by run_project.
     with (
         tqdm(desc="run", unit="frame", file=sys.stderr, disable=args.quiet, leave=False) as bar,
         _reported_frame_warnings("run"),

@@ -26,10 +26,10 @@ import numpy as np
 from napari_paperstrain.cli._geometry import calibrated_lens, choose_corners
 from napari_paperstrain.cli._main import (
     UsageError,
-    _checked_out,
-    _run_with_progress,
-    _warn_numbering_gaps,
+    checked_out,
     parse_roi,
+    run_with_progress,
+    warn_numbering_gaps,
     write_analysis,
 )
 from napari_paperstrain.cli._rig_flags import local_nodes, rig_options
@@ -194,7 +194,7 @@ def cmd_watch(args) -> int:
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"FOLDER {folder} is a file; give the folder the camera writes into")
     nodes = local_nodes(args)
-    out = _checked_out(args.out)
+    out = checked_out(args.out)
     options = rig_options(args)
     if options is not None:  # a bad interval or plate flag fails before the test starts
         check_rig_inputs(replace(options, log_path=None), 0)
@@ -241,10 +241,8 @@ def cmd_watch(args) -> int:
         source = FrameSequence(final, args.raw_route)
         corners, roi_record = choose_corners(roi, source)
         log = check_rig_inputs(options, len(source))
-        run = _run_with_progress(
-            source, corners, params, "watch", args.quiet, rig=options, log=log
-        )
-    _warn_numbering_gaps(source.paths)
+        run = run_with_progress(source, corners, params, "watch", args.quiet, rig=options, log=log)
+    warn_numbering_gaps(source.paths)
 
     def keep_lines(tmp: Path) -> None:
         shutil.copyfile(out / LIVE_FILE, tmp / LIVE_FILE)
