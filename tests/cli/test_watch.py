@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import csv
 import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -191,3 +194,30 @@ def test_watch_with_a_growing_machine_log(tmp_path, capsys):
     force = np.array([float(r["force_n"]) for r in live])
     np.testing.assert_allclose(force, stiffness * seq.jaw_mm, atol=0.05)
     capsys.readouterr()
+
+
+@pytest.mark.slow  # about 10 s: a process of its own, then analyze
+def test_ctrl_c_stops_the_watch_and_writes_the_results(demo, tmp_path):
+    seq, src = demo
+    folder, out = tmp_path / "camera", tmp_path / "watch"
+    folder.mkdir()
+    names = sorted((p.name for p in src.iterdir()), key=lambda n: int(n[4:-4]))[:4]
+    for name in names:
+        (folder / name).write_bytes((src / name).read_bytes())
+    code = "import sys; from napari_paperstrain.cli import main; sys.exit(main(sys.argv[1:]))"
+    args = [sys.executable, "-c", code, "watch", str(folder), "--roi", _roi(seq)]
+    proc = subprocess.Popen([*args, "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    live = out / "live.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # every frame's line written: the watch waits
+        if live.exists() and live.read_text().count("\n") == 1 + len(names):
+            break
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 0, stderr
+    assert "stopping" in stderr and "stopped (Ctrl-C) after 4 frames" in stderr
+    ref = tmp_path / "analyze"
+    assert main(["analyze", str(folder), "--roi", _roi(seq), "--out", str(ref), "--quiet"]) == 0
+    _same_files(ref, out)
