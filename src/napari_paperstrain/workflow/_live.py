@@ -34,6 +34,7 @@ from __future__ import annotations
 import collections
 import collections.abc
 import contextlib
+import logging
 import os
 import tempfile
 import threading
@@ -64,6 +65,18 @@ except ImportError:  # pragma: no cover - Windows: a file being written does not
 __all__ = ["LiveFrames", "LiveLog"]
 
 _KNOWN = IMAGE_EXTENSIONS | RAW_EXTENSIONS
+_THREAD = "paperstrain-live"
+
+
+class _FollowerQuiet(logging.Filter):
+    """Drops the readers' log records from the follower thread: a file it retries while
+    it is written, or leaves out, is reported once by the follower itself."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.threadName != _THREAD
+
+
+_QUIET = _FollowerQuiet()
 
 
 @dataclass
@@ -144,7 +157,10 @@ class LiveFrames(collections.abc.Sequence):
         self._last_new = time.monotonic()
         self.stop_reason: str | None = None
         self._cache: tuple[int, np.ndarray] | None = None
-        self._thread = threading.Thread(target=self._run, name="paperstrain-live", daemon=True)
+        for name in ("tifffile", "imageio", "PIL"):
+            if _QUIET not in logging.getLogger(name).filters:
+                logging.getLogger(name).addFilter(_QUIET)
+        self._thread = threading.Thread(target=self._run, name=_THREAD, daemon=True)
         self._thread.start()
 
     # -- the sequence -----------------------------------------------------------------
