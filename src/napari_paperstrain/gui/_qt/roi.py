@@ -11,6 +11,7 @@ from qtpy.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushBut
 
 from napari_paperstrain.engine.detect import corner_outside
 from napari_paperstrain.engine.grid import order_corners
+from napari_paperstrain.gui._qt.live import add_live_toggle
 from napari_paperstrain.gui._qt.propose import add_propose_button
 from napari_paperstrain.gui._state import (
     ROI_LAYER,
@@ -69,6 +70,7 @@ class RoiWidget(QWidget):
         viewer.layers.events.removed.connect(self._on_layers_changed)
         self._on_layers_changed()
         self.propose_button = add_propose_button(self)
+        self.live = add_live_toggle(self)
 
     # -- frames ---------------------------------------------------------------------
     def _image_layers(self) -> list[Image]:
