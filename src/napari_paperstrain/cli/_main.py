@@ -46,6 +46,7 @@ from napari_paperstrain.engine.io import (
 from napari_paperstrain.engine.strain import NodeChoice, local_curves
 from napari_paperstrain.project import save_project
 from napari_paperstrain.workflow import (
+    OutputOptions,
     RigOptions,
     RunResult,
     check_rig_inputs,
@@ -86,7 +87,7 @@ def parse_roi(text: str) -> np.ndarray:
     return np.array(values).reshape(4, 2)
 
 
-def _run_with_progress(
+def run_with_progress(
     frames,
     corners,
     params,
@@ -134,7 +135,7 @@ def print_summary(a: Analysis, out: Path | None, command: str = "analyze") -> No
         print(f"results in {out}")
 
 
-def _warn_numbering_gaps(paths, command: str = "analyze") -> None:
+def warn_numbering_gaps(paths, command: str = "analyze") -> None:
     """One stderr line when the file numbers jump: a frame is missing in the middle."""
     gaps = numbering_gaps(paths)
     if gaps:
@@ -171,7 +172,7 @@ def analyze_inputs(
     is looked for (``analyze`` checks its ``--out`` there).
     """
     frames = _frames_of(args)
-    _warn_numbering_gaps(frames.paths, command)
+    warn_numbering_gaps(frames.paths, command)
     try:
         params = Parameters(
             args.res,
@@ -211,32 +212,53 @@ def cmd_analyze(args) -> int:
         from napari_paperstrain.cli._project_cmd import check_projectable, project_of
 
         target = check_projectable(args, args.save_project)  # before any work
-    inputs = analyze_inputs(args, then=lambda: _checked_out(args.out))
+    inputs = analyze_inputs(args, then=lambda: checked_out(args.out))
     out = Path(args.out)  # checked by analyze_inputs
     if args.save_project is not None:
         project = project_of(inputs, target)  # the frames fingerprinted as they are read
     frames, options, log, nodes = inputs.frames, inputs.rig, inputs.log, inputs.nodes
-    run = _run_with_progress(
+    run = run_with_progress(
         frames, inputs.corners, inputs.params, "analyze", args.quiet, rig=options, log=log
     )
-    analysis = run.analysis
-    if nodes is not None:  # a node outside the grid fails before any file is written
-        local_curves(analysis, nodes)
-    outputs.check(analysis)
-    record = {**inputs.roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
-
-    def fill(folder: Path) -> None:
-        write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes, outputs=outputs)
-        report_geometry(analysis, folder, record)
-
-    # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
-    # mix of two runs, and no file of an earlier run with other options stays behind.
-    replace_dir(out, fill)
-    print_summary(analysis, out)
+    write_analysis(args, out, run, frames, nodes, inputs.roi_record, outputs=outputs)
     if project is not None:
         save_project(project)
         print(f"project saved to {project.path}")
     return 0
+
+
+def write_analysis(
+    args: argparse.Namespace,
+    out: Path,
+    run: RunResult,
+    frames: FrameSequence,
+    nodes: tuple[NodeChoice, ...] | None,
+    roi_record: dict,
+    *,
+    command: str = "analyze",
+    outputs: OutputOptions | None = None,
+    extra: Callable[[Path], object] | None = None,
+) -> None:
+    """``analyze``'s results folder of a run (``watch`` writes the same): ``extra(folder)``
+    adds files of its own."""
+    analysis = run.analysis
+    if nodes is not None:  # a node outside the grid fails before any file is written
+        local_curves(analysis, nodes)
+    if outputs is not None:
+        outputs.check(analysis)
+    record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
+    names = [p.name for p in frames.paths]
+
+    def fill(folder: Path) -> None:
+        write_run(folder, run, names, local_nodes=nodes, command=command, outputs=outputs)
+        report_geometry(analysis, folder, record)
+        if extra is not None:
+            extra(folder)
+
+    # As a whole, as `run` does: a failure or a kill leaves the previous results, never a
+    # mix of two runs, and no file of an earlier run with other options stays behind.
+    replace_dir(out, fill)
+    print_summary(analysis, out, command)
 
 
 def _frames_of(args) -> FrameSequence:
@@ -257,7 +279,7 @@ def _remeasure(args, frames, outputs) -> int:
         )
     if Path(args.results).resolve() == Path(args.out).resolve():
         raise UsageError("--results and --out are one folder: write the new results elsewhere")
-    out = _checked_out(args.out)
+    out = checked_out(args.out)
     tracks = tracks_from_results(args.results, frames[0], base_m=args.base_m)
     analysis = measure(tracks)
     outputs.check(analysis)
@@ -268,7 +290,7 @@ def _remeasure(args, frames, outputs) -> int:
     return 0
 
 
-def _checked_out(path: str) -> Path:
+def checked_out(path: str) -> Path:
     """``--out``, refused before any work unless it can be written as a whole."""
     out = Path(path)
     try:
@@ -282,7 +304,7 @@ def cmd_demo(args) -> int:
     from napari_paperstrain.engine import synth
 
     t0 = time.perf_counter()
-    out = _checked_out(args.out)  # the default, ./paperstrain-demo, may be the user's
+    out = checked_out(args.out)  # the default, ./paperstrain-demo, may be the user's
     seq = synth.demo_sequence()
     if not args.quiet:
         rows, cols = seq.frames[0].shape
@@ -292,7 +314,7 @@ def cmd_demo(args) -> int:
             f"{time.perf_counter() - t0:.1f} s"
         )
     params = Parameters(pitch_mm=seq.pitch_mm)
-    a = _run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet).analysis
+    a = run_with_progress(seq.frames, seq.corners, params, "demo", args.quiet).analysis
     names = [f"demo_{i:03d}" for i in range(len(seq.frames))]
     replace_dir(out, lambda folder: write_run(folder, RunResult(a), names, command="demo"))
     print_summary(a, out, "demo")
@@ -400,6 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
     from napari_paperstrain.cli._project_cmd import add_project_command  # it uses this module
 
     add_project_command(sub)
+    from napari_paperstrain.cli._watch import add_watch_command  # it reuses this module
+
+    add_watch_command(sub, a)
     return p
 
 

@@ -45,7 +45,7 @@ from napari_paperstrain.engine.strain import (
     scale_from_grid,
     strain_profiles,
 )
-from napari_paperstrain.engine.track import Tracker, dot_asymmetry
+from napari_paperstrain.engine.track import Tracker, TrackReport, dot_asymmetry
 
 __all__ = ["analyze", "iter_analyze", "iter_track", "measure", "setup_first_frame"]
 
@@ -237,11 +237,15 @@ def iter_track(
     corrections: Corrections | None = None,
     *,
     on_frame: Callable[[int, np.ndarray], None] | None = None,
+    on_tracked: Callable[[Tracks], None] | None = None,
 ) -> Generator[tuple[int, int], None, Tracks]:
     """Steps 2 to 5 over a sequence: frame 0 set up, every later frame tracked.
 
     Yields ``(frames_done, n_frames)`` after each frame, so that callers own the progress
-    display.
+    display. A source whose ``growing`` attribute is true (a folder a camera is still
+    writing into, :class:`~napari_paperstrain.workflow.LiveFrames`) is read through its
+    ``follow(start)`` iterator, which waits for each next frame and ends when the source
+    does; ``n_frames`` is then the number of frames known so far.
 
     Parameters
     ----------
@@ -258,6 +262,10 @@ def iter_track(
         ``on_frame(i, frame)`` for every frame, in order, while it is in memory: whatever
         else the frames show (the reference plates, :class:`~.rig.PlateTracker`) is
         measured without a second read of the sequence.
+    on_tracked : callable, optional
+        ``on_tracked(tracks)`` once each frame is tracked, with the :class:`Tracks` of the
+        frames so far (read-only views, no report yet): a live display of the strains
+        measures them (:func:`measure`) as the sequence is tracked.
 
     Returns
     -------
@@ -274,7 +282,8 @@ def iter_track(
         A frame of a :class:`~.io.FrameSequence` that cannot be read, at that frame.
     """
     n = len(frames)
-    if n == 0:
+    growing = bool(getattr(frames, "growing", False))
+    if n == 0 and not growing:
         raise ValueError("the sequence holds no frames")
     image0 = np.asarray(frames[0])
     first = setup_first_frame(image0, corners, params, corrections)
@@ -288,19 +297,16 @@ def iter_track(
     if on_frame is not None:
         on_frame(0, image0)
     shape0 = image0.shape
-    shape = first.assignment.valid.shape
-    positions = np.full((n, *shape, 2), np.nan)
-    valid = np.zeros((n, *shape), bool)
-    strength = np.zeros((n, *shape))
-    positions[0] = first.assignment.positions
-    valid[0] = first.assignment.valid
-    strength[0] = first.strength
-    yield 1, n
+    rows = _Rows(first, params, corrections or Corrections(), n, growing)
+    rows.put(0, first.assignment.positions, first.assignment.valid, first.strength, on_tracked)
+    yield 1, max(n, len(frames))
     # The first frame's dot shapes and paper texture are the tracker's references.
     tracker = Tracker.from_first_frame(first, params.pitch_mm, image0, refine=params.refine)
     del image0  # keep one frame in memory at a time
-    # The next frame is decoded in a thread while this one is analysed.
-    for i, raw_frame in enumerate(prefetch(frames, start=1), start=1):
+    # The next frame is decoded in a thread while this one is analysed (a growing source
+    # decodes each frame as it checks that its file is complete).
+    later = frames.follow(1) if growing else prefetch(frames, start=1)
+    for i, raw_frame in enumerate(later, start=1):
         frame = np.asarray(raw_frame)
         del raw_frame  # one reference: the frame is freed as soon as it is analysed
         if frame.shape != shape0:
@@ -309,22 +315,76 @@ def iter_track(
                 f"{shape0[0]}x{shape0[1]}; a sequence must hold frames of one size"
             )
         # Tracker.step tries the fast path first (track_fast), then the full search.
-        positions[i], valid[i], strength[i] = tracker.step(frame)
+        found = tracker.step(frame)
         if on_frame is not None:
             on_frame(i, frame)
         del frame
-        yield i + 1, n
-    return Tracks(
-        first=first,
-        params=params,
-        positions=positions,
-        valid=valid,
-        strength=strength,
-        corrections=corrections or Corrections(),
-        report=tracker.close(),
-        zncc=np.stack(tracker.zncc_history).reshape(n, *shape),
-        sigma_px=np.stack(tracker.sigma_history).reshape(n, *shape, 2),
-    )
+        rows.put(i, *found, on_tracked)
+        yield i + 1, max(n, len(frames))
+    report = tracker.close()
+    grid = first.assignment.valid.shape
+    zncc, sigma = np.stack(tracker.zncc_history), np.stack(tracker.sigma_history)
+    return rows.tracks(report, zncc.reshape(-1, *grid), sigma.reshape(-1, *grid, 2))
+
+
+class _Rows:
+    """Positions, validity and strengths per frame as they are tracked: room for ``n``
+    frames, grown as needed for a growing source."""
+
+    def __init__(
+        self,
+        first: FirstFrame,
+        params: Parameters,
+        corrections: Corrections,
+        n: int,
+        growing: bool,
+    ) -> None:
+        self.first, self.params, self.corrections = first, params, corrections
+        self.growing, self.count = growing, 0
+        shape = first.assignment.valid.shape
+        rows = max(n, 16) if growing else n
+        self.positions = np.full((rows, *shape, 2), np.nan)
+        self.valid = np.zeros((rows, *shape), bool)
+        self.strength = np.zeros((rows, *shape))
+
+    def put(
+        self,
+        i: int,
+        positions: np.ndarray,
+        valid: np.ndarray,
+        strength: np.ndarray,
+        on_tracked: Callable[[Tracks], None] | None,
+    ) -> None:
+        if i == len(self.positions):  # a growing source: room for as many frames again
+            self.positions = _doubled(self.positions, np.nan)
+            self.valid = _doubled(self.valid, False)
+            self.strength = _doubled(self.strength, 0.0)
+        self.positions[i], self.valid[i], self.strength[i] = positions, valid, strength
+        self.count = i + 1
+        if on_tracked is not None:
+            views = (_read_only(a[: self.count]) for a in self._arrays())
+            on_tracked(Tracks(self.first, self.params, *views, corrections=self.corrections))
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.positions, self.valid, self.strength
+
+    def tracks(self, report: TrackReport, zncc: np.ndarray, sigma_px: np.ndarray) -> Tracks:
+        arrays = self._arrays()
+        if self.growing:
+            arrays = tuple(a[: self.count].copy() for a in arrays)
+        return Tracks(self.first, self.params, *arrays, self.corrections, report, zncc, sigma_px)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+def _doubled(a: np.ndarray, fill: float | bool) -> np.ndarray:
+    grown = np.full((2 * len(a), *a.shape[1:]), fill, a.dtype)
+    grown[: len(a)] = a
+    return grown
 
 
 def iter_analyze(

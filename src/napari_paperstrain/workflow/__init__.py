@@ -3,9 +3,11 @@
 Check the rig's inputs, track the sequence with the plates followed, remove the camera's
 motion, measure, apply the machine's log (:func:`run_analysis`), and write the results
 folder as a whole (:func:`replace_dir`), so that every shell gives the same files by
-construction.
+construction. :class:`LiveFrames` is a folder the camera is still writing into, tracked
+by the same run as its frames come (:class:`LiveLog`: the machine's export meanwhile).
 """
 
+from napari_paperstrain.workflow._live import LiveFrames, LiveLog
 from napari_paperstrain.workflow._outputs import (
     GAUGE_COLUMNS,
     OUTPUT_FILES,
@@ -84,6 +86,8 @@ __all__ = [
     "RESULT_FILES",
     "SPECIMEN_COLUMNS",
     "SUMMARY_COLUMNS",
+    "LiveFrames",
+    "LiveLog",
     "MachineOptionError",
     "OutputOptions",
     "Programme",

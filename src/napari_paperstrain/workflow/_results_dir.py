@@ -41,9 +41,11 @@ DONE_FILE = "done.json"
 RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
 #: What may be replaced without asking: a folder holding only these (or nothing). The
 #: plate and machine files are results too: a project with plates writes them; so are the
-#: exports (``--export``), the gauges and the report (``paperstrain report``), which is
-#: drawn from them alone.
-REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES) | frozenset(OUTPUT_FILES) | {REPORT_FILE}
+#: exports (``--export``), the gauges, the report (``paperstrain report``), which is drawn
+#: from them alone, and ``watch``'s live lines.
+REPLACEABLE = (
+    RESULT_FILES | frozenset(MACHINE_FILES) | frozenset(OUTPUT_FILES) | {REPORT_FILE, "live.csv"}
+)
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
 
