@@ -30,11 +30,30 @@ def _subparsers() -> argparse._SubParsersAction:
 
 
 def _commands() -> dict[str, argparse.ArgumentParser]:
-    return dict(_subparsers().choices)
+    return _flatten(dict(_subparsers().choices))
+
+
+def _flatten(choices: dict[str, argparse.ArgumentParser]) -> dict[str, argparse.ArgumentParser]:
+    """Commands with sub-commands (``project new``, ...) as one entry each."""
+    out = {}
+    for name, parser in choices.items():
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if subs:
+            out.update({f"{name} {k}": v for k, v in _flatten(dict(subs[0].choices)).items()})
+        else:
+            out[name] = parser
+    return out
 
 
 def _summaries() -> dict[str, str]:
-    return {a.dest: a.help or "" for a in _subparsers()._choices_actions}
+    out = {}
+    for action in _subparsers()._choices_actions:
+        out[action.dest] = action.help or ""
+        parser = _subparsers().choices[action.dest]
+        for sub in (a for a in parser._actions if isinstance(a, argparse._SubParsersAction)):
+            for inner in sub._choices_actions:
+                out[f"{action.dest} {inner.dest}"] = inner.help or ""
+    return out
 
 
 def _code(text: str) -> str:
@@ -46,13 +65,12 @@ def _flag(action: argparse.Action) -> str:
     if not action.option_strings:
         name = action.dest if action.metavar is None else str(action.metavar)
         return f"{name} ..." if action.nargs in ("+", "*") else name
-    name = max(action.option_strings, key=len)
     if action.nargs == 0:
-        return name
+        return "`, `".join(action.option_strings)
     metavar = action.metavar or (
         "{" + ",".join(map(str, action.choices)) + "}" if action.choices else action.dest.upper()
     )
-    return f"{name} {metavar}"
+    return "`, `".join(f"{name} {metavar}" for name in action.option_strings)
 
 
 def _table(actions: list[argparse.Action]) -> list[str]:

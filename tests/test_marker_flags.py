@@ -20,9 +20,9 @@ from napari_paperstrain.engine.io import (
     marker_flags,
     open_sequence,
     read_tracking,
-    write_results,
 )
 from napari_paperstrain.engine.track import MarkerFlag
+from napari_paperstrain.workflow import RunResult, write_run
 
 # The columns issue 2 fixed, in their order: ``flags`` may only come after them.
 CONTRACT_COLUMNS = (
@@ -133,9 +133,9 @@ def test_results_read_back_write_the_same_files(occluded, tmp_path):
     params = Parameters(res_px_per_mm=seq.res_px_per_mm, dot_mm=seq.dot_mm)
     a = analyze(seq.frames, seq.corners, params)
     names = [f"IMG_{i + 1}.tif" for i in range(len(seq.frames))]
-    write_results(a, tmp_path / "direct", names)
+    write_run(tmp_path / "direct", RunResult(a), names)
     back = replace(a, tracking=read_tracking(out, a.valid.shape))
-    write_results(back, tmp_path / "again", names)
+    write_run(tmp_path / "again", RunResult(back), names)
     for name in ("markers.csv", "strain.csv", "summary.json"):
         again = (tmp_path / "again" / name).read_bytes()
         assert again == (tmp_path / "direct" / name).read_bytes(), name

@@ -19,7 +19,19 @@ DOC = Path(__file__).resolve().parents[2] / "docs" / "cli.md"
 def _commands() -> dict[str, argparse.ArgumentParser]:
     parser = build_parser()
     (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    return dict(sub.choices)
+    return _flatten(dict(sub.choices))
+
+
+def _flatten(choices: dict[str, argparse.ArgumentParser]) -> dict[str, argparse.ArgumentParser]:
+    """Commands with sub-commands (``project new``, ...) as one entry each."""
+    out = {}
+    for name, parser in choices.items():
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if subs:
+            out.update({f"{name} {k}": v for k, v in _flatten(dict(subs[0].choices)).items()})
+        else:
+            out[name] = parser
+    return out
 
 
 def _sections() -> dict[str, str]:
@@ -51,5 +63,7 @@ def test_every_flag_is_in_its_commands_section(command):
         for flag in action.option_strings
     ]
     assert flags, command  # the parser still has flags to check
-    missing = [f for f in flags if f"| `{f}" not in section]
+    # Each row's first cell names the flag, in all its spellings (`-o P.json`, `--out ...`).
+    cells = [line.split("|")[1] for line in section.splitlines() if line.startswith("| `")]
+    missing = [f for f in flags if not any(f"`{f}" in cell for cell in cells)]
     assert not missing, f"docs/cli.md, {command}: no row for {missing}"

@@ -23,7 +23,7 @@ from _results import assert_same_results
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import Parameters, analyze, synth
 from napari_paperstrain.engine.grid import Corrections
-from napari_paperstrain.engine.io import open_sequence, write_results
+from napari_paperstrain.engine.io import open_sequence
 from napari_paperstrain.project import (
     FrameChangedWarning,
     Project,
@@ -37,6 +37,7 @@ from napari_paperstrain.project import (
     save_project,
     save_results,
 )
+from napari_paperstrain.workflow import RunResult, write_run
 
 PARAMS = Parameters(dot_mm=0.25, base_m=2, min_strain_fraction=0.25)
 CORRECTIONS = Corrections(deleted=((3, 4),))
@@ -114,7 +115,7 @@ def test_run_gives_the_results_of_analyze(sequence, tmp_path, capsys):
         np.testing.assert_array_equal(fields["eps_y"], a.strain.eps_y)
         assert not fields["valid"][:, 3, 4].any()  # the deleted node stays deleted
     direct = tmp_path / "direct"
-    write_results(a, direct, [p.name for p in frames.paths])
+    write_run(direct, RunResult(a), [p.name for p in frames.paths])
     assert_same_results(out, direct)
     assert results_current(path)
     assert json.loads((out / "done.json").read_text())["frames"] == 5
@@ -138,7 +139,7 @@ def test_results_read_back_give_the_same_analysis(sequence, tmp_path):
     np.testing.assert_array_equal(back.positions, ran.positions)
     np.testing.assert_array_equal(back.strain.eps_y, ran.strain.eps_y)
     assert back.fit.intercept == ran.fit.intercept and back.corrections == CORRECTIONS
-    write_results(back, tmp_path / "again", [f"IMG_{i}.tif" for i in range(1, 6)])
+    write_run(tmp_path / "again", RunResult(back), [f"IMG_{i}.tif" for i in range(1, 6)])
     assert_same_results(tmp_path / "again", results_dir(path))
     save_project(load_project(path).updated(params=Parameters(dot_mm=0.25, base_m=3)))
     assert load_results(load_project(path)) is None  # of other parameters: not current

@@ -77,6 +77,9 @@ def tracks_from_results(
         corrections = Corrections(fixes.get("deleted", ()), fixes.get("forced", ()))
         with np.load(folder / "fields.npz") as fields:
             positions, valid = fields["positions_px"], fields["valid"]
+            # The subset correlation's figures, when the folder holds them.
+            zncc = fields["zncc"] if "zncc" in fields.files else None
+            sigma_px = fields["sigma_px"] if "sigma_px" in fields.files else None
         strength = _strength(folder / "markers.csv", valid.shape)
         report = read_tracking(folder, valid.shape)
     except (OSError, KeyError, TypeError, ValueError) as exc:
@@ -92,4 +95,4 @@ def tracks_from_results(
             f"{first.assignment.valid.shape} grid the first frame gives; give the frames "
             "that run analysed"
         )
-    return Tracks(first, params, positions, valid, strength, corrections, report)
+    return Tracks(first, params, positions, valid, strength, corrections, report, zncc, sigma_px)

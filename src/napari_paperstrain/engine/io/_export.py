@@ -44,6 +44,16 @@ def displacement_gradient(analysis: Analysis) -> np.ndarray:
 
     Rebuilt from the strain tensor and the rotation (:func:`~.strain.strain_tensor`): the
     symmetric part is the tensor, the antisymmetric part the rotation.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        Its ``strain.tensor`` (``exx``, ``eyy``, ``exy``, ``rotation``) per frame and node.
+
+    Returns
+    -------
+    ndarray of shape (F, R, C, 2, 2)
+        The displacement gradient, rows and columns in (y, x) order.
     """
     t = analysis.strain.tensor
     exy, rot = t["exy"], t["rotation"]
@@ -92,6 +102,22 @@ def write_h5(
     times: np.ndarray | None = None,
 ) -> Path:
     """Write ``fields.h5`` (module docstring) through a temporary file.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The fields written.
+    path : str or Path
+        The file to write.
+    names : sequence of str, optional
+        The frame files' names, one per frame.
+    times : ndarray of shape (F,), optional
+        Image times, s.
+
+    Returns
+    -------
+    Path
+        The file written.
 
     Raises
     ------
@@ -177,6 +203,15 @@ def write_vtk(
     analysis: Analysis, folder: str | Path, times: np.ndarray | None = None
 ) -> list[Path]:
     """Write ``fields.pvd`` and ``vtk/frame_NNNN.vts`` into ``folder`` (module docstring).
+
+    Parameters
+    ----------
+    analysis : Analysis
+        The fields written.
+    folder : str or Path
+        The results folder.
+    times : ndarray of shape (F,), optional
+        Image times, s: the collection's time steps (frame numbers without them).
 
     Returns
     -------

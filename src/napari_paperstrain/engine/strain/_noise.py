@@ -55,7 +55,13 @@ class NoiseFloor:
     length_mm: float | None = None
 
     def to_dict(self) -> dict:
-        """As summary.json's ``noise_floor`` entry (NaN as None)."""
+        """As summary.json's ``noise_floor`` entry (NaN as None).
+
+        Returns
+        -------
+        dict
+            Field name to value.
+        """
         return {
             k: (None if isinstance(v, float) and not np.isfinite(v) else v)
             for k, v in asdict(self).items()
