@@ -220,3 +220,23 @@ def test_a_res_that_disagrees_with_the_grid_is_a_warning(frames, tmp_path, capsy
         quality = json.loads((out / "summary.json").read_text())["quality"]
         assert any("RES given" in w for w in quality["warnings"]) == warned
     assert lines[0].startswith("paperstrain analyze: warning: the RES given, 44 px/mm, is 2.00")
+
+
+def test_a_frame_list_gives_the_frames_order(frames, tmp_path, capsys):
+    import csv
+
+    _, folder = frames
+    order = tmp_path / "order.txt"
+    order.write_text("".join(f"{folder}/IMG_{n}.tif\n" for n in (1, 3, 2)), encoding="utf-8")
+    args = _args(frames, tmp_path / "out")
+    args.remove(str(folder))
+    assert cli.main([*args, "--frame-list", str(order)]) == 0
+    with open(tmp_path / "out" / "strain.csv", newline="") as f:
+        files = [row["file"] for row in csv.DictReader(f)]
+    assert files == ["IMG_1.tif", "IMG_3.tif", "IMG_2.tif"]
+    # The frames and a list at once, or neither: one line, nothing tracked.
+    capsys.readouterr()
+    assert cli.main([*_args(frames, tmp_path / "o2"), "--frame-list", str(order)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    assert cli.main(["analyze", "--out", str(tmp_path / "o3")]) == 2
+    assert "--frame-list FILE" in capsys.readouterr().err

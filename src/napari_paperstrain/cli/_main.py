@@ -32,6 +32,7 @@ from napari_paperstrain.engine.io import (
     break_frame,
     numbering_gaps,
     open_sequence,
+    read_frame_list,
     write_results,
 )
 from napari_paperstrain.engine.strain import local_curves
@@ -131,12 +132,25 @@ def _warn_numbering_gaps(paths) -> None:
         )
 
 
+def _frame_source(args):
+    """The positional frames, or the files of ``--frame-list`` in its order."""
+    if args.frame_list is None:
+        if not args.frames:
+            raise UsageError("give the folder of the frames, frame files, or --frame-list FILE")
+        return args.frames if len(args.frames) > 1 else args.frames[0]
+    if args.frames:
+        raise UsageError("--frame-list FILE names the frames: give it or the frames, not both")
+    return read_frame_list(args.frame_list)
+
+
 def cmd_analyze(args) -> int:
+    notes: list[str] = []
     try:
-        source = args.frames if len(args.frames) > 1 else args.frames[0]
-        frames = open_sequence(source, args.raw_route)
+        frames = open_sequence(_frame_source(args), args.raw_route, notes=notes)
     except FrameError as exc:
         raise UsageError(str(exc)) from None
+    for note in notes:
+        print(f"paperstrain analyze: warning: {note}", file=sys.stderr)
     _warn_numbering_gaps(frames.paths)
     try:
         params = Parameters(
@@ -263,7 +277,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     a = sub.add_parser("analyze", help="track a sequence and write strains")
-    a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
+    a.add_argument(
+        "frames",
+        nargs="*",
+        help="a folder of frames (ordered by capture time where the files carry one, else "
+        "by name), or frame files in order",
+    )
+    a.add_argument(
+        "--frame-list",
+        default=None,
+        metavar="FILE",
+        help="a text file naming the frames in order, one file a line, relative to its "
+        "folder (instead of the frames)",
+    )
     _add_grid_flags(
         a,
         "row,col of the 4 corner dots in the first frame, around the ROI (default: the "

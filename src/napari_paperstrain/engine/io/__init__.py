@@ -9,17 +9,20 @@ files ``markers.csv``, ``strain.csv``, ``summary.json`` and ``fields.npz``
 """
 
 from napari_paperstrain.engine.io._bayer import balanced_grey, bin_bayer, mosaic_grey
+from napari_paperstrain.engine.io._capture_time import READ_ERRORS, ImageTime, capture_time
 from napari_paperstrain.engine.io._decode import STDERR_LOCK, libraw_quiet
 from napari_paperstrain.engine.io._frame_error import GREY_WEIGHTS
 from napari_paperstrain.engine.io._frames import (
     IMAGE_EXTENSIONS,
     RAW_EXTENSIONS,
     FrameSequence,
+    capture_order,
     list_frames,
     natural_sort_key,
     open_sequence,
     prefetch,
     read_frame,
+    read_frame_list,
     sequence_route,
 )
 from napari_paperstrain.engine.io._machine_log import MachineLog, read_machine_log
@@ -48,15 +51,19 @@ __all__ = [
     "IMAGE_EXTENSIONS",
     "MARKER_COLUMNS",
     "RAW_EXTENSIONS",
+    "READ_ERRORS",
     "STDERR_LOCK",
     "STRAIN_COLUMNS",
     "FrameSequence",
+    "ImageTime",
     "MachineLog",
     "analysis_warnings",
     "atomic_write",
     "balanced_grey",
     "bin_bayer",
     "break_frame",
+    "capture_order",
+    "capture_time",
     "crowded_dots_warning",
     "empty_frames_warning",
     "libraw_quiet",
@@ -68,6 +75,7 @@ __all__ = [
     "open_sequence",
     "prefetch",
     "read_frame",
+    "read_frame_list",
     "read_machine_log",
     "read_tracking",
     "sequence_route",

@@ -34,8 +34,10 @@ import collections.abc
 import operator
 import os
 import re
+import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from decimal import Decimal
 from pathlib import Path
 from typing import Literal, overload
 
@@ -45,6 +47,7 @@ from napari_paperstrain.engine._errors import FrameError
 
 # GREY_WEIGHTS and the underscored checks were defined here before the split into
 # _decode; callers and tests still import them from frames.
+from napari_paperstrain.engine.io._capture_time import capture_time
 from napari_paperstrain.engine.io._decode import (
     frame_error,
     read_image,
@@ -52,6 +55,7 @@ from napari_paperstrain.engine.io._decode import (
     read_raw_both,
     why_unreadable,
 )
+from napari_paperstrain.engine.io._frame_error import IMAGE_EXTENSIONS, RAW_EXTENSIONS
 
 RawRoute = Literal["auto", "linear", "mosaic", "balanced", "bayer2x2"]
 RAW_ROUTES: tuple[str, ...] = ("auto", "linear", "mosaic", "balanced", "bayer2x2")
@@ -59,18 +63,14 @@ RAW_ROUTES: tuple[str, ...] = ("auto", "linear", "mosaic", "balanced", "bayer2x2
 #: ``"mosaic"`` route gives a sequence's first RAW frame to within this of the
 #: ``"linear"`` route (LibRaw's 16-bit rounding leaves 2.5e-5).
 MOSAIC_TOLERANCE = 1e-4
-RAW_EXTENSIONS = frozenset(
-    ".3fr .ari .arw .bay .cap .cr2 .cr3 .crw .dcr .dcs .dng .drf .erf .fff .iiq .k25 .kdc .mdc "
-    ".mef .mos .mrw .nef .nrw .orf .pef .ptx .pxn .raf .raw .rw2 .rwl .rwz .sr2 .srf .srw "
-    ".x3f".split()
-)
-IMAGE_EXTENSIONS = frozenset({".tif", ".tiff", ".png", ".jpg", ".jpeg", ".bmp"})
 
-_DIGITS = re.compile(r"([0-9]+)")  # ASCII only: int() rejects digits such as '²'
+# ASCII only: Decimal() rejects digits such as '²'. A decimal point between digits is part
+# of the number, so t_0.25s sorts before t_0.5s; Decimal, not int(), has no limit on digits.
+_NUMBERS = re.compile(r"([0-9]+(?:\.[0-9]+)?)", re.ASCII)
 
 
 def natural_sort_key(path: str | os.PathLike[str]) -> tuple:
-    """Sort key putting IMG_9 before IMG_10, case-insensitively.
+    """Sort key putting IMG_9 before IMG_10 and t_0.25s before t_0.5s, case-insensitively.
 
     Parameters
     ----------
@@ -80,12 +80,126 @@ def natural_sort_key(path: str | os.PathLike[str]) -> tuple:
     Returns
     -------
     tuple
-        ``(chunks, path)``: the case-folded path split into text and integer chunks, then the
-        path itself so that distinct paths never compare equal.
+        ``(chunks, path)``: the case-folded path split into text and number chunks (digits
+        with at most one decimal point between them, compared as numbers), then the path
+        itself so that distinct paths never compare equal.
     """
     text = Path(path).as_posix()
-    parts = _DIGITS.split(text.casefold())
-    return tuple(int(p) if i % 2 else p for i, p in enumerate(parts)), text
+    parts = _NUMBERS.split(text.casefold())
+    return tuple(Decimal(p) if i % 2 else p for i, p in enumerate(parts)), text
+
+
+def _names(paths: Sequence[Path], most: int = 6) -> str:
+    names = [p.name for p in paths]
+    if len(names) > most:
+        names = [*names[: most - 2], "...", names[-1]]
+    return ", ".join(names)
+
+
+def _capture_times(paths: Sequence[Path]) -> list[float] | None:
+    """Every file's capture time (s), or None when any file carries none."""
+    times = []
+    with warnings.catch_warnings():  # e.g. Pillow's DecompressionBombWarning: the read says it
+        warnings.simplefilter("ignore")
+        for path in paths:
+            try:
+                found = capture_time(path)
+            # The order is only advice: a file whose tags cannot be read leaves the names'
+            # order, and reading the frame itself reports what is wrong with it.
+            except Exception:
+                return None
+            if found is None:
+                return None
+            times.append(found.time_s)
+    return times
+
+
+def capture_order(
+    paths: Sequence[str | os.PathLike[str]], notes: list[str] | None = None
+) -> list[Path]:
+    """Files ordered by capture time where every one carries one, else as given.
+
+    A camera's file counter rolls over (``IMG_9999`` then ``IMG_0001``) and names are
+    renamed; the capture time (EXIF DateTimeOriginal and SubSecTimeOriginal, or the RAW's
+    date: :func:`capture_time`) is when the frame was taken. Equal times keep the given
+    order (whole-second times repeat at more than one frame a second).
+
+    Parameters
+    ----------
+    paths : sequence of str or os.PathLike
+        The files in name order.
+    notes : list of str, optional
+        Where the times and the names disagree, one line naming both orders is appended.
+
+    Returns
+    -------
+    list of Path
+    """
+    paths = [Path(p) for p in paths]
+    times = _capture_times(paths) if len(paths) > 1 else None
+    if times is None:
+        return paths
+    order = sorted(range(len(paths)), key=times.__getitem__)  # stable: ties keep the names'
+    if order == sorted(order):
+        return paths
+    timed = [paths[i] for i in order]
+    if notes is not None:
+        notes.append(
+            f"the frames' capture times disagree with their names: ordered by capture time "
+            f"({_names(timed)}), not by name ({_names(paths)}); to choose the order, list "
+            "the files in a text file and give it as --frame-list FILE"
+        )
+    return timed
+
+
+def read_frame_list(path: str | os.PathLike[str]) -> list[Path]:
+    """The frame files a list file names, in its order: one file a line.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A UTF-8 text file; each line a frame file, relative to the list file's folder
+        unless absolute. Blank lines and lines starting with ``#`` are skipped.
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    FrameError
+        The list cannot be read, names no file, a missing file, or one file twice.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        why = why_unreadable(exc, "OS") if isinstance(exc, OSError) else "not UTF-8 text"
+        raise FrameError(f"frame list {path}: cannot be read ({why})", path) from exc
+    files, seen = [], {}
+    for number, line in enumerate(text.splitlines(), 1):
+        name = line.strip()
+        if not name or name.startswith("#"):
+            continue
+        frame = path.parent / name
+        if not frame.is_file():
+            raise FrameError(
+                f"frame list {path.name} line {number}: {name} is not a file in "
+                f"{frame.parent}; give one frame file a line, relative to the list's folder",
+                path,
+            )
+        key = os.path.realpath(frame)
+        if key in seen:
+            raise FrameError(
+                f"frame list {path.name} line {number}: {name} is listed twice (line "
+                f"{seen[key]}); give each frame once",
+                path,
+            )
+        seen[key] = number
+        files.append(frame)
+    if not files:
+        raise FrameError(f"frame list {path.name} names no frame file; one file a line", path)
+    return files
 
 
 def _kind(path: Path) -> str:
@@ -207,7 +321,7 @@ def _one_kind(paths: list[Path], where: str) -> list[Path]:
     return paths
 
 
-def _list_folder(folder: Path) -> list[Path]:
+def _list_folder(folder: Path, notes: list[str] | None) -> list[Path]:
     known = IMAGE_EXTENSIONS | RAW_EXTENSIONS
     try:  # hidden files include macOS '._IMG_0001.CR2' resource forks; sidecars are not frames
         files = [
@@ -225,17 +339,26 @@ def _list_folder(folder: Path) -> list[Path]:
             f"{' '.join(sorted(known))}); choose the folder of the frames",
             folder,
         )
-    return _one_kind(sorted(files, key=natural_sort_key), f"folder {folder}")
+    files = _one_kind(sorted(files, key=natural_sort_key), f"folder {folder}")
+    return capture_order(files, notes)
 
 
-def list_frames(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """The frame files of a folder (natural order) or of a list of files (order kept).
+def list_frames(
+    source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    *,
+    notes: list[str] | None = None,
+) -> list[Path]:
+    """The frame files of a folder (capture order) or of a list of files (order kept).
 
     Parameters
     ----------
     source : str, os.PathLike or iterable of them
         A folder, a single file, or files; a list holding one folder counts as that folder.
         Folder listings skip hidden files and other extensions (sidecars: .xmp, .thm, ...).
+        A folder's files are in natural order of their names (:func:`natural_sort_key`),
+        then by capture time where every file carries one (:func:`capture_order`).
+    notes : list of str, optional
+        Receives a warning line where a folder's capture times disagree with its names.
 
     Returns
     -------
@@ -248,7 +371,7 @@ def list_frames(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]
     """
     paths = [Path(source)] if isinstance(source, str | os.PathLike) else [Path(p) for p in source]
     if len(paths) == 1 and paths[0].is_dir():
-        return _list_folder(paths[0])
+        return _list_folder(paths[0], notes)
     if not paths:
         raise FrameError("no frame files given; choose a folder or image/RAW files")
     for path in paths:
@@ -357,6 +480,8 @@ class FrameSequence(collections.abc.Sequence):
 def open_sequence(
     source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     raw_route: RawRoute = "auto",
+    *,
+    notes: list[str] | None = None,
 ) -> FrameSequence:
     """A lazy FrameSequence of ``list_frames(source)``; no frame is read yet.
 
@@ -366,11 +491,13 @@ def open_sequence(
         See :func:`list_frames`.
     raw_route : {"auto", "linear", "mosaic", "balanced", "bayer2x2"}
         See :class:`FrameSequence`.
+    notes : list of str, optional
+        See :func:`list_frames`.
 
     Returns
     -------
     FrameSequence
-        Of the files of ``source`` in natural order, frame 0 not read yet.
+        Of the files of ``source`` in :func:`list_frames` order, frame 0 not read yet.
 
     Raises
     ------
@@ -380,7 +507,7 @@ def open_sequence(
     ValueError
         ``raw_route`` not one of :data:`RAW_ROUTES`.
     """
-    return FrameSequence(list_frames(source), raw_route)
+    return FrameSequence(list_frames(source, notes=notes), raw_route)
 
 
 def prefetch(frames: Sequence[np.ndarray], start: int = 0, ahead: int = 1) -> Iterator[np.ndarray]:

@@ -22,106 +22,16 @@ an offset, and the uncertainty is infinite.
 
 from __future__ import annotations
 
-import datetime as _dt
 import os
-import re
-import struct
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rawpy
-import tifffile
 from scipy.optimize import minimize_scalar
 
 from napari_paperstrain.engine._errors import SyncError
-from napari_paperstrain.engine.io import RAW_EXTENSIONS, MachineLog
-
-# (DateTime, SubSecTime, OffsetTime) x (Original, Digitized); 34665 is the EXIF IFD.
-_TAGS, _EXIF_IFD = ((36867, 37521, 36881), (36868, 37522, 36882)), 34665
-_STAMP = re.compile(r"\s*(\d{4})[:-](\d\d)[:-](\d\d)[ T](\d\d):(\d\d):(\d\d)", re.ASCII)
-_OFFSET = re.compile(r"\s*([+-])(\d\d):?(\d\d)", re.ASCII)
-_TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"IIRO", b"IIRS", b"IIU\x00")  # + ORF and RW2 variants
-# What Pillow, tifffile and LibRaw raise on damaged files (Pillow: SyntaxError, EOFError too).
-_READ_ERRORS = (OSError, ValueError, EOFError, SyntaxError, IndexError, KeyError, TypeError,
-                NotImplementedError, struct.error, zlib.error, rawpy.LibRawError)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class ImageTime:
-    """When one image was taken.
-
-    Attributes
-    ----------
-    path : Path
-    time_s : float
-        The camera's wall-clock time as seconds since 1970 (read as if it were UTC).
-    resolution_s : float
-        0.01 for two sub-second digits, 1.0 without sub-seconds.
-    utc_offset_s : float or None
-        The EXIF OffsetTime, when the camera wrote one (UTC = time_s - utc_offset_s).
-    source : str
-        ``'exif'`` (Pillow), ``'tiff'`` (tifffile) or ``'libraw'`` (rawpy).
-    """
-
-    path: Path
-    time_s: float
-    resolution_s: float
-    utc_offset_s: float | None
-    source: str
-
-
-def _text(value: object) -> str:
-    text = value.decode("latin-1") if isinstance(value, bytes) else str(value or "")
-    return text.strip("\x00 ")
-
-
-def _from_tags(tags: dict[int, object]) -> tuple[float, float, float | None] | None:
-    """(time_s, resolution_s, utc_offset_s) from an EXIF tag dictionary, or None."""
-    for stamp_tag, sub_tag, offset_tag in _TAGS:
-        m = _STAMP.match(_text(tags.get(stamp_tag)))
-        if m is None:
-            continue
-        try:
-            wall = _dt.datetime(*map(int, m.groups()), tzinfo=_dt.UTC)
-        except ValueError:  # 0000:00:00 00:00:00 written by cameras whose clock was not set
-            continue
-        sub = re.match(r"\d+", _text(tags.get(sub_tag)), re.ASCII)
-        digits = sub.group()[:9] if sub else ""
-        time_s = wall.timestamp() + (int(digits) / 10 ** len(digits) if digits else 0.0)
-        off = _OFFSET.match(_text(tags.get(offset_tag)))
-        sign = off and (1 if off.group(1) == "+" else -1)
-        offset = sign * (int(off.group(2)) * 3600 + int(off.group(3)) * 60) if off else None
-        return time_s, 10.0 ** -len(digits) if digits else 1.0, offset
-    return None
-
-
-def _tiff_tags(path: Path) -> dict[int, object]:
-    with tifffile.TiffFile(path) as tif:
-        tags = {t.code: t.value for t in tif.pages.first.tags}  # TIFF/EP: EXIF tags in IFD0
-    codes = {name: code for code, name in tifffile.TIFF.TAGS.items()}  # tifffile names them
-    exif = tags.get(_EXIF_IFD) if isinstance(tags.get(_EXIF_IFD), dict) else {}
-    return {**tags, **{codes[k]: v for k, v in exif.items() if k in codes}}
-
-
-def _pillow_tags(path: Path) -> dict[int, object]:
-    from PIL import Image  # an imageio dependency; imported here as only JPEGs need it
-
-    with Image.open(path) as img:
-        exif = img.getexif()
-        return {**dict(exif), **dict(exif.get_ifd(_EXIF_IFD))}
-
-
-def _libraw_time(path: Path) -> tuple[float, float, float | None] | None:
-    with rawpy.imread(str(path)) as raw:
-        stamp = raw.other.timestamp
-    # LibRaw parses the local wall-clock time with mktime() and rawpy converts it back with
-    # fromtimestamp(), so the naive datetime is the camera's wall clock again.
-    if stamp is None or stamp.year <= 1970:  # time_t 0: LibRaw found no date
-        return None
-    return stamp.replace(tzinfo=_dt.UTC).timestamp(), 1.0, None
+from napari_paperstrain.engine.io import READ_ERRORS, ImageTime, MachineLog, capture_time
 
 
 def read_image_time(path: str | os.PathLike[str]) -> ImageTime:
@@ -134,22 +44,14 @@ def read_image_time(path: str | os.PathLike[str]) -> ImageTime:
     """
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            magic = f.read(4)
-        found, source = None, "exif"
-        if magic in _TIFF_MAGIC:
-            found, source = _from_tags(_tiff_tags(path)), "tiff"
-        elif path.suffix.lower() not in RAW_EXTENSIONS:
-            found = _from_tags(_pillow_tags(path))
-        if found is None and path.suffix.lower() in RAW_EXTENSIONS:
-            found, source = _libraw_time(path), "libraw"
-    except _READ_ERRORS as exc:
+        found = capture_time(path)
+    except READ_ERRORS as exc:
         why = f"cannot read its capture time ({type(exc).__name__}: {exc})"
         raise SyncError(f"{path.name}: {why}; give the frame interval instead", path) from exc
     if found is None:
         why = "no EXIF capture time (DateTimeOriginal)"
         raise SyncError(f"{path.name}: {why}; give the frame interval (--frame-interval)", path)
-    return ImageTime(path, found[0], found[1], found[2], source)
+    return found
 
 
 def image_times(paths: Sequence[str | os.PathLike[str]], *, origin: str = "first") -> np.ndarray:
