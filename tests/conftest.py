@@ -23,6 +23,18 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repro"))
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _frame_hash_cache(tmp_path_factory):
+    """The frames' digest cache (project/_hash_cache.py) in a test folder, not the user's."""
+    before = os.environ.get("PAPERSTRAIN_CACHE_DIR")
+    os.environ["PAPERSTRAIN_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    yield
+    if before is None:
+        del os.environ["PAPERSTRAIN_CACHE_DIR"]
+    else:
+        os.environ["PAPERSTRAIN_CACHE_DIR"] = before
+
+
 @pytest.fixture
 def shared_data() -> Path:
     """The shared real-data folder; the test is skipped when it is absent."""

@@ -258,6 +258,42 @@ def test_a_changed_frame_gives_a_warning(sequence, tmp_path):
     assert not results_current(path)
 
 
+def test_swapped_frames_of_one_size_and_mtime_are_a_change(sequence, tmp_path):
+    # Frames from an SD card or a zip: one 2-s mtime for the lot, and (uncompressed, one
+    # sensor) one size. Swapping two after a run keeps both; only their content tells.
+    seq, folder = sequence
+    shutil.copytree(folder, tmp_path / "frames")
+    frames = [tmp_path / "frames" / f"IMG_{k}.tif" for k in range(1, 6)]
+    assert len({f.stat().st_size for f in frames}) == 1
+    for f in frames:
+        os.utime(f, ns=(1_700_000_000_000_000_000,) * 2)
+    project = new_project(tmp_path / "frames", seq.corners, PARAMS, None, tmp_path / "t.json")
+    path = save_project(project).path
+    run_project(path)
+    assert results_current(path)
+    a, b = frames[1], frames[2]
+    a.rename(tmp_path / "swap")
+    b.rename(a)
+    (tmp_path / "swap").rename(b)
+    assert [(f.stat().st_size, f.stat().st_mtime_ns) for f in (a, b)] == [
+        (frames[0].stat().st_size, 1_700_000_000_000_000_000)
+    ] * 2
+    assert not results_current(path)
+    with pytest.warns(FrameChangedWarning) as record:
+        load_project(path)
+    assert sorted(str(w.message).split()[1] for w in record) == ["IMG_2.tif", "IMG_3.tif"]
+    # Swapped back, and a frame rewritten in place with its mtime set back: the same.
+    a.rename(tmp_path / "swap")
+    b.rename(a)
+    (tmp_path / "swap").rename(b)
+    assert results_current(path)
+    data = bytearray(a.read_bytes())
+    data[-1] ^= 1
+    a.write_bytes(bytes(data))
+    os.utime(a, ns=(1_700_000_000_000_000_000,) * 2)
+    assert not results_current(path)
+
+
 def test_run_names_a_changed_frame_on_stderr_and_runs(sequence, tmp_path, capsys):
     path = _make(sequence, tmp_path)
     frame = tmp_path / "frames" / "IMG_2.tif"

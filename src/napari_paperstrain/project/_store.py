@@ -190,7 +190,8 @@ def load_project(path: PathLike, *, check_frames: bool = True, full_hash: bool =
         frame gives a :class:`FrameChangedWarning` through :func:`warnings.warn` (catch
         them with :func:`warnings.catch_warnings`, or call :func:`verify_frames` yourself).
     full_hash : bool
-        Hash every frame; by default only frames whose size or mtime changed are hashed.
+        Hash every frame; by default a frame's digest is remembered against its inode, size,
+        mtime and ctime, and hashed again only when one of them changed.
 
     Raises
     ------
