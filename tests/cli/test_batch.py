@@ -19,7 +19,7 @@ from _results import assert_same_results
 from napari_paperstrain.cli import main
 from napari_paperstrain.engine import Parameters, synth
 from napari_paperstrain.project import new_project, results_dir, run_project, save_project
-from napari_paperstrain.workflow import RESULT_FILES, read_done
+from napari_paperstrain.workflow import MARKER_FILE, RESULT_FILES, read_done
 
 N_FRAMES = 10
 # |nu0 - 0.25| of a project (the first 5 frames): measured 0.0002 (base_m 2) and 0.0014
@@ -198,7 +198,7 @@ def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
     assert len(finished) == done_at_kill
     kept = {}
     for p in finished:
-        assert sorted(os.listdir(results_dir(p))) == sorted(RESULT_FILES)
+        assert sorted(os.listdir(results_dir(p))) == sorted({*RESULT_FILES, MARKER_FILE})
         assert read_done(results_dir(p)) is not None  # every file there at its full size
         assert_same_results(results_dir(p), clean[p])
         kept[p] = (results_dir(p) / "done.json").stat().st_ino
@@ -213,7 +213,7 @@ def test_a_killed_batch_resumes_and_gives_the_same_results(sequence, tmp_path):
     assert log.count("results up to date, not rerun") == done_at_kill
     assert "4 of 4 projects done, 0 failed" in log
     for p in paths:
-        assert sorted(os.listdir(results_dir(p))) == sorted(RESULT_FILES)
+        assert sorted(os.listdir(results_dir(p))) == sorted({*RESULT_FILES, MARKER_FILE})
         assert_same_results(results_dir(p), clean[p])
     # The projects finished before the kill were skipped, not written again.
     assert {p: (results_dir(p) / "done.json").stat().st_ino for p in finished} == kept

@@ -66,7 +66,7 @@ def test_a_second_analysis_leaves_no_file_of_the_first(rig_lab, tmp_path, monkey
     assert (out / "tensile.json").exists() and (out / "force_strain.png").exists()
     assert cli.main(base) == 0  # without the plates and the log: their files must go
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fields.npz", "markers.csv", "strain.csv", "summary.json"]
+    assert names == [".paperstrain", "fields.npz", "markers.csv", "strain.csv", "summary.json"]
     assert "quality" in json.loads((out / "summary.json").read_text())
 
 
@@ -92,6 +92,41 @@ def test_a_folder_holding_other_files_is_refused_before_tracking(
     assert other in err and err.endswith("choose another output folder")
     assert tracked == []
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_folder_of_the_users_own_result_named_files_is_refused(
+    frames, tmp_path, capsys, monkeypatch
+):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "summary.json").write_text('{"sample": 3}')  # the user's own files, by our names
+    (out / "strain.csv").write_text("0.1,0.2\n")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    tracked = _tracked(monkeypatch)
+    assert cli.main(_args(frames, out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and tracked == []
+    assert err.startswith(f"paperstrain analyze: error: --out: results folder {out} was not")
+    assert "no .paperstrain file" in err and "strain.csv, summary.json" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    with pytest.raises(ValueError, match="was not written by paperstrain"):
+        replace_dir(out, lambda folder: (folder / "summary.json").write_text("{}"))
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_results_folders_of_ours_are_replaced_with_or_without_the_marker(frames, tmp_path):
+    out = tmp_path / "out"
+    assert cli.main(_args(frames, out)) == 0
+    marker = json.loads((out / ".paperstrain").read_text())
+    assert marker["written_by"] == "napari-paperstrain"
+    # Written before the marker: the whole standard set, or a done.json of ours.
+    (out / ".paperstrain").unlink()
+    replace_dir(out, lambda folder: (folder / "summary.json").write_text("{}"))
+    assert sorted(p.name for p in out.iterdir()) == [".paperstrain", "summary.json"]
+    (out / ".paperstrain").unlink()
+    (out / "done.json").write_text(json.dumps({"files": {"summary.json": 2}}))
+    replace_dir(out, lambda folder: (folder / "strain.csv").write_text(""))
+    assert sorted(p.name for p in out.iterdir()) == [".paperstrain", "strain.csv"]
 
 
 @pytest.mark.parametrize("where", ["file", "below a file"])

@@ -113,7 +113,7 @@ def test_run_and_batch_apply_the_rig_as_analyze_does(rig_lab, tmp_path, capsys):
     assert main(["run", str(path), "--quiet"]) == 0
     assert "results in" in capsys.readouterr().out
     out = results_dir(path)
-    assert sorted(p.name for p in out.iterdir()) == sorted(STANDARD + MACHINE)
+    assert sorted(p.name for p in out.iterdir()) == sorted([*STANDARD, *MACHINE, ".paperstrain"])
     _assert_same(out, tmp_path / "analyze")
     with open(out / "strain.csv") as f:
         header = f.readline().strip().split(",")
@@ -223,7 +223,7 @@ def test_old_project_files_load_and_run_the_same(rig_lab, tmp_path):
     assert project.rig is None and project.machine["columns"] == {"force": "Kraft [N]"}
     assert project.analysis_key() == load_project(path).analysis_key()
     run_project(old)
-    assert sorted(p.name for p in results_dir(old).iterdir()) == sorted(STANDARD)
+    assert sorted(p.name for p in results_dir(old).iterdir()) == sorted([*STANDARD, ".paperstrain"])
     assert results_current(old)
 
 

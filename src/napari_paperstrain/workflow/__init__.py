@@ -8,6 +8,7 @@ construction.
 
 from napari_paperstrain.workflow._results_dir import (
     DONE_FILE,
+    MARKER_FILE,
     RESULT_FILES,
     check_replaceable,
     check_target,
@@ -36,6 +37,7 @@ __all__ = [
     "LOCAL_COLUMNS",
     "LOCAL_DRAWN",
     "MACHINE_FILES",
+    "MARKER_FILE",
     "RESULT_FILES",
     "MachineOptionError",
     "RigOptions",

@@ -6,6 +6,13 @@ killed at any moment, this leaves either the old or the new folder under the tar
 (or, between the two renames, none: the results are then simply recomputed), plus at most
 a hidden leftover that the next write of that target removes. ``done.json``, written last
 inside the temporary folder, records what the results were computed from.
+
+Only a folder this program wrote is ever replaced: each holds a marker file,
+``.paperstrain``, written with the results. A folder written before the marker counts as
+ours when it holds a ``done.json`` of ours (a JSON object listing ``files``) or the whole
+standard set (``markers.csv``, ``strain.csv``, ``summary.json``, ``fields.npz``); a folder
+holding only some of those names (a user's own ``summary.json`` and ``strain.csv``) is
+refused, as is any folder holding other files.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from napari_paperstrain.workflow._rig_results import MACHINE_FILES
 
 __all__ = [
     "DONE_FILE",
+    "MARKER_FILE",
     "check_replaceable",
     "check_target",
     "default_mode",
@@ -35,11 +43,14 @@ __all__ = [
 ]
 
 DONE_FILE = "done.json"
+#: The marker file in every results folder this program writes.
+MARKER_FILE = ".paperstrain"
+_STANDARD = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz"})
 #: The files of every results folder.
-RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
-#: What may be replaced without asking: a folder holding only these (or nothing). The
-#: plate and machine files are results too: a project with plates writes them.
-REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES)
+RESULT_FILES = _STANDARD | {DONE_FILE}
+#: What a results folder of ours may hold: replacing one holding anything else is refused.
+#: The plate and machine files are results too: a project with plates writes them.
+REPLACEABLE = RESULT_FILES | frozenset(MACHINE_FILES) | {MARKER_FILE}
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
 
@@ -84,17 +95,37 @@ def remove_leftovers(target: Path) -> None:
             shutil.rmtree(entry, ignore_errors=True)
 
 
+def _ours(target: Path, names: set[str]) -> bool:
+    """Whether ``target``, holding ``names``, is a results folder this program wrote."""
+    if not names or (target / MARKER_FILE).is_file():
+        return True
+    if _STANDARD <= names:  # the whole set, written before the marker
+        return True
+    try:
+        done = json.loads((target / DONE_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(done, dict) and isinstance(done.get("files"), dict)
+
+
 def check_replaceable(target: Path) -> None:
-    """Raise ValueError if ``target`` exists and is not a writable folder of result files only."""
+    """Raise ValueError if ``target`` exists and is not a writable results folder of ours."""
     if not target.exists() and not target.is_symlink():
         return
     if not target.is_dir() or target.is_symlink():
         raise ValueError(f"results folder {target} exists and is not a folder; move it away")
-    others = sorted(p.name for p in target.iterdir() if p.name not in REPLACEABLE)
+    names = {p.name for p in target.iterdir()}
+    others = sorted(names - REPLACEABLE)
     if others:
         raise ValueError(
             f"results folder {target} holds other files ({others[0]}, ...), which replacing "
             "it would delete; choose another output folder"
+        )
+    if not _ours(target, names):
+        raise ValueError(
+            f"results folder {target} was not written by paperstrain (no {MARKER_FILE} "
+            f"file) and holds {', '.join(sorted(names))}, which replacing it would delete; "
+            "choose another output folder"
         )
     # Made read-only, the folder is one the user protects; and its files could not be
     # removed after the rename, leaving the old results beside the new. Write bits are
@@ -143,6 +174,7 @@ def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
     old = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.old")
     try:
         fill(tmp)
+        atomic_write(tmp / MARKER_FILE, _marker_text().encode())
         _fsync_dir(tmp)
         if target.exists():
             os.rename(target, old)
@@ -157,6 +189,13 @@ def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     shutil.rmtree(old, ignore_errors=True)
+
+
+def _marker_text() -> str:
+    from napari_paperstrain import __version__
+
+    record = {"written_by": "napari-paperstrain", "version": __version__}
+    return json.dumps(record) + "\n"
 
 
 def write_done(folder: Path, record: dict, files: Iterable[Path]) -> None:
