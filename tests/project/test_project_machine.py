@@ -223,7 +223,8 @@ def test_old_project_files_load_and_run_the_same(rig_lab, tmp_path):
     assert project.rig is None and project.machine["columns"] == {"force": "Kraft [N]"}
     assert project.analysis_key() == load_project(path).analysis_key()
     run_project(old)
-    assert sorted(p.name for p in results_dir(old).iterdir()) == sorted([*STANDARD, ".paperstrain"])
+    names = sorted(p.name for p in results_dir(old).iterdir())
+    assert names == sorted([*STANDARD, ".paperstrain"])
     assert results_current(old)
 
 
