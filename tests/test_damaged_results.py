@@ -121,3 +121,71 @@ def test_a_folder_of_sizes_only_with_damaged_events_names_the_folder(project):
     _without_digests(folder)
     with pytest.raises(ProjectError, match=r"summary\.json has no readable tracking events"):
         load_results(load_project(project))
+
+
+def _reads_within(seconds: float, folder: Path):
+    """``read_done(folder)``, failing (not hanging) when it does not return in time."""
+    import threading
+
+    box: list = []
+    worker = threading.Thread(target=lambda: box.append(read_done(folder)), daemon=True)
+    worker.start()
+    worker.join(seconds)
+    assert not worker.is_alive(), f"read_done did not return within {seconds} s"
+    return box[0]
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda d, outside: d["files"].update({"../../../../../../../../dev/zero": 0}),
+        lambda d, outside: d["files"].update({"../secret.txt": outside.stat().st_size}),
+        lambda d, outside: d["files"].update({str(outside): outside.stat().st_size}),
+        lambda d, outside: d.update(warnings=5),
+        lambda d, outside: d.update(frames="many"),
+        lambda d, outside: d.update(nu0=[0.25]),
+        lambda d, outside: d["files"].update({"markers.csv": -1}),
+        lambda d, outside: d["files"].pop("fields.npz"),
+        lambda d, outside: d["sha256"].update({"markers.csv": "not a digest"}),
+        lambda d, outside: d.update(files=[]),
+    ],
+    ids=[
+        "dev-zero",
+        "above",
+        "absolute",
+        "warnings-int",
+        "frames-text",
+        "nu0-list",
+        "negative-size",
+        "file-missing-from-list",
+        "bad-digest",
+        "files-list",
+    ],
+)
+def test_a_crafted_done_json_is_not_current_and_reads_nothing_outside(project, change):
+    folder = results_dir(project)
+    outside = project.parent / "secret.txt"  # beside the results folder, never to be read
+    outside.write_text("the user's")
+    done = json.loads((folder / DONE_FILE).read_text())
+    change(done, outside)
+    if "../secret.txt" in done["files"]:
+        done["sha256"]["../secret.txt"] = __import__("hashlib").sha256(b"the user's").hexdigest()
+    (folder / DONE_FILE).write_text(json.dumps(done))
+    assert _reads_within(10, folder) is None
+    assert not results_current(project)
+
+
+def test_a_symlink_in_the_results_folder_is_never_read_through(project):
+    folder = results_dir(project)
+    done = json.loads((folder / DONE_FILE).read_text())
+    (folder / "zero.bin").symlink_to("/dev/zero")
+    done["files"]["zero.bin"] = 0
+    done["sha256"]["zero.bin"] = "0" * 64
+    (folder / DONE_FILE).write_text(json.dumps(done))
+    assert _reads_within(10, folder) is None
+
+
+def test_the_done_json_a_run_writes_is_read(project):
+    done = read_done(results_dir(project))
+    assert done is not None and set(RESULT_FILES) - {DONE_FILE} <= set(done["files"])
+    assert results_current(project)

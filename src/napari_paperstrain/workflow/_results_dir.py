@@ -22,10 +22,21 @@ import json
 import os
 import re
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Annotated
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    NonNegativeInt,
+    StringConstraints,
+    model_validator,
+)
 
 from napari_paperstrain.engine.io import atomic_write
 from napari_paperstrain.workflow._rig_results import MACHINE_FILES
@@ -33,6 +44,7 @@ from napari_paperstrain.workflow._rig_results import MACHINE_FILES
 __all__ = [
     "DONE_FILE",
     "MARKER_FILE",
+    "DoneRecord",
     "check_replaceable",
     "check_target",
     "default_mode",
@@ -215,20 +227,64 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _plain_name(name: str) -> str:
+    """A file name inside the results folder: no folder part, nothing above it."""
+    if name in ("", ".", "..") or any(c in name for c in "/\\\x00") or len(name) > 255:
+        raise ValueError(f"{name[:40]!r} is not a plain file name")
+    return name
+
+
+_Name = Annotated[str, AfterValidator(_plain_name)]
+_Digest = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
+
+
+class DoneRecord(BaseModel):
+    """What ``done.json`` must hold to be read: its result files by plain name (sizes and
+    SHA-256), and the run's figures with their types; other keys are kept as they are."""
+
+    model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False)
+
+    files: dict[_Name, NonNegativeInt]
+    sha256: dict[_Name, _Digest] = {}
+    project_hash: str | None = None
+    frames: NonNegativeInt | None = None
+    markers: NonNegativeInt | None = None
+    nu0: float | None = None
+    warnings: list[str] = []
+
+    @model_validator(mode="after")
+    def _complete(self) -> DoneRecord:
+        missing = sorted(_STANDARD - set(self.files))
+        if missing:
+            raise ValueError(f"lists no {missing[0]}")
+        if not set(self.sha256) <= set(self.files):
+            raise ValueError("records the SHA-256 of a file it does not list")
+        return self
+
+
+def _same_file(folder: Path, name: str, size: int) -> bool:
+    # lstat: a symlink (to /dev/zero, to a file elsewhere) is never read through.
+    st = os.lstat(folder / name)
+    return stat.S_ISREG(st.st_mode) and st.st_size == size
+
+
 def read_done(folder: Path) -> dict | None:
-    """``done.json`` of a complete results folder, or None if absent, unreadable or the
-    files it lists are missing, of another size or, when it records their SHA-256 (older
-    folders record sizes only), of other content."""
+    """``done.json`` of a complete results folder, or None if absent, unreadable, not a
+    :class:`DoneRecord` (a name outside the folder, a field of the wrong type), or the files
+    it lists are missing, not regular files, of another size or, when it records their
+    SHA-256 (older folders record sizes only), of other content. Nothing outside the
+    folder is ever read."""
     folder = Path(folder)
     try:
-        done = json.loads((folder / DONE_FILE).read_text())
-        sizes = done["files"]
-        if not all((folder / n).stat().st_size == s for n, s in sizes.items()):
+        if not _same_file(folder, DONE_FILE, os.lstat(folder / DONE_FILE).st_size):
+            return None
+        done = json.loads((folder / DONE_FILE).read_text(encoding="utf-8"))
+        record = DoneRecord.model_validate(done)
+        if not all(_same_file(folder, n, s) for n, s in record.files.items()):
             return None
         # A file damaged in place (a disk error, an editor saving over it) keeps its size.
-        digests = done.get("sha256", {})
-        if not all(_sha256(folder / n) == h for n, h in digests.items()):
+        if not all(_sha256(folder / n) == h for n, h in record.sha256.items()):
             return None
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError, RecursionError):  # pydantic's ValidationError is a ValueError
         return None
-    return done if isinstance(done, dict) else None
+    return done
