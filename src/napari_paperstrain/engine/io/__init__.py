@@ -10,7 +10,7 @@ files ``markers.csv``, ``strain.csv``, ``summary.json`` and ``fields.npz``
 
 from napari_paperstrain.engine.io._bayer import balanced_grey, bin_bayer, mosaic_grey
 from napari_paperstrain.engine.io._capture_time import READ_ERRORS, ImageTime, capture_time
-from napari_paperstrain.engine.io._decode import STDERR_LOCK, libraw_quiet
+from napari_paperstrain.engine.io._decode import MAX_FRAME_PIXELS, STDERR_LOCK, libraw_quiet
 from napari_paperstrain.engine.io._frame_error import GREY_WEIGHTS
 from napari_paperstrain.engine.io._frames import (
     IMAGE_EXTENSIONS,
@@ -50,6 +50,7 @@ __all__ = [
     "GREY_WEIGHTS",
     "IMAGE_EXTENSIONS",
     "MARKER_COLUMNS",
+    "MAX_FRAME_PIXELS",
     "RAW_EXTENSIONS",
     "READ_ERRORS",
     "STDERR_LOCK",

@@ -51,6 +51,7 @@ import os
 import struct
 import sys
 import threading
+import warnings
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
@@ -64,7 +65,7 @@ from napari_paperstrain.engine._errors import FrameError
 from napari_paperstrain.engine.io._bayer import balanced_grey, bin_bayer, mosaic_grey
 from napari_paperstrain.engine.io._frame_error import GREY_WEIGHTS, frame_error
 
-__all__ = ["GREY_WEIGHTS", "STDERR_LOCK", "libraw_quiet"]
+__all__ = ["GREY_WEIGHTS", "MAX_FRAME_PIXELS", "STDERR_LOCK", "libraw_quiet"]
 
 # What decoders raise on damaged files (Pillow uses SyntaxError and EOFError internally);
 # tifffile also lets these out on malformed headers or odd bit depths (found by fuzzing).
@@ -77,7 +78,12 @@ _TIFF_ERRORS = (*_DECODE_ERRORS, IndexError, KeyError, TypeError, NotImplemented
 _TIFF_NATIVE = {1, 8, 32946, 34925}  # none, adobe deflate, deflate, lzma
 _TIFF_PHOTOMETRICS = {0, 1, 2, 3}  # min-is-white, min-is-black, RGB, palette; YCbCr: JPEG only
 HAVE_IMAGECODECS = importlib.util.find_spec("imagecodecs") is not None
-_MAX_PIXELS = 2**30  # far beyond any camera: a header claiming more is corrupt
+#: The most pixels a frame may declare: 250 MP, above any camera's still frame (151 MP
+#: medium format), far below what a corrupt or crafted header claims (a 58 kB deflate
+#: TIFF can declare 30000 x 30000 px, 5.4 GB to decode). Pillow's formats (PNG, JPEG, BMP)
+#: stop lower, at Pillow's own 179 MP (twice ``PIL.Image.MAX_IMAGE_PIXELS``).
+MAX_FRAME_PIXELS = 250_000_000
+_WORK_BYTES_PER_PIXEL = 8  # the float32 grey frame and one float32 temporary
 _FLOAT_SLACK = 1e-3  # float frames may overshoot [0, 1] by rounding, not by more
 _BLOCK_PIXELS = 1 << 14  # conversion block: ~0.4 MB of RGB and grey, in the core's cache
 
@@ -170,9 +176,67 @@ def _to_grey(arr: np.ndarray, path: Path, bits: int | None = None) -> np.ndarray
     return np.clip(grey, 0.0, 1.0, out=np.asarray(grey, dtype=np.float32))
 
 
-def _read_pillow(path: Path, png_bits: int | None = None) -> np.ndarray:
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux MemAvailable), or None."""
     try:
-        with iio.imopen(path, "r", plugin="pillow") as img:
+        with open("/proc/meminfo", "rb") as f:
+            for line in f:
+                if line.startswith(b"MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_declared_size(path: Path, rows: int, cols: int, bytes_per_pixel: float) -> None:
+    """Refuse, before decoding, a frame whose header declares more pixels than a camera
+    takes (:data:`MAX_FRAME_PIXELS`) or than the memory available can hold."""
+    pixels = int(rows) * int(cols)
+    if pixels > MAX_FRAME_PIXELS:
+        raise frame_error(
+            path,
+            f"declares {cols} x {rows} px ({pixels / 1e6:.0f} MP), more than the "
+            f"{MAX_FRAME_PIXELS / 1e6:.0f} MP a frame may have; the file is corrupt or not "
+            "a camera frame: check or re-export it",
+        )
+    need, available = pixels * (bytes_per_pixel + _WORK_BYTES_PER_PIXEL), _available_memory()
+    if available is not None and need > available:
+        raise frame_error(
+            path,
+            f"{cols} x {rows} px need {need / 1e9:.1f} GB to decode but {available / 1e9:.1f} "
+            "GB of memory is free; close other programs, or use smaller frames",
+        )
+
+
+def _check_pillow_size(path: Path) -> None:
+    """:func:`check_declared_size` from the header Pillow reads (no pixels decoded)."""
+    from PIL import Image  # an imageio dependency
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as img:
+                (cols, rows), bands = img.size, len(img.getbands())
+    except Image.DecompressionBombError:
+        raise frame_error(
+            path,
+            f"declares more than the {2 * Image.MAX_IMAGE_PIXELS / 1e6:.0f} MP Pillow reads "
+            "in a PNG, JPEG or BMP; the file is corrupt or not a camera frame: check it, "
+            "or save the frames as TIFF",
+        ) from None
+    except _DECODE_ERRORS:
+        return  # the read itself names what is wrong
+    check_declared_size(path, rows, cols, 2 * bands)
+
+
+def _read_pillow(path: Path, png_bits: int | None = None) -> np.ndarray:
+    from PIL import Image
+
+    _check_pillow_size(path)
+    try:
+        with warnings.catch_warnings(), iio.imopen(path, "r", plugin="pillow") as img:
+            # Pillow warns on two lines above 89 MP; the size is checked above.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             mode = str(img.metadata(index=0).get("mode", ""))
             if mode in ("1", "L", "F", "I") or mode.startswith("I;16"):
                 arr = img.read(index=0)
@@ -195,16 +259,14 @@ def _read_tiff(path: Path) -> np.ndarray:
         with tifffile.TiffFile(path) as tif:
             page = tif.pages.first
             _check_tiff(path, tif, page)
+            stored = page.samplesperpixel * -(-page.bitspersample // 8)
+            check_declared_size(path, page.imagelength, page.imagewidth, stored)
             if page.compression not in _TIFF_NATIVE and not HAVE_IMAGECODECS:
                 bits, samples = page.bitspersample, page.samplesperpixel
                 if bits > 8 and samples > 1:  # Pillow would silently truncate to 8 bits
                     msg = f"{bits}-bit colour {_name(page.compression)} TIFF needs imagecodecs"
                     raise frame_error(path, f"{msg}; pip install imagecodecs or save uncompressed")
                 return _read_pillow(path)
-            if int(np.prod(page.shape)) > _MAX_PIXELS:
-                raise frame_error(
-                    path, f"claims {page.shape} pixels; the file is probably corrupt"
-                )
             arr, bits = _tiff_pixels(page)
     except FrameError:
         raise
