@@ -7,6 +7,7 @@ on; see :mod:`napari_paperstrain.engine.io._results` for the files.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -35,7 +36,13 @@ from napari_paperstrain.engine.io import (
     read_frame_list,
     write_results,
 )
-from napari_paperstrain.engine.strain import local_curves
+from napari_paperstrain.engine.strain import (
+    fit_poisson,
+    grid_load_angle,
+    load_axes_strains,
+    local_curves,
+    poisson_ratio,
+)
 from napari_paperstrain.workflow import (
     RigOptions,
     RunResult,
@@ -174,10 +181,13 @@ def cmd_analyze(args) -> int:
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
     run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
+    if args.strain_axes == "load":
+        run = dataclasses.replace(run, analysis=_on_load_axes(run.analysis))
     analysis = run.analysis
     if nodes is not None:  # a node outside the grid fails before any file is written
         local_curves(analysis, nodes)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
+    record["strain_axes"] = args.strain_axes
 
     def fill(folder: Path) -> None:
         write_run(folder, run, [p.name for p in frames.paths], local_nodes=nodes)
@@ -188,6 +198,24 @@ def cmd_analyze(args) -> int:
     replace_dir(out, fill)
     print_summary(analysis, out)
     return 0
+
+
+def _on_load_axes(a: Analysis) -> Analysis:
+    """``--strain-axes load``: the mean strains, nu and its fit from the mean strain tensor
+    rotated onto the principal stretch (the local fields stay along the grid's lines)."""
+    angle = grid_load_angle(a.strain)
+    if angle is None:
+        print(
+            "paperstrain analyze: warning: --strain-axes load: no frame strains the sample "
+            "by 0.1 %, so the load's direction is unknown; the strains are along the grid",
+            file=sys.stderr,
+        )
+        return a
+    mean_x, mean_y = load_axes_strains(a.strain, angle)
+    strain = dataclasses.replace(a.strain, mean_x=mean_x, mean_y=mean_y)
+    nu = poisson_ratio(mean_x, mean_y)
+    fit = fit_poisson(mean_y, nu, a.params.min_strain_fraction)
+    return dataclasses.replace(a, strain=strain, poisson=nu, fit=fit)
 
 
 def _checked_out(path: str) -> Path:
@@ -321,6 +349,14 @@ def build_parser() -> argparse.ArgumentParser:
         "the colour filter's 2-px pattern that sharp dots lock onto, as fast (balanced); "
         "auto (default): balanced where mosaic gives the first frame as linear does, "
         "linear otherwise (mosaic and balanced: Bayer sensors only)",
+    )
+    a.add_argument(
+        "--strain-axes",
+        choices=("grid", "load"),
+        default="grid",
+        help="mean strains Sx, Sy and nu along the grid's lines (grid, the default), or "
+        "on the load's axes (load: the mean strain tensor rotated onto its principal "
+        "stretch, for a grid at an angle to the load; local strains stay on the grid)",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -55,6 +55,7 @@ from napari_paperstrain.engine.io._results_tracking import (
     suspect_first_dots,
     tracking_summary,
 )
+from napari_paperstrain.engine.strain import grid_load_angle
 
 __all__ = [
     "MARKER_COLUMNS",
@@ -182,6 +183,7 @@ def summary(a: Analysis, names: Sequence[str]) -> dict:
     """The summary.json content as a dict."""
     first = a.first
     lost = (a.valid[0][None] & ~a.valid).sum(axis=(1, 2))
+    angle = grid_load_angle(a.strain)  # the grid's angle to the principal stretch
     return {
         "engine_version": __version__,
         "frames": a.n_frames,
@@ -218,6 +220,7 @@ def summary(a: Analysis, names: Sequence[str]) -> dict:
         "max_mean_strain_y": _nan_to_none(np.nanmax(np.abs(a.strain.mean_y))),
         "final_jaw_slip_mm": _nan_to_none(a.slip_mm[-1]),
         **tracking_summary(a),
+        "grid_load_angle_deg": None if angle is None else round(angle.angle_deg, 3),
     }
 
 

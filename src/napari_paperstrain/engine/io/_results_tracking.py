@@ -17,7 +17,7 @@ import numpy as np
 
 from napari_paperstrain.engine._analysis import Analysis
 from napari_paperstrain.engine.detect import template_support
-from napari_paperstrain.engine.strain import fit_warning
+from napari_paperstrain.engine.strain import ANGLE_WARNING_DEG, fit_warning, grid_load_angle
 from napari_paperstrain.engine.track import MarkerFlag, TrackReport, first_break, suspect_unplaced
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "break_frame",
     "crowded_dots_warning",
     "empty_frames_warning",
+    "grid_angle_warning",
     "marker_flags",
     "read_tracking",
     "suspect_dots_warning",
@@ -254,14 +255,31 @@ def crowded_dots_warning(analysis: Analysis) -> str | None:
     )
 
 
+def grid_angle_warning(a: Analysis) -> str | None:
+    """The warning for a grid at over :data:`~.strain.ANGLE_WARNING_DEG` to the load (the
+    principal stretch of the mean strain tensor), or None."""
+    angle = grid_load_angle(a.strain)
+    if angle is None or abs(angle.angle_deg) <= ANGLE_WARNING_DEG:
+        return None
+    return (
+        f"the grid lies at {abs(angle.angle_deg):.1f} deg to the principal stretch (the "
+        f"load, from the mean strain tensor at frame {angle.frame}): the strains of the "
+        "grid's lines (Sx, Sy, nu) are not along the load; align the grid with the load, "
+        "or give --strain-axes load for the mean strains on the load's axes "
+        "(summary.json grid_load_angle_deg)"
+    )
+
+
 def analysis_warnings(analysis: Analysis) -> list[str]:
     """The one-line warnings an analysis deserves: frames without markers, a thin fit,
-    first-frame dots a fibre crosses, dots too crowded for the sub-pixel template."""
+    first-frame dots a fibre crosses, dots too crowded for the sub-pixel template, a
+    grid at an angle to the load."""
     a = analysis
     notes = (
         empty_frames_warning(a),
         fit_warning(a.strain.mean_y, a.fit, a.params.min_strain_fraction),
         suspect_dots_warning(a),
         crowded_dots_warning(a),
+        grid_angle_warning(a),
     )
     return [note for note in notes if note is not None]

@@ -7,6 +7,12 @@ and :func:`fit_poisson` its linear fit against strain (Fig. 6); :func:`jaw_slip`
 strains for the force plots.
 """
 
+from napari_paperstrain.engine.strain._load_axes import (
+    ANGLE_WARNING_DEG,
+    GridLoadAngle,
+    grid_load_angle,
+    load_axes_strains,
+)
 from napari_paperstrain.engine.strain._local import (
     COMPONENTS,
     DEFAULT_NODES,
@@ -37,8 +43,10 @@ from napari_paperstrain.engine.strain._strain import (
 )
 
 __all__ = [
+    "ANGLE_WARNING_DEG",
     "COMPONENTS",
     "DEFAULT_NODES",
+    "GridLoadAngle",
     "LocalCurve",
     "NodeChoice",
     "PoissonFit",
@@ -47,7 +55,9 @@ __all__ = [
     "displacements",
     "fit_poisson",
     "fit_warning",
+    "grid_load_angle",
     "jaw_slip",
+    "load_axes_strains",
     "local_curves",
     "local_strain",
     "local_strains",
