@@ -275,3 +275,27 @@ def test_a_frame_list_gives_the_frames_order(frames, tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
     assert cli.main(["analyze", "--out", str(tmp_path / "o3")]) == 2
     assert "--frame-list FILE" in capsys.readouterr().err
+
+
+def test_an_immutable_file_in_a_results_folder_is_refused_and_nothing_left_behind(
+    frames, tmp_path, capsys
+):
+    import shutil
+    import subprocess
+
+    if shutil.which("chattr") is None or os.getuid() != 0:
+        pytest.skip("chattr +i needs root and e2fsprogs")
+    out = tmp_path / "kept"
+    assert cli.main([*_args(frames, out)]) == 0
+    capsys.readouterr()
+    locked = out / "summary.json"
+    if subprocess.run(["chattr", "+i", str(locked)], capture_output=True).returncode:
+        pytest.skip("this file system has no immutable flag")
+    try:
+        assert cli.main(_args(frames, out)) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1
+        assert "holds summary.json, which cannot be removed (immutable" in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["kept"]  # no hidden .old
+    finally:  # wherever the locked file went, so that the test folder can be removed
+        subprocess.run(["chattr", "-R", "-i", str(tmp_path)], capture_output=True)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -55,6 +57,17 @@ from napari_paperstrain.workflow import (
 )
 
 __all__ = ["main"]
+
+
+def _finite_number(text: str) -> float:
+    """An argparse ``type``: a finite number (``nan`` and ``inf`` are not thresholds)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number")
+    return value
 
 
 class UsageError(Exception):
@@ -177,7 +190,8 @@ def cmd_analyze(args) -> int:
         raise UsageError(str(exc)) from None
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
     out = _checked_out(args.out)  # so does an output folder that cannot be written
-    corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
+    roi = parse_roi(args.roi) if args.roi is not None else None  # "--roi=" is no ROI given
+    corners, roi_record = choose_corners(roi, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
     run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
@@ -264,10 +278,22 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _creatable(folder: Path) -> bool:
+    """Whether ``folder`` is, or can be made, a folder this process writes into."""
+    folder = Path(os.path.abspath(folder))
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
+
+
 def cmd_verify(args) -> int:
     import napari_paperstrain.engine.synth._verify as verify
 
     t0 = time.perf_counter()
+    out = Path(args.out) if args.out else None
+    if out is not None and ((out.exists() and not out.is_dir()) or not _creatable(out)):
+        # Before minutes of computing, not after them.
+        raise UsageError(f"--out {out}: not a folder that can be written; choose another")
     if args.image:
         if not args.roi:
             raise UsageError("verify --image needs --roi (the 4 corner dots of the image)")
@@ -283,8 +309,7 @@ def cmd_verify(args) -> int:
         "Cramer-Rao bound of one marker's displacement between two frames"
     )
     print(verify.format_table(rows))
-    if args.out:
-        out = Path(args.out)
+    if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.txt", (verify.format_table(rows) + "\n").encode())
     print(f"done in {time.perf_counter() - t0:.1f} s")
@@ -325,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     a.add_argument(
         "--threshold",
-        type=float,
+        type=_finite_number,
         default=None,
         metavar="T",
         help="threshold on the filtered image (default: automatic)",
@@ -419,10 +444,25 @@ def _at_least_two(text: str) -> int:
     return value
 
 
+_NEGATIVE_VALUE = re.compile(r"-(?:[0-9.]|inf|nan)", re.IGNORECASE)
+
+
+def _joined_negative_values(argv: list[str]) -> list[str]:
+    """``--roi -50,0,...`` as ``--roi=-50,0,...``: argparse takes a value starting with '-'
+    for an option unless it is one plain number; no flag of ours starts with a digit."""
+    out: list[str] = []
+    for arg in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and _NEGATIVE_VALUE.match(arg):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``paperstrain`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_joined_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return args.func(args)
     except (UsageError, FrameError, ValueError, OSError) as exc:

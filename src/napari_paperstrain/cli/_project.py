@@ -82,10 +82,17 @@ def add_project_commands(sub: argparse._SubParsersAction) -> None:
 @contextmanager
 def _reported_frame_warnings(command: str) -> Iterator[list[str]]:
     # One line per changed frame, as for errors, instead of Python's two-line warning format.
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", FrameChangedWarning)
-        messages: list[str] = []
-        yield messages
+    messages: list[str] = []
+    caught: list = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", FrameChangedWarning)
+            yield messages
+    finally:  # a run that fails still names the frames that changed
+        _report(caught, messages, command)
+
+
+def _report(caught: list, messages: list[str], command: str) -> None:
     for w in caught:
         if issubclass(w.category, FrameChangedWarning):
             messages.append(str(w.message))

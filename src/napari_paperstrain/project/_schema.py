@@ -361,6 +361,11 @@ def parse_project(text: str, where: str) -> Project:
         ) from None
     except RecursionError:
         raise ProjectError(f"project file {where} is nested too deeply to be a project") from None
+    except ValueError as exc:  # e.g. an integer of over 4300 digits
+        raise ProjectError(
+            f"project file {where} is not a valid project ({one_line(exc)}); fix it in a "
+            "text editor or restore a backup"
+        ) from None
     if not isinstance(data, dict):
         raise ProjectError(
             f"project file {where} holds a JSON {type(data).__name__}, not a project object"

@@ -201,7 +201,7 @@ def load_project(path: PathLike, *, check_frames: bool = True, full_hash: bool =
     """
     path = Path(os.path.abspath(path))
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = path.read_bytes().decode("utf-8-sig")  # a BOM, as some editors save
     except FileNotFoundError:
         raise ProjectError(f"project file {path} not found; check the path") from None
     except UnicodeDecodeError as exc:

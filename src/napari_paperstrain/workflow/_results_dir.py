@@ -120,6 +120,13 @@ def _ours(target: Path, names: set[str]) -> bool:
     return isinstance(done, dict) and isinstance(done.get("files"), dict)
 
 
+def _immutable(path: Path) -> bool:
+    st = os.lstat(path)
+    if stat.S_ISLNK(st.st_mode) or not st.st_mode & stat.S_IWUSR:
+        return False
+    return os.stat(path).st_uid == os.getuid() and not os.access(path, os.W_OK)
+
+
 def check_replaceable(target: Path) -> None:
     """Raise ValueError if ``target`` exists and is not a writable results folder of ours."""
     if not target.exists() and not target.is_symlink():
@@ -132,6 +139,16 @@ def check_replaceable(target: Path) -> None:
         raise ValueError(
             f"results folder {target} holds other files ({others[0]}, ...), which replacing "
             "it would delete; choose another output folder"
+        )
+    # An immutable file (chattr +i) cannot be unlinked: the old folder would be left beside
+    # the new one, hidden, for good. access() reports it (EPERM), for root too.
+    # (A file merely without write bits can still be unlinked, so it does not count.)
+    stuck = sorted(n for n in names if _immutable(target / n))
+    if stuck and os.access(target, os.W_OK):
+        raise ValueError(
+            f"results folder {target} holds {stuck[0]}, which cannot be removed (immutable or "
+            f"read-only: lsattr {target / stuck[0]}); make it writable (chmod u+w, chattr -i), "
+            "or choose another output folder"
         )
     if not _ours(target, names):
         raise ValueError(

@@ -1,0 +1,94 @@
+"""Small bad inputs, each one line naming what to do: negative and empty ROI values, a
+threshold that is not a number, project files with huge integers or a BOM, verify's --out,
+and run's frame warnings when it fails."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+import napari_paperstrain.cli._main as cli
+from _frames import write_tiffs
+from napari_paperstrain.engine import Parameters, synth
+from napari_paperstrain.project import ProjectError, load_project, new_project, save_project
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    seq = synth.demo_sequence(n_frames=3)
+    return seq, write_tiffs(seq.frames, tmp_path_factory.mktemp("frames"))
+
+
+def _err(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_a_negative_roi_value_is_read_as_a_value(frames, tmp_path, capsys):
+    _, folder = frames
+    roi = "-50,0,-50,300,400,300,400,0"
+    out = ["--out", str(tmp_path / "o"), "--quiet"]
+    code = cli.main(["analyze", str(folder), "--roi", roi, *out])
+    # Not argparse's "expected one argument": the corner is named as outside the image.
+    assert code == 2
+    assert "ROI corner (row -50.0, col 0.0) is outside" in _err(capsys)
+
+
+def test_an_empty_roi_is_refused_not_automatic(frames, tmp_path, capsys):
+    _, folder = frames
+    assert cli.main(["analyze", str(folder), "--roi=", "--out", str(tmp_path / "o")]) == 2
+    assert "--roi needs 8 values" in _err(capsys)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_a_threshold_that_is_not_a_finite_number_is_one_line(frames, tmp_path, capsys, value):
+    _, folder = frames
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["analyze", str(folder), "--threshold", value, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    err = _err(capsys)
+    assert f"argument --threshold: '{value}': give a finite number" in err
+    assert "lower the threshold" not in err
+
+
+def test_verify_out_that_cannot_be_written_is_refused_first(tmp_path, capsys, monkeypatch):
+    import napari_paperstrain.engine.synth._verify as verify
+
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    calls = []
+    monkeypatch.setattr(verify, "table1", lambda **k: calls.append(k) or [])
+    assert cli.main(["verify", "--out", str(afile)]) == 2
+    assert "--out" in _err(capsys) and calls == []
+    assert afile.read_text() == "mine"
+
+
+def _project(frames, where):
+    seq, folder = frames
+    shutil.copytree(folder, where / "frames")
+    params = Parameters(dot_mm=0.25)
+    return save_project(new_project(where / "frames", seq.corners, params, None, where / "p.json"))
+
+
+def test_a_project_with_a_bom_loads_and_a_huge_integer_names_the_file(frames, tmp_path):
+    path = _project(frames, tmp_path).path
+    text = path.read_bytes()
+    path.write_bytes(b"\xef\xbb\xbf" + text)  # saved by an editor that writes a BOM
+    assert load_project(path).frames
+    path.write_bytes(text.replace(b'"base_m": 2', b'"base_m": ' + b"9" * 5000))
+    with pytest.raises(ProjectError) as exc:
+        load_project(path)
+    message = str(exc.value)
+    assert len(message.splitlines()) == 1 and str(path) in message
+
+
+def test_run_names_the_changed_frames_even_when_it_fails(frames, tmp_path, capsys):
+    path = _project(frames, tmp_path).path
+    frame = tmp_path / "frames" / "IMG_3.tif"
+    frame.write_bytes(b"\0" * frame.stat().st_size)  # wiped in place: changed, unreadable
+    assert cli.main(["run", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert any("warning: frame IMG_3.tif" in x and "changed" in x for x in err), err
+    assert err[-1].startswith("paperstrain run: error: IMG_3.tif")
