@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 
+import numpy as np
 import pytest
 
 import napari_paperstrain.cli._main as cli
@@ -42,7 +43,7 @@ def test_an_empty_roi_is_refused_not_automatic(frames, tmp_path, capsys):
     assert "--roi needs 8 values" in _err(capsys)
 
 
-@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e308"])
 def test_a_threshold_that_is_not_a_finite_number_is_one_line(frames, tmp_path, capsys, value):
     _, folder = frames
     with pytest.raises(SystemExit) as exc:
@@ -92,3 +93,28 @@ def test_run_names_the_changed_frames_even_when_it_fails(frames, tmp_path, capsy
     err = capsys.readouterr().err.splitlines()
     assert any("warning: frame IMG_3.tif" in x and "changed" in x for x in err), err
     assert err[-1].startswith("paperstrain run: error: IMG_3.tif")
+
+
+def test_machine_logs_empty_column_utf16_and_a_sync_without_overlap(tmp_path):
+    from napari_paperstrain.engine import MachineError, SyncError
+    from napari_paperstrain.engine.io import read_machine_log
+    from napari_paperstrain.engine.rig import find_time_shift
+
+    text = "Time [s],Force [N],Crosshead [mm]\n" + "".join(
+        f"{i * 0.5},{i * 1.5},{i * 0.1:.1f}\n" for i in range(20)
+    )
+    (tmp_path / "utf8.csv").write_text(text, encoding="utf-8")
+    (tmp_path / "utf16.csv").write_text(text, encoding="utf-16")  # Excel's "Unicode text"
+    a, b = (read_machine_log(tmp_path / n) for n in ("utf8.csv", "utf16.csv"))
+    np.testing.assert_array_equal(a.crosshead_mm, b.crosshead_mm)
+    empty = "".join(
+        line.rsplit(",", 1)[0] + ",\n" if i else line + "\n"
+        for i, line in enumerate(text.splitlines())
+    )
+    (tmp_path / "empty.csv").write_text(empty, encoding="utf-8")
+    with pytest.raises(MachineError, match=r"empty\.csv: crosshead column .* holds no numbers"):
+        read_machine_log(tmp_path / "empty.csv")
+    t = np.arange(10.0)
+    with pytest.raises(SyncError) as exc:
+        find_time_shift(t, t, t + 1e6, t, dt_range=(-5.0, 5.0))
+    assert "dt_range" not in str(exc.value) and "--time-shift" in str(exc.value)

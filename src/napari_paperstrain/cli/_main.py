@@ -60,13 +60,15 @@ __all__ = ["main"]
 
 
 def _finite_number(text: str) -> float:
-    """An argparse ``type``: a finite number (``nan`` and ``inf`` are not thresholds)."""
+    """An argparse ``type``: a threshold, a finite number (``nan``, ``inf``, 1e308 are not)."""
     try:
         value = float(text)
     except ValueError:
         value = float("nan")
-    if not np.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number")
+    # Far beyond any filtered image's values; above float32's range skimage's comparison
+    # overflows, with a two-line RuntimeWarning.
+    if not (np.isfinite(value) and abs(value) <= 1e6):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number (|T| up to 1e6)")
     return value
 
 

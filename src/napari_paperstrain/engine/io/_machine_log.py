@@ -1,8 +1,9 @@
 """Testing-machine exports to a :class:`MachineLog` of time (s), force (N) and crosshead (mm).
 
 The layout is found, not configured, so Zwick testXpert CSV/TXT, Instron Bluehill, MTS 793 and
-plain CSV exports read alike. Bytes: UTF-8 (BOM or not), else Latin-1; lines UTF-8-decoded
-twice ("PrÃ¼fzeit", some testXpert TXT files) are repaired. Delimiter: tab, ';' or ',', the
+plain CSV exports read alike. Bytes: UTF-8 (BOM or not), UTF-16 with its BOM, else Latin-1;
+lines UTF-8-decoded twice
+("PrÃ¼fzeit", some testXpert TXT files) are repaired. Delimiter: tab, ';' or ',', the
 one giving the longest run of rows of two or more numbers with equal field counts; decimal
 mark ',' when that table's numbers use it. The table is that run, extended upwards over rows
 that are mostly numbers and downwards to a blank row or a change in field count; every cell
@@ -120,7 +121,11 @@ def _norm(text: str) -> str:
 
 
 def _decode(data: bytes) -> list[str]:
-    """Lines of text: UTF-8 (BOM or not), else Latin-1; doubly encoded UTF-8 lines repaired."""
+    """Lines of text: UTF-8 (BOM or not), UTF-16 with its BOM, else Latin-1; doubly encoded
+    UTF-8 lines repaired."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 (Excel's "Unicode text")
+        with contextlib.suppress(UnicodeDecodeError):
+            data = data.decode("utf-16").encode("utf-8")
     try:
         text, utf8 = data.decode("utf-8-sig"), True
     except UnicodeDecodeError:
@@ -341,6 +346,9 @@ def read_machine_log(
             )
             raise MachineError(msg, path)
         chosen[role], out[role] = i, table[:, i] * factor
+        if not np.isfinite(out[role]).any():  # an empty column: nothing to interpolate
+            msg = f"{path.name}: {role} column {names[i]!r} holds no numbers; export it again"
+            raise MachineError(f"{msg}, or name another column with --log-columns", path)
     header, metadata = _header(header_lines, d)
     kept = [(i, n) for i, n in enumerate(names) if n is not None]
     return MachineLog(

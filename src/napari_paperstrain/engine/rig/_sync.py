@@ -201,7 +201,10 @@ def find_time_shift(
         valid = (n >= need) & ((use & (s >= mt[0])).sum(-1) >= 3)  # some motion in the log
         cost[k : k + len(s)] = np.where(valid, ssr / np.maximum(n, 1), np.inf)
     if not np.isfinite(cost).any():
-        raise SyncError("the images and the machine log never overlap enough; check dt_range")
+        raise SyncError(
+            "the images and the machine log never overlap enough in time; check that the log "
+            "is this test's, or give the time shift (--time-shift) and --frame-interval"
+        )
     best = grid[int(np.argmin(cost))]
     # Frames that could cross the log's ends within one step are left out of the refinement,
     # so the cost is smooth there and Brent's method converges.
