@@ -118,3 +118,16 @@ def test_machine_logs_empty_column_utf16_and_a_sync_without_overlap(tmp_path):
     with pytest.raises(SyncError) as exc:
         find_time_shift(t, t, t + 1e6, t, dt_range=(-5.0, 5.0))
     assert "dt_range" not in str(exc.value) and "--time-shift" in str(exc.value)
+
+
+def test_a_proposed_roi_off_the_dots_asks_for_roi_not_for_a_click(tmp_path, capsys):
+    # A 5 px pitch: the grid is found, but its corners are not on the dots the detection
+    # keeps (measured: bottom-right corner 5.0 px from the nearest dot, at pitch 5.0 px).
+    spec = synth.PaperSpec(shape=(200, 200), res_px_per_mm=5.0, n_rows=20, n_cols=20,
+                           dot_mm=0.3, texture=0.01, seed=1)  # fmt: skip
+    seq = synth.make_sequence(spec, synth.motion_series("tensile", 2, 0.01), poisson=0.25)
+    folder = write_tiffs(seq.frames, tmp_path / "frames")
+    assert cli.main(["analyze", str(folder), "--quiet", "--out", str(tmp_path / "o")]) == 2
+    err = _err(capsys)
+    assert "no --roi given, and the ROI proposed from the grid" in err
+    assert "click the centre" not in err and err.endswith("give --roi Y0,X0,Y1,X1,Y2,X2,Y3,X3")

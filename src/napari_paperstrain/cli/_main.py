@@ -26,7 +26,7 @@ from napari_paperstrain.cli._geometry import (
 )
 from napari_paperstrain.cli._project import add_project_commands
 from napari_paperstrain.cli._rig_flags import add_machine_arguments, local_nodes, rig_options
-from napari_paperstrain.engine import Analysis, FrameError, Parameters
+from napari_paperstrain.engine import Analysis, CornerError, FrameError, Parameters
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
     MachineLog,
@@ -196,7 +196,19 @@ def cmd_analyze(args) -> int:
     corners, roi_record = choose_corners(roi, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
-    run = _run_with_progress(frames, corners, params, "analyze", args.quiet, rig=options, log=log)
+    try:
+        run = _run_with_progress(
+            frames, corners, params, "analyze", args.quiet, rig=options, log=log
+        )
+    except CornerError as exc:
+        if roi_record.get("roi_source") != "proposed":
+            raise
+        rows, cols = roi_record["roi_proposed_grid"]
+        raise UsageError(
+            f"no --roi given, and the ROI proposed from the grid ({rows} x {cols} dots) is "
+            f"not on the dots the detection finds ({str(exc).split(';')[0]}), as on an "
+            "inverted-contrast grid or a pitch of a few px; give --roi Y0,X0,Y1,X1,Y2,X2,Y3,X3"
+        ) from None
     if args.strain_axes == "load":
         run = dataclasses.replace(run, analysis=_on_load_axes(run.analysis))
     analysis = run.analysis

@@ -39,6 +39,7 @@ Nothing here imports Qt, napari or magicgui.
 """
 
 from napari_paperstrain.engine._errors import (
+    CornerError,
     FileError,
     FrameError,
     LocalStrainError,
@@ -73,6 +74,7 @@ __all__ = [
     "PITCH_MM",
     "RES_PX_PER_MM",
     "Analysis",
+    "CornerError",
     "DotGeometry",
     "FileError",
     "FirstFrame",

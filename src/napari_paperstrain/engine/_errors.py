@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 __all__ = [
+    "CornerError",
     "FileError",
     "FrameError",
     "LocalStrainError",
@@ -37,6 +38,10 @@ class PaperStrainError(ValueError):
     def __init__(self, message: str, path: str | os.PathLike[str] | None = None) -> None:
         super().__init__(" ".join(str(message).split()))
         self.path = None if path is None else Path(path)
+
+
+class CornerError(PaperStrainError):
+    """An ROI corner is not on a dot of the first frame."""
 
 
 class FileError(PaperStrainError):

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 # The user's corrections are their own module; grid.Corrections stays their public name.
+from napari_paperstrain.engine._errors import CornerError
 from napari_paperstrain.engine.grid._corrections import Corrections, apply_corrections
 
 __all__ = [
@@ -201,7 +202,7 @@ def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) ->
         names = ("top-left", "top-right", "bottom-right", "bottom-left")
         k = int(bad[0])
         y, x = corners[k]
-        raise ValueError(
+        raise CornerError(
             f"ROI {names[k]} corner at (row {y:.1f}, col {x:.1f}) is not on a dot (nearest "
             f"dot {dist[k]:.1f} px away, pitch {pitch_px:.1f} px); "
             "click the centre of a corner dot"
