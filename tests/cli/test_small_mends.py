@@ -131,3 +131,21 @@ def test_a_proposed_roi_off_the_dots_asks_for_roi_not_for_a_click(tmp_path, caps
     err = _err(capsys)
     assert "no --roi given, and the ROI proposed from the grid" in err
     assert "click the centre" not in err and err.endswith("give --roi Y0,X0,Y1,X1,Y2,X2,Y3,X3")
+
+
+@pytest.mark.parametrize("export", ["example2_instron8852_dataLogger.csv", "am1.csv"])
+def test_a_ragged_row_in_a_real_export_is_named(shared_data, tmp_path, export):
+    # A row cut short halfway down (a copy interrupted, an edit): it split the table, and
+    # gave "no time column" (am1.csv) or silently half the rows (356 of 712, Instron).
+    from napari_paperstrain.engine import MachineError
+    from napari_paperstrain.engine.io import read_machine_log
+
+    (path,) = (shared_data / "testing_machine").rglob(export)
+    lines = path.read_bytes().splitlines(keepends=True)
+    i = len(lines) // 2
+    sep = next(d for d in (b";", b"\t", b",") if d in lines[i])  # the file's delimiter
+    lines[i] = lines[i].rsplit(sep, 1)[0] + b"\n"
+    damaged = tmp_path / export
+    damaged.write_bytes(b"".join(lines))
+    with pytest.raises(MachineError, match=rf"{export}: line {i + 1} breaks the table"):
+        read_machine_log(damaged)

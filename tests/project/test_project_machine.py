@@ -86,7 +86,7 @@ def _assert_same(run: Path, analyzed: Path) -> None:
         json.loads((d / "summary.json").read_text()) for d in (run, analyzed)
     )
     assert {k: summary_cli[k] for k in summary_run} == summary_run
-    extra = {"quality", "roi_source", "lens_from", "raw_route"}
+    extra = {"quality", "roi_source", "lens_from", "raw_route", "strain_axes"}
     assert set(summary_cli) - set(summary_run) == extra
     for name in ("fields.npz", "plates.npz"):
         with np.load(run / name) as a, np.load(analyzed / name) as b:

@@ -242,6 +242,24 @@ def _pick(
     return hits[0] if hits else None
 
 
+def _refuse_a_break(path: Path, lines: list[str], d: str, width: int, first: int, end: int) -> None:
+    """A line (a ragged row, NUL bytes) between the table and more of its rows would cut it
+    in two, leaving the names or half the rows behind: name that line instead."""
+
+    def table_row(k: int) -> bool:
+        cells = _cells(lines[k], d) if 0 <= k < len(lines) else []
+        return lines[k].count(d) == width and _share(cells, _is_number) > 0.5 if cells else False
+
+    for k, beyond in ((first - 1, first - 2), (end, end + 1)):
+        if 0 <= k < len(lines) and lines[k].strip() and table_row(beyond):
+            msg = (
+                f"{path.name}: line {k + 1} breaks the table ({lines[k].count(d) + 1} fields, "
+                f"the rows around it have {width + 1}, or text among its numbers); fix or "
+                "delete that line"
+            )
+            raise MachineError(msg, path)
+
+
 def _read_table(path: Path) -> tuple[list[str | None], list[str], np.ndarray, list[str], str]:
     """Column names (None: an empty field on every line), units, values, header lines, delim."""
     try:
@@ -263,6 +281,7 @@ def _read_table(path: Path) -> tuple[list[str | None], list[str], np.ndarray, li
         first -= 1
     while end < len(lines) and lines[end].count(d) == width and any(_cells(lines[end], d)):
         end += 1
+    _refuse_a_break(path, lines, d, width, first, end)
     names, units, top = _names_units(lines, d, first, width)
     rows = [_cells(s, d) for s in lines[first:end]]
     marks = "." if d == "," else ("," if "".join(lines[first:end]).count(",") else ".")
