@@ -242,7 +242,9 @@ def _pick(
     return hits[0] if hits else None
 
 
-def _refuse_a_break(path: Path, lines: list[str], d: str, width: int, first: int, end: int) -> None:
+def _refuse_a_break(
+    path: Path, lines: list[str], d: str, width: int, first: int, end: int
+) -> None:
     """A line (a ragged row, NUL bytes) between the table and more of its rows would cut it
     in two, leaving the names or half the rows behind: name that line instead."""
 
