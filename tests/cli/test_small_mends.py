@@ -149,3 +149,15 @@ def test_a_ragged_row_in_a_real_export_is_named(shared_data, tmp_path, export):
     damaged.write_bytes(b"".join(lines))
     with pytest.raises(MachineError, match=rf"{export}: line {i + 1} breaks the table"):
         read_machine_log(damaged)
+
+
+@pytest.mark.parametrize("value", ["1e308", "-1e10"])
+def test_a_time_shift_beyond_any_clock_is_one_line(frames, tmp_path, capsys, value):
+    _, folder = frames
+    args = ["analyze", str(folder), "--out", str(tmp_path / "o"), "--time-shift", value]
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*args, "--frame-interval", "1"])
+    assert exc.value.code == 2
+    err = _err(capsys)
+    assert f"argument --time-shift: '{value}': give a number of seconds, up to 1e9" in err
+    assert len(err) < 200  # not 300 digits

@@ -39,7 +39,9 @@ def _number(accept: Callable[[float], bool], wanted: str) -> Callable[[str], flo
 
 
 _positive = _number(lambda v: v > 0, "a number above 0")  # a length
-_finite = _number(lambda v: True, "a number of seconds")  # a time shift
+# A time shift: over 1e9 s (31 years) no clock is that far off, and 1e308 s was printed
+# with 300 digits.
+_finite = _number(lambda v: abs(v) <= 1e9, "a number of seconds, up to 1e9")
 
 
 def add_machine_arguments(parser: argparse.ArgumentParser) -> None:
