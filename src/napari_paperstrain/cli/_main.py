@@ -7,6 +7,9 @@ on; see :mod:`napari_paperstrain.engine.io._results` for the files.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -32,7 +35,14 @@ from napari_paperstrain.cli._rig_flags import (
     output_options,
     rig_options,
 )
-from napari_paperstrain.engine import REFINES, Analysis, FrameError, Parameters, measure
+from napari_paperstrain.engine import (
+    REFINES,
+    Analysis,
+    CornerError,
+    FrameError,
+    Parameters,
+    measure,
+)
 from napari_paperstrain.engine.io import (
     STDERR_LOCK,
     FrameSequence,
@@ -42,8 +52,16 @@ from napari_paperstrain.engine.io import (
     break_frame,
     numbering_gaps,
     open_sequence,
+    read_frame_list,
 )
-from napari_paperstrain.engine.strain import NodeChoice, local_curves
+from napari_paperstrain.engine.strain import (
+    NodeChoice,
+    fit_poisson,
+    grid_load_angle,
+    load_axes_strains,
+    local_curves,
+    poisson_ratio,
+)
 from napari_paperstrain.project import save_project
 from napari_paperstrain.workflow import (
     OutputOptions,
@@ -59,6 +77,19 @@ from napari_paperstrain.workflow import (
 )
 
 __all__ = ["main"]
+
+
+def _finite_number(text: str) -> float:
+    """An argparse ``type``: a threshold, a finite number (``nan``, ``inf``, 1e308 are not)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    # Far beyond any filtered image's values; above float32's range skimage's comparison
+    # overflows, with a two-line RuntimeWarning.
+    if not (np.isfinite(value) and abs(value) <= 1e6):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number (|T| up to 1e6)")
+    return value
 
 
 class UsageError(ValueError):
@@ -171,7 +202,7 @@ def analyze_inputs(
     log that cannot be read. ``then`` runs once the flags are checked and before the ROI
     is looked for (``analyze`` checks its ``--out`` there).
     """
-    frames = _frames_of(args)
+    frames = _frames_of(args, command)
     warn_numbering_gaps(frames.paths, command)
     try:
         params = Parameters(
@@ -193,7 +224,8 @@ def analyze_inputs(
     nodes = local_nodes(args)  # a malformed --local-node fails before the tracking
     if then is not None:
         then()
-    corners, roi_record = choose_corners(parse_roi(args.roi) if args.roi else None, frames)
+    roi = parse_roi(args.roi) if args.roi is not None else None  # "--roi=" is no ROI given
+    corners, roi_record = choose_corners(roi, frames)
     options = rig_options(args)
     log = check_rig_inputs(options, len(frames))  # a bad log fails before the tracking too
     return AnalyzeInputs(frames, params, corners, roi_record, options, log, nodes)
@@ -217,14 +249,45 @@ def cmd_analyze(args) -> int:
     if args.save_project is not None:
         project = project_of(inputs, target)  # the frames fingerprinted as they are read
     frames, options, log, nodes = inputs.frames, inputs.rig, inputs.log, inputs.nodes
-    run = run_with_progress(
-        frames, inputs.corners, inputs.params, "analyze", args.quiet, rig=options, log=log
-    )
-    write_analysis(args, out, run, frames, nodes, inputs.roi_record, outputs=outputs)
+    try:
+        run = run_with_progress(
+            frames, inputs.corners, inputs.params, "analyze", args.quiet, rig=options, log=log
+        )
+    except CornerError as exc:
+        if inputs.roi_record.get("roi_source") != "proposed":
+            raise
+        rows, cols = inputs.roi_record["roi_proposed_grid"]
+        raise UsageError(
+            f"no --roi given, and the ROI proposed from the grid ({rows} x {cols} dots) is "
+            f"not on the dots the detection finds ({str(exc).split(';')[0]}), as on an "
+            "inverted-contrast grid or a pitch of a few px; give --roi Y0,X0,Y1,X1,Y2,X2,Y3,X3"
+        ) from None
+    if args.strain_axes == "load":
+        run = dataclasses.replace(run, analysis=_on_load_axes(run.analysis))
+    record = {**inputs.roi_record, "strain_axes": args.strain_axes}
+    write_analysis(args, out, run, frames, nodes, record, outputs=outputs)
     if project is not None:
         save_project(project)
         print(f"project saved to {project.path}")
     return 0
+
+
+def _on_load_axes(a: Analysis) -> Analysis:
+    """``--strain-axes load``: the mean strains, nu and its fit from the mean strain tensor
+    rotated onto the principal stretch (the local fields stay along the grid's lines)."""
+    angle = grid_load_angle(a.strain)
+    if angle is None:
+        print(
+            "paperstrain analyze: warning: --strain-axes load: no frame strains the sample "
+            "by 0.1 %, so the load's direction is unknown; the strains are along the grid",
+            file=sys.stderr,
+        )
+        return a
+    mean_x, mean_y = load_axes_strains(a.strain, angle)
+    strain = dataclasses.replace(a.strain, mean_x=mean_x, mean_y=mean_y)
+    nu = poisson_ratio(mean_x, mean_y)
+    fit = fit_poisson(mean_y, nu, a.params.min_strain_fraction)
+    return dataclasses.replace(a, strain=strain, poisson=nu, fit=fit)
 
 
 def write_analysis(
@@ -261,12 +324,27 @@ def write_analysis(
     print_summary(analysis, out, command)
 
 
-def _frames_of(args) -> FrameSequence:
+def _frame_source(args):
+    """The positional frames, or the files of ``--frame-list`` in its order."""
+    frame_list = getattr(args, "frame_list", None)
+    if frame_list is None:
+        if not args.frames:
+            raise UsageError("give the folder of the frames, frame files, or --frame-list FILE")
+        return args.frames if len(args.frames) > 1 else args.frames[0]
+    if args.frames:
+        raise UsageError("--frame-list FILE names the frames: give it or the frames, not both")
+    return read_frame_list(frame_list)
+
+
+def _frames_of(args, command: str = "analyze") -> FrameSequence:
+    notes: list[str] = []
     try:
-        source = args.frames if len(args.frames) > 1 else args.frames[0]
-        return open_sequence(source, args.raw_route)
+        frames = open_sequence(_frame_source(args), args.raw_route, notes=notes)
     except FrameError as exc:
         raise UsageError(str(exc)) from None
+    for note in notes:  # the capture times against the names' order
+        print(f"paperstrain {command}: warning: {note}", file=sys.stderr)
+    return frames
 
 
 def _remeasure(args, frames, outputs) -> int:
@@ -336,10 +414,22 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _creatable(folder: Path) -> bool:
+    """Whether ``folder`` is, or can be made, a folder this process writes into."""
+    folder = Path(os.path.abspath(folder))
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
+
+
 def cmd_verify(args) -> int:
     from napari_paperstrain.engine import synth as verify
 
     t0 = time.perf_counter()
+    out = Path(args.out) if args.out else None
+    if out is not None and ((out.exists() and not out.is_dir()) or not _creatable(out)):
+        # Before minutes of computing, not after them.
+        raise UsageError(f"--out {out}: not a folder that can be written; choose another")
     if args.image:
         if not args.roi:
             raise UsageError("verify --image needs --roi (the 4 corner dots of the image)")
@@ -355,8 +445,7 @@ def cmd_verify(args) -> int:
         "Cramer-Rao bound of one marker's displacement between two frames"
     )
     print(verify.format_table(rows))
-    if args.out:
-        out = Path(args.out)
+    if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.txt", (verify.format_table(rows) + "\n").encode())
     print(f"done in {time.perf_counter() - t0:.1f} s")
@@ -377,13 +466,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     a = sub.add_parser("analyze", help="track a sequence and write strains")
-    a.add_argument("frames", nargs="+", help="a folder of frames, or frame files in order")
+    a.add_argument(
+        "frames",
+        nargs="*",
+        help="a folder of frames (ordered by capture time where the files carry one, else "
+        "by name), or frame files in order",
+    )
+    a.add_argument(
+        "--frame-list",
+        default=None,
+        metavar="FILE",
+        help="a text file naming the frames in order, one file a line, relative to its "
+        "folder (instead of the frames)",
+    )
     add_analyze_options(a)
     a.add_argument(
         "--results",
         metavar="DIR",
         help="measure the positions tracked into results folder DIR again (with --base-m) "
         "instead of tracking: DIR's parameters, ROI and corrections, the first frame only",
+    )
+    a.add_argument(
+        "--strain-axes",
+        choices=("grid", "load"),
+        default="grid",
+        help="mean strains Sx, Sy and nu along the grid's lines (grid, the default), or "
+        "on the load's axes (load: the mean strain tensor rotated onto its principal "
+        "stretch, for a grid at an angle to the load; local strains stay on the grid)",
     )
     a.add_argument("--out", required=True, metavar="DIR", help="output folder")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -437,7 +546,7 @@ def add_analyze_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--threshold",
-        type=float,
+        type=_finite_number,
         default=None,
         metavar="T",
         help="threshold on the filtered image (default: automatic)",
@@ -505,10 +614,25 @@ def _at_least_two(text: str) -> int:
     return value
 
 
+_NEGATIVE_VALUE = re.compile(r"-(?:[0-9.]|inf|nan)", re.IGNORECASE)
+
+
+def _joined_negative_values(argv: list[str]) -> list[str]:
+    """``--roi -50,0,...`` as ``--roi=-50,0,...``: argparse takes a value starting with '-'
+    for an option unless it is one plain number; no flag of ours starts with a digit."""
+    out: list[str] = []
+    for arg in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and _NEGATIVE_VALUE.match(arg):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``paperstrain`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_joined_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return args.func(args)
     except (UsageError, FrameError, ValueError, OSError) as exc:

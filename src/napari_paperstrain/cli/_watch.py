@@ -193,7 +193,12 @@ def cmd_watch(args) -> int:
     folder = Path(args.folder)
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"FOLDER {folder} is a file; give the folder the camera writes into")
-    for flag, given in (("--results", args.results), ("--save-project", args.save_project)):
+    for flag, given in (
+        ("--results", args.results),
+        ("--save-project", args.save_project),
+        ("--frame-list", args.frame_list),
+        ("--strain-axes", None if args.strain_axes == "grid" else args.strain_axes),
+    ):
         if given is not None:
             raise UsageError(f"watch tracks the frames as they come: leave out {flag}")
     outputs = output_options(args)

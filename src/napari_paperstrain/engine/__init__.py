@@ -39,6 +39,7 @@ Nothing here imports Qt, napari or magicgui.
 """
 
 from napari_paperstrain.engine._errors import (
+    CornerError,
     FileError,
     FrameError,
     LocalStrainError,
@@ -75,6 +76,7 @@ __all__ = [
     "REFINES",
     "RES_PX_PER_MM",
     "Analysis",
+    "CornerError",
     "DotGeometry",
     "FileError",
     "FirstFrame",

@@ -48,7 +48,9 @@ from napari_paperstrain.workflow._report import (
 )
 from napari_paperstrain.workflow._results_dir import (
     DONE_FILE,
+    MARKER_FILE,
     RESULT_FILES,
+    DoneRecord,
     check_replaceable,
     check_target,
     default_mode,
@@ -79,6 +81,7 @@ __all__ = [
     "LOCAL_COLUMNS",
     "LOCAL_DRAWN",
     "MACHINE_FILES",
+    "MARKER_FILE",
     "OUTPUT_FILES",
     "PROGRAMME_COLUMNS",
     "PROPERTIES",
@@ -86,6 +89,7 @@ __all__ = [
     "RESULT_FILES",
     "SPECIMEN_COLUMNS",
     "SUMMARY_COLUMNS",
+    "DoneRecord",
     "LiveFrames",
     "LiveLog",
     "MachineOptionError",

@@ -6,6 +6,13 @@ killed at any moment, this leaves either the old or the new folder under the tar
 (or, between the two renames, none: the results are then simply recomputed), plus at most
 a hidden leftover that the next write of that target removes. ``done.json``, written last
 inside the temporary folder, records what the results were computed from.
+
+Only a folder this program wrote is ever replaced: each holds a marker file,
+``.paperstrain``, written with the results. A folder written before the marker counts as
+ours when it holds a ``done.json`` of ours (a JSON object listing ``files``) or the whole
+standard set (``markers.csv``, ``strain.csv``, ``summary.json``, ``fields.npz``); a folder
+holding only some of those names (a user's own ``summary.json`` and ``strain.csv``) is
+refused, as is any folder holding other files.
 """
 
 from __future__ import annotations
@@ -15,10 +22,21 @@ import json
 import os
 import re
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Annotated
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    NonNegativeInt,
+    StringConstraints,
+    model_validator,
+)
 
 from napari_paperstrain.engine.io import atomic_write
 from napari_paperstrain.workflow._outputs import OUTPUT_FILES
@@ -27,6 +45,8 @@ from napari_paperstrain.workflow._rig_results import MACHINE_FILES
 
 __all__ = [
     "DONE_FILE",
+    "MARKER_FILE",
+    "DoneRecord",
     "check_replaceable",
     "check_target",
     "default_mode",
@@ -37,14 +57,20 @@ __all__ = [
 ]
 
 DONE_FILE = "done.json"
+#: The marker file in every results folder this program writes.
+MARKER_FILE = ".paperstrain"
+_STANDARD = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz"})
 #: The files of every results folder.
-RESULT_FILES = frozenset({"markers.csv", "strain.csv", "summary.json", "fields.npz", DONE_FILE})
-#: What may be replaced without asking: a folder holding only these (or nothing). The
-#: plate and machine files are results too: a project with plates writes them; so are the
-#: exports (``--export``), the gauges, the report (``paperstrain report``), which is drawn
-#: from them alone, and ``watch``'s live lines.
+RESULT_FILES = _STANDARD | {DONE_FILE}
+#: What a results folder of ours may hold: replacing one holding anything else is refused.
+#: The plate and machine files are results too: a project with plates writes them; so are
+#: the exports (``--export``), the gauges, the report (``paperstrain report``), which is
+#: drawn from them alone, and ``watch``'s live lines.
 REPLACEABLE = (
-    RESULT_FILES | frozenset(MACHINE_FILES) | frozenset(OUTPUT_FILES) | {REPORT_FILE, "live.csv"}
+    RESULT_FILES
+    | frozenset(MACHINE_FILES)
+    | frozenset(OUTPUT_FILES)
+    | {REPORT_FILE, "live.csv", MARKER_FILE}
 )
 _LINE_BREAKS = re.compile(r"[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]+")
 
@@ -90,17 +116,54 @@ def remove_leftovers(target: Path) -> None:
             shutil.rmtree(entry, ignore_errors=True)
 
 
+def _ours(target: Path, names: set[str]) -> bool:
+    """Whether ``target``, holding ``names``, is a results folder this program wrote."""
+    if not names or (target / MARKER_FILE).is_file():
+        return True
+    if _STANDARD <= names:  # the whole set, written before the marker
+        return True
+    try:
+        done = json.loads((target / DONE_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(done, dict) and isinstance(done.get("files"), dict)
+
+
+def _immutable(path: Path) -> bool:
+    st = os.lstat(path)
+    if stat.S_ISLNK(st.st_mode) or not st.st_mode & stat.S_IWUSR:
+        return False
+    return os.stat(path).st_uid == os.getuid() and not os.access(path, os.W_OK)
+
+
 def check_replaceable(target: Path) -> None:
-    """Raise ValueError if ``target`` exists and is not a writable folder of result files only."""
+    """Raise ValueError if ``target`` exists and is not a writable results folder of ours."""
     if not target.exists() and not target.is_symlink():
         return
     if not target.is_dir() or target.is_symlink():
         raise ValueError(f"results folder {target} exists and is not a folder; move it away")
-    others = sorted(p.name for p in target.iterdir() if p.name not in REPLACEABLE)
+    names = {p.name for p in target.iterdir()}
+    others = sorted(names - REPLACEABLE)
     if others:
         raise ValueError(
             f"results folder {target} holds other files ({others[0]}, ...), which replacing "
             "it would delete; choose another output folder"
+        )
+    # An immutable file (chattr +i) cannot be unlinked: the old folder would be left beside
+    # the new one, hidden, for good. access() reports it (EPERM), for root too.
+    # (A file merely without write bits can still be unlinked, so it does not count.)
+    stuck = sorted(n for n in names if _immutable(target / n))
+    if stuck and os.access(target, os.W_OK):
+        raise ValueError(
+            f"results folder {target} holds {stuck[0]}, which cannot be removed (immutable or "
+            f"read-only: lsattr {target / stuck[0]}); make it writable (chmod u+w, chattr -i), "
+            "or choose another output folder"
+        )
+    if not _ours(target, names):
+        raise ValueError(
+            f"results folder {target} was not written by paperstrain (no {MARKER_FILE} "
+            f"file) and holds {', '.join(sorted(names))}, which replacing it would delete; "
+            "choose another output folder"
         )
     # Made read-only, the folder is one the user protects; and its files could not be
     # removed after the rename, leaving the old results beside the new. Write bits are
@@ -149,6 +212,7 @@ def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
     old = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.old")
     try:
         fill(tmp)
+        atomic_write(tmp / MARKER_FILE, _marker_text().encode())
         _fsync_dir(tmp)
         if target.exists():
             os.rename(target, old)
@@ -163,6 +227,13 @@ def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     shutil.rmtree(old, ignore_errors=True)
+
+
+def _marker_text() -> str:
+    from napari_paperstrain import __version__
+
+    record = {"written_by": "napari-paperstrain", "version": __version__}
+    return json.dumps(record) + "\n"
 
 
 def write_done(folder: Path, record: dict, files: Iterable[Path]) -> None:
@@ -182,20 +253,64 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _plain_name(name: str) -> str:
+    """A file name inside the results folder: no folder part, nothing above it."""
+    if name in ("", ".", "..") or any(c in name for c in "/\\\x00") or len(name) > 255:
+        raise ValueError(f"{name[:40]!r} is not a plain file name")
+    return name
+
+
+_Name = Annotated[str, AfterValidator(_plain_name)]
+_Digest = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
+
+
+class DoneRecord(BaseModel):
+    """What ``done.json`` must hold to be read: its result files by plain name (sizes and
+    SHA-256), and the run's figures with their types; other keys are kept as they are."""
+
+    model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False)
+
+    files: dict[_Name, NonNegativeInt]
+    sha256: dict[_Name, _Digest] = {}
+    project_hash: str | None = None
+    frames: NonNegativeInt | None = None
+    markers: NonNegativeInt | None = None
+    nu0: float | None = None
+    warnings: list[str] = []
+
+    @model_validator(mode="after")
+    def _complete(self) -> DoneRecord:
+        missing = sorted(_STANDARD - set(self.files))
+        if missing:
+            raise ValueError(f"lists no {missing[0]}")
+        if not set(self.sha256) <= set(self.files):
+            raise ValueError("records the SHA-256 of a file it does not list")
+        return self
+
+
+def _same_file(folder: Path, name: str, size: int) -> bool:
+    # lstat: a symlink (to /dev/zero, to a file elsewhere) is never read through.
+    st = os.lstat(folder / name)
+    return stat.S_ISREG(st.st_mode) and st.st_size == size
+
+
 def read_done(folder: Path) -> dict | None:
-    """``done.json`` of a complete results folder, or None if absent, unreadable or the
-    files it lists are missing, of another size or, when it records their SHA-256 (older
-    folders record sizes only), of other content."""
+    """``done.json`` of a complete results folder, or None if absent, unreadable, not a
+    :class:`DoneRecord` (a name outside the folder, a field of the wrong type), or the files
+    it lists are missing, not regular files, of another size or, when it records their
+    SHA-256 (older folders record sizes only), of other content. Nothing outside the
+    folder is ever read."""
     folder = Path(folder)
     try:
-        done = json.loads((folder / DONE_FILE).read_text())
-        sizes = done["files"]
-        if not all((folder / n).stat().st_size == s for n, s in sizes.items()):
+        if not _same_file(folder, DONE_FILE, os.lstat(folder / DONE_FILE).st_size):
+            return None
+        done = json.loads((folder / DONE_FILE).read_text(encoding="utf-8"))
+        record = DoneRecord.model_validate(done)
+        if not all(_same_file(folder, n, s) for n, s in record.files.items()):
             return None
         # A file damaged in place (a disk error, an editor saving over it) keeps its size.
-        digests = done.get("sha256", {})
-        if not all(_sha256(folder / n) == h for n, h in digests.items()):
+        if not all(_sha256(folder / n) == h for n, h in record.sha256.items()):
             return None
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError, RecursionError):  # pydantic's ValidationError is a ValueError
         return None
-    return done if isinstance(done, dict) else None
+    return done

@@ -9,7 +9,8 @@ files ``markers.csv``, ``strain.csv``, ``summary.json`` and ``fields.npz``
 """
 
 from napari_paperstrain.engine.io._bayer import balanced_grey, bin_bayer, mosaic_grey
-from napari_paperstrain.engine.io._decode import STDERR_LOCK, libraw_quiet
+from napari_paperstrain.engine.io._capture_time import READ_ERRORS, ImageTime, capture_time
+from napari_paperstrain.engine.io._decode import MAX_FRAME_PIXELS, STDERR_LOCK, libraw_quiet
 from napari_paperstrain.engine.io._export import (
     EXPORT_FORMATS,
     displacement_gradient,
@@ -21,11 +22,13 @@ from napari_paperstrain.engine.io._frames import (
     IMAGE_EXTENSIONS,
     RAW_EXTENSIONS,
     FrameSequence,
+    capture_order,
     list_frames,
     natural_sort_key,
     open_sequence,
     prefetch,
     read_frame,
+    read_frame_list,
     sequence_route,
 )
 from napari_paperstrain.engine.io._machine_log import MachineLog, read_machine_log
@@ -42,6 +45,7 @@ from napari_paperstrain.engine.io._results_tracking import (
     break_frame,
     crowded_dots_warning,
     empty_frames_warning,
+    grid_angle_warning,
     marker_flags,
     read_tracking,
     suspect_dots_warning,
@@ -54,19 +58,25 @@ __all__ = [
     "GREY_WEIGHTS",
     "IMAGE_EXTENSIONS",
     "MARKER_COLUMNS",
+    "MAX_FRAME_PIXELS",
     "RAW_EXTENSIONS",
+    "READ_ERRORS",
     "STDERR_LOCK",
     "STRAIN_COLUMNS",
     "FrameSequence",
+    "ImageTime",
     "MachineLog",
     "analysis_warnings",
     "atomic_write",
     "balanced_grey",
     "bin_bayer",
     "break_frame",
+    "capture_order",
+    "capture_time",
     "crowded_dots_warning",
     "displacement_gradient",
     "empty_frames_warning",
+    "grid_angle_warning",
     "libraw_quiet",
     "list_frames",
     "marker_flags",
@@ -76,6 +86,7 @@ __all__ = [
     "open_sequence",
     "prefetch",
     "read_frame",
+    "read_frame_list",
     "read_machine_log",
     "read_tracking",
     "sequence_route",

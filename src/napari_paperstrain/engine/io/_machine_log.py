@@ -1,8 +1,9 @@
 """Testing-machine exports to a :class:`MachineLog` of time (s), force (N) and crosshead (mm).
 
 The layout is found, not configured, so Zwick testXpert CSV/TXT, Instron Bluehill, MTS 793 and
-plain CSV exports read alike. Bytes: UTF-8 (BOM or not), else Latin-1; lines UTF-8-decoded
-twice ("PrÃ¼fzeit", some testXpert TXT files) are repaired. Delimiter: tab, ';' or ',', the
+plain CSV exports read alike. Bytes: UTF-8 (BOM or not), UTF-16 with its BOM, else Latin-1;
+lines UTF-8-decoded twice
+("PrÃ¼fzeit", some testXpert TXT files) are repaired. Delimiter: tab, ';' or ',', the
 one giving the longest run of rows of two or more numbers with equal field counts; decimal
 mark ',' when that table's numbers use it. The table is that run, extended upwards over rows
 that are mostly numbers and downwards to a blank row or a change in field count; every cell
@@ -125,7 +126,11 @@ def _norm(text: str) -> str:
 
 
 def _decode(data: bytes) -> list[str]:
-    """Lines of text: UTF-8 (BOM or not), else Latin-1; doubly encoded UTF-8 lines repaired."""
+    """Lines of text: UTF-8 (BOM or not), UTF-16 with its BOM, else Latin-1; doubly encoded
+    UTF-8 lines repaired."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 (Excel's "Unicode text")
+        with contextlib.suppress(UnicodeDecodeError):
+            data = data.decode("utf-16").encode("utf-8")
     try:
         text, utf8 = data.decode("utf-8-sig"), True
     except UnicodeDecodeError:
@@ -242,6 +247,26 @@ def _pick(
     return hits[0] if hits else None
 
 
+def _refuse_a_break(
+    path: Path, lines: list[str], d: str, width: int, first: int, end: int
+) -> None:
+    """A line (a ragged row, NUL bytes) between the table and more of its rows would cut it
+    in two, leaving the names or half the rows behind: name that line instead."""
+
+    def table_row(k: int) -> bool:
+        cells = _cells(lines[k], d) if 0 <= k < len(lines) else []
+        return lines[k].count(d) == width and _share(cells, _is_number) > 0.5 if cells else False
+
+    for k, beyond in ((first - 1, first - 2), (end, end + 1)):
+        if 0 <= k < len(lines) and lines[k].strip() and table_row(beyond):
+            msg = (
+                f"{path.name}: line {k + 1} breaks the table ({lines[k].count(d) + 1} fields, "
+                f"the rows around it have {width + 1}, or text among its numbers); fix or "
+                "delete that line"
+            )
+            raise MachineError(msg, path)
+
+
 def _read_table(path: Path) -> tuple[list[str | None], list[str], np.ndarray, list[str], str]:
     """Column names (None: an empty field on every line), units, values, header lines, delim."""
     try:
@@ -263,6 +288,7 @@ def _read_table(path: Path) -> tuple[list[str | None], list[str], np.ndarray, li
         first -= 1
     while end < len(lines) and lines[end].count(d) == width and any(_cells(lines[end], d)):
         end += 1
+    _refuse_a_break(path, lines, d, width, first, end)
     names, units, top = _names_units(lines, d, first, width)
     rows = [_cells(s, d) for s in lines[first:end]]
     marks = "." if d == "," else ("," if "".join(lines[first:end]).count(",") else ".")
@@ -351,6 +377,9 @@ def read_machine_log(
             )
             raise MachineError(msg, path)
         chosen[role], out[role] = i, table[:, i] * factor
+        if not np.isfinite(out[role]).any():  # an empty column: nothing to interpolate
+            msg = f"{path.name}: {role} column {names[i]!r} holds no numbers; export it again"
+            raise MachineError(f"{msg}, or name another column with --log-columns", path)
     header, metadata = _header(header_lines, d)
     if segment != "unchecked":
         rows = _time_ordered(path, names, table, chosen, want, segment)
