@@ -82,8 +82,9 @@ def test_quick_slider_moves_end_on_the_last_value(analysis_widget, demo, qtbot):
     pitch_px = p.res_px_per_mm * p.pitch_mm
     lo, hi = state.corners.min(axis=0) - pitch_px, state.corners.max(axis=0) + pitch_px
     want = detect_dots(
-        demo.frames[2], p.res_px_per_mm, p.dot_mm, p.pitch_mm, p.threshold, (*lo, *hi)
-    )
+        demo.frames[2], p.res_px_per_mm, p.dot_mm, pitch_mm=p.pitch_mm, threshold=p.threshold,
+        bbox=(*lo, *hi),
+    )  # fmt: skip
     np.testing.assert_array_equal(maxima.data[:, 0], 2)
     np.testing.assert_allclose(maxima.data[:, 1:], want.maxima)
     assert tune.n_maxima == len(want.maxima)

@@ -112,7 +112,10 @@ def setup_first_frame(
         dot_mm = float(np.clip(dot_mm, 0.08 * params.pitch_mm, 0.65 * params.pitch_mm))
     lo = ordered.min(axis=0) - pitch_px
     hi = ordered.max(axis=0) + pitch_px
-    det = detect_dots(image, res, dot_mm, params.pitch_mm, params.threshold, (*lo, *hi))
+    det = detect_dots(
+        image, res, dot_mm, pitch_mm=params.pitch_mm, threshold=params.threshold,
+        bbox=(*lo, *hi),
+    )  # fmt: skip
     snapped = snap_corners(ordered, det.positions, pitch_px)
     forced = None
     if corrections.forced:

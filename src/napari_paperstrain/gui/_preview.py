@@ -163,7 +163,10 @@ def compute_preview(request: PreviewRequest, cache: FrameCache) -> PreviewResult
         pitch_px = p.res_px_per_mm * p.pitch_mm
         lo = request.corners.min(axis=0) - pitch_px
         hi = request.corners.max(axis=0) + pitch_px
-        det = detect_dots(image, p.res_px_per_mm, p.dot_mm, p.pitch_mm, p.threshold, (*lo, *hi))
+        det = detect_dots(
+            image, p.res_px_per_mm, p.dot_mm, pitch_mm=p.pitch_mm, threshold=p.threshold,
+            bbox=(*lo, *hi),
+        )  # fmt: skip
     except FrameError as exc:
         unreadable = request.index != 0  # frame 0 is read when the frames are opened
         return PreviewResult(

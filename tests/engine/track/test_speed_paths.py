@@ -74,11 +74,11 @@ def _tracked(n_frames: int = 4):
 
 
 def test_refining_from_the_prediction_equals_the_full_search_on_a_smooth_sequence():
-    seq, first, tracker, scale = _tracked()
+    seq, first, tracker, _ = _tracked()
     for frame in seq.frames[1:]:
         pred = tracker.predict()
         pos, ok, strength = refine_confirmed(
-            frame, pred, first.strength.ravel(), first.threshold, *scale
+            frame, pred, first.strength.ravel(), dots=tracker.dots
         )
         full = match_frame(frame, pred, dots=tracker.dots, grid_shape=tracker.shape)
         assert ok.all() and np.isfinite(full.positions).all() and full.registration is None
@@ -89,16 +89,16 @@ def test_refining_from_the_prediction_equals_the_full_search_on_a_smooth_sequenc
 
 
 def test_refining_from_the_prediction_leaves_jumps_and_hidden_dots_to_a_search():
-    seq, first, tracker, scale = _tracked()
+    seq, first, tracker, _ = _tracked()
     pred = tracker.predict()
-    reference = (first.strength.ravel(), first.threshold)
+    reference = first.strength.ravel()
     jumped = np.roll(seq.frames[1], (0, int(0.3 * seq.spec.pitch_px)), axis=(0, 1))
-    assert not refine_confirmed(jumped, pred, *reference, *scale)[1].any()
+    assert not refine_confirmed(jumped, pred, reference, dots=tracker.dots)[1].any()
     hidden = seq.frames[1].copy()
     y, x = np.round(seq.true_positions[1, 4, 5]).astype(int)
     r = int(np.ceil(seq.spec.dot_radius_px)) + 2
     hidden[y - r : y + r + 1, x - r : x + r + 1] = seq.spec.paper_level  # dust over one dot
-    ok = refine_confirmed(hidden, pred, *reference, *scale)[1].reshape(tracker.shape)
+    ok = refine_confirmed(hidden, pred, reference, dots=tracker.dots)[1].reshape(tracker.shape)
     assert not ok[4, 5] and ok.sum() == ok.size - 1
 
 

@@ -278,7 +278,7 @@ def _regularity(image: NDArray, corners: NDArray, pitch_px: float) -> float:
         # RES = 1 px/mm makes every "mm" argument a px value: dots a quarter of the
         # candidate pitch across, at a pitch of pitch_px. The true RES is what is being
         # decided here, so the detection is set up in pixels alone.
-        found = detect_dots(image, 1.0, 0.25 * pitch_px, pitch_px, None, (*lo, *hi))
+        found = detect_dots(image, 1.0, 0.25 * pitch_px, pitch_mm=pitch_px, bbox=(*lo, *hi))
     except ValueError:
         return 0.0
     if len(found.positions) < 4:

@@ -237,6 +237,7 @@ def detect_dots(
     image: np.ndarray,
     res_px_per_mm: float,
     dot_mm: float,
+    *,
     pitch_mm: float = 1.0,
     threshold: float | None = None,
     bbox: tuple[int, int, int, int] | None = None,

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from napari_paperstrain.engine._params import DotGeometry
 from napari_paperstrain.engine.detect import dot_kernel, filter_at, refine_subpixel
 from napari_paperstrain.engine.track._search import MIN_RELATIVE_STRENGTH
 
@@ -41,10 +42,8 @@ def refine_confirmed(
     image: np.ndarray,
     predicted: np.ndarray,
     reference_strength: np.ndarray,
-    threshold: float,
-    res_px_per_mm: float,
-    dot_mm: float,
-    pitch_mm: float,
+    *,
+    dots: DotGeometry,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nodes refined from their predictions, each confirmed or not by the search's tests.
 
@@ -56,10 +55,9 @@ def refine_confirmed(
         Finite predicted (row, col) of the nodes to refine.
     reference_strength : ndarray of shape (K,)
         Their first-frame strengths.
-    threshold : float
-        The sequence's threshold on the dot-filtered image.
-    res_px_per_mm, dot_mm, pitch_mm : float
-        RES (px/mm), dot diameter (mm) and grid pitch (mm) of the first frame.
+    dots : DotGeometry
+        RES, pitch and dot size of the first frame, and the sequence's threshold on the
+        dot-filtered image.
 
     Returns
     -------
@@ -71,6 +69,8 @@ def refine_confirmed(
     strength : ndarray of shape (K,)
         Each node's dot strength (:func:`~.detect.refine_subpixel`).
     """
+    threshold = dots.threshold
+    res_px_per_mm, dot_mm, pitch_mm = dots.res_px_per_mm, dots.dot_mm, dots.pitch_mm
     pitch_px = res_px_per_mm * pitch_mm
     radius = 0.5 * dot_mm * res_px_per_mm
     flat = np.asarray(predicted, float).reshape(-1, 2)

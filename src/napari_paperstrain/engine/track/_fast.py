@@ -246,9 +246,7 @@ def fast_match(
         return None
     k = len(pred)
     ref = np.asarray(reference_strength, float).reshape(-1)
-    pos, ok, st = refine_confirmed(
-        image, pred[seen], ref[seen], threshold, res_px_per_mm, dot_mm, pitch_mm
-    )
+    pos, ok, st = refine_confirmed(image, pred[seen], ref[seen], dots=dots)
     if not ok.all():
         if not few_newly_lost(int((~ok).sum()), int(seen.sum()), grid_shape):
             return None
@@ -280,9 +278,9 @@ def fast_match(
     found = np.isfinite(out).all(axis=1)
     # The texture of the next frame leaves out every dot: found, in a window, or where
     # the grid puts a node not found (a dot hidden from the first frame may show).
-    dots = np.concatenate(
+    maxima = np.concatenate(
         [out[found], window_maxima, fill_smooth(np.nan_to_num(out), found, grid_shape)[~found]]
     )
-    return FrameMatch(out, strength, asym, None, dots, threshold), (
+    return FrameMatch(out, strength, asym, None, maxima, threshold), (
         "windows" if lost.any() else "fast"
     )
