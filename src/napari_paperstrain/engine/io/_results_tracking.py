@@ -330,8 +330,19 @@ def crowded_dots_warning(analysis: Analysis) -> str | None:
 
 
 def grid_angle_warning(a: Analysis) -> str | None:
-    """The warning for a grid at over :data:`~.strain.ANGLE_WARNING_DEG` to the load (the
-    principal stretch of the mean strain tensor), or None."""
+    """The warning for a grid at over :data:`~.strain.ANGLE_WARNING_DEG` to the load.
+
+    Parameters
+    ----------
+    a : Analysis
+        Its mean strain tensor gives the principal stretch, the load's direction.
+
+    Returns
+    -------
+    str or None
+        One line, or None when the grid lies along the load (or no frame strains enough
+        to tell).
+    """
     angle = grid_load_angle(a.strain)
     if angle is None or abs(angle.angle_deg) <= ANGLE_WARNING_DEG:
         return None
