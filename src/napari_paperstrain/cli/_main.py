@@ -430,24 +430,43 @@ def cmd_verify(args) -> int:
     if out is not None and ((out.exists() and not out.is_dir()) or not _creatable(out)):
         # Before minutes of computing, not after them.
         raise UsageError(f"--out {out}: not a folder that can be written; choose another")
+    # table1.txt keeps one estimator's layout (the default's under --refine all); the
+    # estimators side by side go to their own file, so readers of table1.txt are unchanged.
+    main_refine = "correlation" if args.refine == "all" else args.refine
+    others = tuple(r for r in REFINES if r != main_refine) if args.refine == "all" else ()
     if args.image:
         if not args.roi:
             raise UsageError("verify --image needs --roi (the 4 corner dots of the image)")
         from napari_paperstrain.engine.io import read_frame
 
         image = read_frame(args.image)
-        params = Parameters(args.res, args.pitch_mm, args.dot_mm)
-        rows = verify.table1_from_image(image, parse_roi(args.roi), params, args.frames)
+        corners = parse_roi(args.roi)
+        params = Parameters(args.res, args.pitch_mm, args.dot_mm, refine=main_refine)
+        rows = verify.table1_from_image(image, corners, params, args.frames)
+        extra = verify.table1_estimators(
+            args.frames, others, image=image, corners=corners, params=params
+        )
     else:
-        rows = verify.table1(n_frames=args.frames)
+        rows = verify.table1(n_frames=args.frames, refine=main_refine)
+        extra = verify.table1_estimators(args.frames, others)
     print(
-        "Std of marker displacement error (px), as Table 1 of the paper; CRB = error / "
-        "Cramer-Rao bound of one marker's displacement between two frames"
+        f"Std of marker displacement error (px), as Table 1 of the paper, --refine "
+        f"{main_refine}; CRB = error / Cramer-Rao bound of one marker's displacement "
+        "between two frames"
     )
     print(verify.format_table(rows))
+    estimators = None
+    if others:
+        by_refine = {main_refine: rows[: len(verify.CASES)], **extra}
+        by_refine = {r: by_refine[r] for r in REFINES}
+        estimators = verify.format_estimators(by_refine)
+        print("\nThe three estimators (--refine) and the paper's Table 1, px")
+        print(estimators)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.txt", (verify.format_table(rows) + "\n").encode())
+        if estimators is not None:
+            atomic_write(out / "table1_estimators.txt", (estimators + "\n").encode())
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -515,7 +534,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_demo)
     v = sub.add_parser("verify", help="reproduce Table 1 of the paper on generated sequences")
     v.add_argument(
-        "--out", default=None, metavar="DIR", help="also write the table to DIR/table1.txt"
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="also write the table to DIR/table1.txt (and, with --refine all, the "
+        "estimators side by side to DIR/table1_estimators.txt)",
     )
     v.add_argument("--frames", type=_at_least_two, default=6, help="frames per sequence (6)")
     v.add_argument(
@@ -525,6 +548,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="move this photograph instead of a generated paper (needs --roi)",
     )
     _add_grid_flags(v, "row,col of the 4 corner dots of --image, around the ROI", " of --image")
+    v.add_argument(
+        "--refine",
+        choices=("all", *REFINES),
+        default="all",
+        help="the estimator of tracked markers (as analyze --refine); all (default): "
+        "Table 1 with correlation, then the five motions with each of the three side by "
+        "side with the paper's figures (three times as long)",
+    )
     v.set_defaults(func=cmd_verify)
     add_project_commands(sub)
     add_programme_commands(sub)

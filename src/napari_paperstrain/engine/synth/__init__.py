@@ -46,11 +46,14 @@ from napari_paperstrain.engine.synth._plates import (
 from napari_paperstrain.engine.synth._raw import GAINS, write_dng
 from napari_paperstrain.engine.synth._verify import (
     CASES,
+    PAPER_TABLE1,
     VerificationRow,
     cramer_rao_displacement,
+    format_estimators,
     format_table,
     run_case,
     table1,
+    table1_estimators,
     table1_from_image,
 )
 from napari_paperstrain.engine.synth._warp import expected_positions, warp_image, warp_sequence
@@ -58,6 +61,7 @@ from napari_paperstrain.engine.synth._warp import expected_positions, warp_image
 __all__ = [
     "CASES",
     "GAINS",
+    "PAPER_TABLE1",
     "Camera",
     "CameraSequence",
     "ChessboardPhoto",
@@ -73,6 +77,7 @@ __all__ = [
     "demo_sequence",
     "draw_scene",
     "expected_positions",
+    "format_estimators",
     "format_table",
     "grid_centres",
     "image_centre",
@@ -91,6 +96,7 @@ __all__ = [
     "run_case",
     "skipped_sequence",
     "table1",
+    "table1_estimators",
     "table1_from_image",
     "tear_sequence",
     "warp_image",

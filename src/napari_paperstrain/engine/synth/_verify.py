@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from napari_paperstrain.engine._analysis import Analysis
-from napari_paperstrain.engine._params import Parameters
+from napari_paperstrain.engine._params import REFINES, Parameters
 from napari_paperstrain.engine._pipeline import analyze
 from napari_paperstrain.engine.synth._paper import (
     Motion,
@@ -33,11 +33,14 @@ from napari_paperstrain.engine.synth._paper import (
 
 __all__ = [
     "CASES",
+    "PAPER_TABLE1",
     "VerificationRow",
     "cramer_rao_displacement",
+    "format_estimators",
     "format_table",
     "run_case",
     "table1",
+    "table1_estimators",
 ]
 
 #: The five sequences of section 2.4: (label, kind, amount at the last frame).
@@ -49,7 +52,11 @@ CASES = (
     ("Shear", "shear", 0.03),
 )
 
-# Table 1 of the paper, (mean x, mean y, max x, max y) in px, for the report.
+#: Table 1 of Pełczyński, Szewczyk & Bieńkowska, "Single-camera system for measuring
+#: paper deformations based on image analysis", section 2.4 ("Standard deviation of the
+#: marker movement determined from the motion model used in synthesised test sequences"):
+#: by motion, (mean x, mean y, max x, max y) in px, x horizontal and y vertical; "mean"
+#: is the average over the sequence's frames of the std over the markers, "max" its largest.
 PAPER_TABLE1 = {
     "translation": (0.0019, 0.0021, 0.0044, 0.0037),
     "translation_angle": (0.0026, 0.0024, 0.0040, 0.0049),
@@ -156,6 +163,8 @@ def run_case(
     spec: PaperSpec = VERIFY_SPEC,
     n_frames: int = 6,
     give_res: bool = True,
+    *,
+    refine: str = "correlation",
 ) -> VerificationRow:
     """Render, track and score one sequence; the CRB ratio when ``spec`` has noise.
 
@@ -173,6 +182,8 @@ def run_case(
         Frames of the sequence.
     give_res : bool, optional
         Give the analysis the true RES and dot size (else it estimates them).
+    refine : {"correlation", "dots", "paraboloid"}, optional
+        How tracked markers are measured (:attr:`Parameters.refine`).
 
     Returns
     -------
@@ -184,6 +195,7 @@ def run_case(
     params = Parameters(
         res_px_per_mm=spec.res_px_per_mm if give_res else None,
         dot_mm=spec.dot_mm if give_res else None,
+        refine=refine,
     )
     analysis = analyze(seq.frames, seq.corners, params)
     err = _tensor_errors(analysis, seq.true_positions)
@@ -270,7 +282,10 @@ def table1_from_image(
 
 
 def table1(
-    n_frames: int = 6, noise_levels: tuple[float, ...] = (0.01, 0.03)
+    n_frames: int = 6,
+    noise_levels: tuple[float, ...] = (0.01, 0.03),
+    *,
+    refine: str = "correlation",
 ) -> list[VerificationRow]:
     """All five Table 1 cases noise-free, then the noisy cases with their CRB ratio.
 
@@ -280,20 +295,103 @@ def table1(
         Frames per sequence.
     noise_levels : tuple of float, optional
         Sensor noise (sigma) of each noisy case, grey levels.
+    refine : {"correlation", "dots", "paraboloid"}, optional
+        How tracked markers are measured (:attr:`Parameters.refine`).
 
     Returns
     -------
     list of VerificationRow
         One per case, in the order of the paper's table.
     """
-    rows = [run_case(label, kind, amount, n_frames=n_frames) for label, kind, amount in CASES]
+    rows = [
+        run_case(label, kind, amount, n_frames=n_frames, refine=refine)
+        for label, kind, amount in CASES
+    ]
     for sigma in noise_levels:
         # Noise cases on a paper without texture: the bound is the dot's own.
         noisy = replace(VERIFY_SPEC, texture=0.0, falloff=0.0, noise_sigma=sigma)
         rows.append(
-            run_case(f"Translation 2 px, noise {sigma:g}", "translation", 2.0, noisy, n_frames)
+            run_case(
+                f"Translation 2 px, noise {sigma:g}",
+                "translation",
+                2.0,
+                noisy,
+                n_frames,
+                refine=refine,
+            )
         )
     return rows
+
+
+def table1_estimators(
+    n_frames: int = 6,
+    refines: tuple[str, ...] = REFINES,
+    *,
+    image: np.ndarray | None = None,
+    corners: np.ndarray | None = None,
+    params: Parameters = Parameters(),
+) -> dict[str, list[VerificationRow]]:
+    """The five noise-free Table 1 cases once per estimator (:attr:`Parameters.refine`).
+
+    Parameters
+    ----------
+    n_frames : int, optional
+        Frames per sequence.
+    refines : tuple of str, optional
+        The estimators, each one of :data:`REFINES`.
+    image : ndarray of shape (M, N), optional
+        A photograph to move instead of the generated paper (:func:`table1_from_image`).
+    corners : ndarray of shape (4, 2), optional
+        Its four ROI corner dots (row, col) px; needed with ``image``.
+    params : Parameters, optional
+        The analysis parameters with ``image`` (its ``refine`` is each estimator's).
+
+    Returns
+    -------
+    dict of str to list of VerificationRow
+        By estimator, one row per case of Table 1 in :data:`CASES` order.
+    """
+    if image is None:
+        return {r: table1(n_frames, noise_levels=(), refine=r) for r in refines}
+    return {
+        r: table1_from_image(image, corners, replace(params, refine=r), n_frames) for r in refines
+    }
+
+
+def format_estimators(by_refine: dict[str, list[VerificationRow]]) -> str:
+    """The estimators' Table 1 errors side by side, then the paper's, in px.
+
+    Parameters
+    ----------
+    by_refine : dict of str to list of VerificationRow
+        The rows of :func:`table1_estimators`, by estimator: the same noise-free
+        motions of Table 1 in the same order for each.
+
+    Returns
+    -------
+    str
+        One line per case: each estimator's ``mean x/y`` and ``max x/y`` (mean over the
+        frames and largest of the std over the markers of the displacement error) and
+        its marker-frames lost, then the paper's Table 1 figures, under two header lines
+        naming the estimators and the columns.
+    """
+    names = [*by_refine, "paper (Table 1)"]
+    width = 2 * 14 + 5
+    top = f"{'':26s}" + "".join(f" {n:^{width}s}" for n in names[:-1]) + f" {names[-1]:^28s}"
+    cols = f" {'mean x/y':>13s} {'max x/y':>13s}"
+    head = f"{'sequence':26s}" + (cols + f" {'lost':>5s}") * len(by_refine) + cols
+    lines = [top.rstrip(), head, "-" * len(head)]
+    for same in zip(*by_refine.values(), strict=True):
+        line = f"{same[0].label:26s}"
+        for r in same:
+            line += (
+                f" {r.mean_std_x:.4f}/{r.mean_std_y:.4f} {r.max_std_x:.4f}/{r.max_std_y:.4f}"
+                f" {r.lost:5d}"
+            )
+        p = PAPER_TABLE1[same[0].kind]
+        line += f" {p[0]:.4f}/{p[1]:.4f} {p[2]:.4f}/{p[3]:.4f}"
+        lines.append(line)
+    return "\n".join(lines)
 
 
 def format_table(rows: list[VerificationRow]) -> str:
