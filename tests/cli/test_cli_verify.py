@@ -76,7 +76,7 @@ def test_three_estimators_side_by_side_show_the_paraboloids_pixel_locking():
 @pytest.mark.slow
 def test_verify_refine_all_writes_the_estimators_beside_table1(tmp_path, capsys):
     # The default --refine all: Table 1 with correlation, as --refine correlation writes
-    # it, and the five motions with each estimator beside the paper's (about 70 s).
+    # it, and the five motions with each estimator beside the paper's (about 9 s).
     assert main(["verify", "--frames", "2", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     table = (tmp_path / "table1.txt").read_text()
