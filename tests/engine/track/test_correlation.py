@@ -29,6 +29,7 @@ from _paper_render import (
 from napari_paperstrain.engine.track._correlation import (
     correlate_sequence,
     correlate_subsets,
+    spline_coefficients,
     subset_geometry,
 )
 
@@ -186,3 +187,15 @@ def test_subset_geometry_rule():
     assert subset_geometry(60.0) == (24, 1)  # 0.8 pitch: 49 px, every pixel
     half, step = subset_geometry(174.0)  # 26 MP frames: 139 px, sampled every 2 px
     assert half == 70 and step == 2
+
+
+@pytest.mark.parametrize("shape", [(61, 61), (97, 203), (300, 70), (8, 90)])
+def test_spline_coefficients_equal_scipy_prefilter(shape):
+    from scipy import ndimage as ndi
+
+    img = np.random.default_rng(7).uniform(0.0, 60000.0, shape)
+    ref = ndi.spline_filter(img, order=3, mode="mirror")
+    # Measured: 3e-15 relative to the largest value (the truncated mirror start adds
+    # 7e-18); the small shape takes scipy's own path.
+    assert np.abs(spline_coefficients(img) - ref).max() <= 1e-12 * np.abs(ref).max()
+    assert spline_coefficients(img.astype(np.float32)).dtype == np.float64

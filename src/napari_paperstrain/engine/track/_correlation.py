@@ -6,7 +6,7 @@ that minimises the zero-normalised sum of squared differences (ZNSSD), by the
 inverse-compositional Gauss-Newton iteration (IC-GN, Baker & Matthews 2004; Pan et al.
 2013 for ZNSSD). The reference side is fixed, so the Jacobian and Hessian are computed
 once per subset; only the current frame is interpolated, with an interpolating cubic
-B-spline (coefficients from :func:`scipy.ndimage.spline_filter`).
+B-spline (the coefficients of :func:`scipy.ndimage.spline_filter`, by :func:`spline_coefficients`).
 
 Why the reference pixels are taken at integer positions: the reference then needs no
 interpolation at all, and the subset centre (the marker) is kept exact by measuring the
@@ -49,6 +49,10 @@ N_PARAMS = 6
 GRADIENT_SIGMA = 0.7
 #: Relative curvature below which a warp direction is left out of the steps.
 RCOND = 1e-6
+#: Pole of the cubic B-spline's recursive prefilter (Unser 1999).
+_POLE = np.sqrt(3.0) - 2.0
+#: Terms of the causal filter's mirror start: ``_POLE**30`` is 7e-18.
+_HORIZON = 30
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,65 @@ def spline_coefficients(image: np.ndarray) -> np.ndarray:
         The coefficients :func:`correlate_subsets` interpolates; computing them once per
         frame and passing them saves the prefilter on repeated calls.
     """
-    return ndi.spline_filter(np.asarray(image, float), order=3, mode="mirror")
+    image = np.ascontiguousarray(image, float)
+    if image.ndim != 2 or min(image.shape) < 2 * _HORIZON:
+        return ndi.spline_filter(image, order=3, mode="mirror")
+    # The same recursion as scipy's (gain 6, causal then anticausal pass, mirror
+    # boundary) in numba: the column pass runs over blocks of whole rows instead of
+    # strided columns, and both passes split across the cores; equal to
+    # ndi.spline_filter within 1e-14 relative.
+    out = np.empty_like(image)
+    _prefilter_rows(image, out)
+    _prefilter_cols(out)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _prefilter_rows(x: np.ndarray, out: np.ndarray) -> None:
+    """Cubic B-spline prefilter of each row of ``x`` into ``out`` (mirror boundary)."""
+    n = x.shape[1]
+    z = _POLE
+    for i in numba.prange(x.shape[0]):
+        # Mirror start of the causal pass: sum of z**k x[k], truncated at the horizon.
+        s = 0.0
+        zk = 1.0
+        for k in range(_HORIZON):
+            s += zk * x[i, k]
+            zk *= z
+        out[i, 0] = 6.0 * s
+        for k in range(1, n):
+            out[i, k] = 6.0 * x[i, k] + z * out[i, k - 1]
+        out[i, n - 1] = (z / (z * z - 1.0)) * (out[i, n - 1] + z * out[i, n - 2])
+        for k in range(n - 2, -1, -1):
+            out[i, k] = z * (out[i, k + 1] - out[i, k])
+
+
+@numba.njit(cache=True, parallel=True)
+def _prefilter_cols(a: np.ndarray) -> None:
+    """Cubic B-spline prefilter of each column of ``a`` in place (mirror boundary)."""
+    m, n = a.shape
+    z = _POLE
+    block = 64
+    for b in numba.prange((n + block - 1) // block):
+        j0 = b * block
+        j1 = min(n, j0 + block)
+        start = np.zeros(j1 - j0)
+        zk = 1.0
+        for k in range(_HORIZON):
+            for j in range(j0, j1):
+                start[j - j0] += zk * a[k, j]
+            zk *= z
+        for j in range(j0, j1):
+            a[0, j] = 6.0 * start[j - j0]
+        for k in range(1, m):
+            for j in range(j0, j1):
+                a[k, j] = 6.0 * a[k, j] + z * a[k - 1, j]
+        end = z / (z * z - 1.0)
+        for j in range(j0, j1):
+            a[m - 1, j] = end * (a[m - 1, j] + z * a[m - 2, j])
+        for k in range(m - 2, -1, -1):
+            for j in range(j0, j1):
+                a[k, j] = z * (a[k + 1, j] - a[k, j])
 
 
 def gradient_coefficients(reference: np.ndarray, sigma: float = 0.0) -> np.ndarray:
