@@ -300,12 +300,30 @@ def _reference_subset(
     # images are orthogonal (in the weighted product) to the constant and to the subset
     # itself. Without this the dot's size and contrast trade against each other and the
     # scale converges slowly.
-    for q in range(6):
-        for out in (jac, jac_raw):
-            col = out[:, q]
-            col -= np.sum(wt * col) / n
-            col -= f * (np.sum(wt * f * col) / ff)
+    _orthogonalise(jac, f, wt, ff)
+    _orthogonalise(jac_raw, f, wt, ff)
     return f, wt, jac, jac_raw, f_mean, True
+
+
+@numba.njit(cache=True)
+def _orthogonalise(jac: np.ndarray, f: np.ndarray, wt: np.ndarray, ff: float) -> None:
+    """``jac``'s columns minus their weighted mean and their projection on ``f``.
+
+    Loops over the points rather than column slices: no temporaries per column.
+    """
+    n = jac.shape[0]
+    mean = np.zeros(6)
+    for k in range(n):
+        for q in range(6):
+            mean[q] += wt[k] * jac[k, q]
+    proj = np.zeros(6)
+    for k in range(n):
+        for q in range(6):
+            jac[k, q] -= mean[q] / n
+            proj[q] += wt[k] * f[k] * jac[k, q]
+    for k in range(n):
+        for q in range(6):
+            jac[k, q] -= f[k] * (proj[q] / ff)
 
 
 @numba.njit(cache=True)
