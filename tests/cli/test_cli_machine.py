@@ -156,8 +156,9 @@ def test_local_nodes_against_force_in_the_csv_and_the_plot(rig_run, tmp_path):
                 np.testing.assert_array_equal(column(curve, key), want[key], err_msg=key)
             np.testing.assert_array_equal(column(curve, "valid_nodes"), valid)
     # The truth: 1 % uniform strain. One node within 25 microstrain (18 measured, the
-    # worst of all nodes), the mean over 12 nodes within 2 (0.3 measured).
-    for curve, tol in zip(curves, (25e-6, 2e-6, 25e-6), strict=True):
+    # worst of all nodes), the mean over 12 nodes within 10 (5.1 measured with the
+    # default subset correlation, 0.3 with the dot template on this synthetic paper).
+    for curve, tol in zip(curves, (25e-6, 10e-6, 25e-6), strict=True):
         assert np.abs(column(curve, "eyy") - seq.true_strain_y).max() < tol
         assert np.abs(column(curve, "exx") - seq.true_strain_x).max() < tol
     assert (out / "force_strain.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

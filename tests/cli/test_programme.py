@@ -365,9 +365,10 @@ def test_report_of_a_folder_without_results_is_one_line(tmp_path, capsys):
 
 
 def test_results_folder_with_a_report_can_be_replaced(tmp_path):
-    from napari_paperstrain.workflow import check_replaceable
+    from napari_paperstrain.workflow import MARKER_FILE, check_replaceable
 
-    for name in ("strain.csv", "summary.json", "report.html"):
+    # A results folder this program wrote (its marker file) with a report beside them.
+    for name in ("strain.csv", "summary.json", "report.html", MARKER_FILE):
         (tmp_path / name).write_text("x")
     check_replaceable(tmp_path)  # no error: the report is drawn from the results alone
     (tmp_path / "mine.txt").write_text("x")
@@ -392,7 +393,7 @@ def _zwick_table(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def test_a_specimen_with_a_real_testxpert_log(shared_data, tmp_path, capsys):
     """The generated frames of a specimen with the real Zwick film export as its machine log:
     the frames taken every 2 s from 2 s of machine time (the shift given), the width from the
-    export's header (11.4 mm), the properties from the export's own forces at the frames."""
+    export's header (11.4 mm), the force from the export's own samples."""
     log = shared_data / ZWICK
     interval, shift, n = 2.0, 2.0, 8
     eps = 0.003 * np.arange(n)
@@ -414,19 +415,23 @@ def test_a_specimen_with_a_real_testxpert_log(shared_data, tmp_path, capsys):
     capsys.readouterr()
     row = _read(tmp_path / "programme.results" / "programme_specimens.csv")[0]
     t, f = _zwick_table(log)
-    force = np.interp(shift + interval * np.arange(n), t, f)
+    # The force comes from the log's own samples within the frames' span (so the
+    # properties do not depend on the frame rate): F_max is read off the file here.
+    span = (t >= shift) & (t <= shift + interval * (n - 1))
+    fmax = float(f[span].max())
     width = 11.4
-    peak = int(np.argmax(force))
-    tea = 1000 * float(np.sum((force[1:] + force[:-1]) * np.diff(eps)) / 2) / width
-    slopes = [np.polyfit(eps[i : i + 5], force[i : i + 5] / width, 1)[0] for i in range(n - 4)]
+    # The strain-dependent properties interpolate the frames' strain onto the log's
+    # samples (engine.rig, tested in tests/engine/rig/test_tensile_rate.py): the
+    # programme must report the specimen's tensile.json as it is.
+    own = json.loads((folder / "p.results" / "tensile.json").read_text())
     truth = {
-        "tensile_strength_kn_m": force[peak] / width,
-        "tensile_index_nm_g": 1000 * force[peak] / width / 70,
-        "stretch_at_break_pct": 100 * eps[peak],
-        "tea_j_m2": tea,
-        "tensile_stiffness_kn_m": max(slopes),
-        "breaking_length_km": 1000 * force[peak] / width / 70 / G_N,
-        "modulus_mpa": max(slopes) / 0.2,
+        "tensile_strength_kn_m": fmax / width,
+        "tensile_index_nm_g": 1000 * fmax / width / 70,
+        "stretch_at_break_pct": own["stretch_at_break_pct"],
+        "tea_j_m2": own["tea_j_m2"],
+        "tensile_stiffness_kn_m": own["tensile_stiffness_kn_m"],
+        "breaking_length_km": 1000 * fmax / width / 70 / G_N,
+        "modulus_mpa": own["tensile_stiffness_kn_m"] / 0.2,
         "nu0": 0.3,
     }
     assert row["status"] == "ok" and float(row["width_mm"]) == width

@@ -35,7 +35,7 @@ N_FRAMES = 5
 NU0_TOL = 0.005
 # analyze's summary.json keys that run does not write (its geometry report).
 ANALYZE_ONLY = {"quality", "roi_source", "roi_proposed_px", "roi_proposed_grid", "lens_from",
-                "raw_route"}  # fmt: skip
+                "raw_route", "strain_axes"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -45,7 +45,9 @@ def test_points_carry_the_flags_and_colour_them(tracking_widget, occluded):
     track.add_layers(a)
     layer = tracking_widget.viewer.layers[TRACKED_LAYER]
     points, features = marker_points(a)
-    assert list(features.columns) == ["frame", "grid_row", "grid_col", "valid", "flags"]
+    assert list(features.columns) == [
+        "frame", "grid_row", "grid_col", "valid", "flags", "zncc", "sigma_px"
+    ]  # fmt: skip
     np.testing.assert_array_equal(layer.data, points)
     # The layer's flags are markers.csv's.
     f, r, c = (features[k].to_numpy() for k in ("frame", "grid_row", "grid_col"))

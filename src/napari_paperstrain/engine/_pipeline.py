@@ -116,7 +116,9 @@ def setup_first_frame(
         image, res, dot_mm, pitch_mm=params.pitch_mm, threshold=params.threshold,
         bbox=(*lo, *hi),
     )  # fmt: skip
-    snapped = snap_corners(ordered, det.positions, pitch_px)
+    snapped = snap_corners(
+        ordered, det.positions, pitch_px, threshold_given=params.threshold is not None
+    )
     forced = None
     if corrections.forced:
         starts = np.array([(y, x) for _, _, y, x in corrections.forced])

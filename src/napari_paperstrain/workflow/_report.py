@@ -191,16 +191,24 @@ def _force_figure(r: ResultsData) -> Figure:
     ax = fig.add_subplot()
     ax.plot(100 * s["mean_strain_y"], s["force_n"], ".-", color="k", label="force")
     t = r.tensile or {}
-    if t.get("break_index") is not None:
+    # tensile.json's indices count the log's samples ("samples" present), not the frames:
+    # the break is drawn from its strain and force, the stiffness window only on frames.
+    on_log = "samples" in t
+    if t.get("break_force_n") is not None and t.get("stretch_at_break_pct") is not None:
+        brk = (t["stretch_at_break_pct"], t["break_force_n"])
+    elif t.get("break_index") is not None and not on_log:
         b = t["break_index"]
+        brk = (100 * s["mean_strain_y"][b], s["force_n"][b])
+    else:
+        brk = None
+    if brk is not None:
         ax.plot(
-            100 * s["mean_strain_y"][b],
-            s["force_n"][b],
+            *brk,
             "o",
             color="tab:red",
             label=f"break: {t.get('tensile_strength_kn_m', math.nan):.4g} kN/m",
         )
-    window = t.get("stiffness_window")
+    window = None if on_log else t.get("stiffness_window")
     if window and t.get("tensile_stiffness_kn_m") is not None and t.get("width_mm"):
         i, j = window
         e = s["mean_strain_y"][i : j + 1]

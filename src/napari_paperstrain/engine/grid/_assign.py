@@ -201,7 +201,13 @@ def grid_nodes(corners: np.ndarray, n_rows: int, n_cols: int) -> np.ndarray:
     return (1 - v) * ((1 - u) * tl + u * tr) + v * ((1 - u) * bl + u * br)
 
 
-def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) -> np.ndarray:
+def snap_corners(
+    corners: np.ndarray,
+    positions: np.ndarray,
+    pitch_px: float,
+    *,
+    threshold_given: bool = False,
+) -> np.ndarray:
     """Move each ordered corner onto the nearest detected dot closer than half a pitch.
 
     Parameters
@@ -212,6 +218,11 @@ def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) ->
         Detected dot centres.
     pitch_px : float
         Grid pitch in px.
+    threshold_given : bool, optional
+        The detection's threshold was the user's, not the automatic one: then a corner off
+        the dots with most of the ROI's dots missing is the threshold's fault, not the
+        corner's (an automatic threshold finds the dots; an ROI beyond the printed grid
+        also leaves dots missing, and there the corner is wrong).
 
     Returns
     -------
@@ -229,7 +240,7 @@ def snap_corners(corners: np.ndarray, positions: np.ndarray, pitch_px: float) ->
     bad = np.flatnonzero(dist > 0.5 * pitch_px)
     if len(bad):
         found, expected = _dots_in_roi(corners, positions, pitch_px)
-        if found < _FEW_DOTS * expected:
+        if threshold_given and found < _FEW_DOTS * expected:
             # The corner is on a dot the threshold left out with most of the others: the
             # corner message would send the user to click again, on the same dot.
             raise ValueError(

@@ -295,7 +295,7 @@ class ResultsWidget(QWidget):
             not writable, or results there and ``replace`` False (one line each).
         """
         from napari_paperstrain.engine.io import write_results
-        from napari_paperstrain.workflow import check_target, replace_dir
+        from napari_paperstrain.workflow import check_target, replace_dir, write_outputs
 
         a = self.state.analysis
         if a is None:
@@ -314,6 +314,8 @@ class ResultsWidget(QWidget):
 
         def fill(tmp: Path) -> None:
             written.update(write_results(a, tmp, names))
+            # The columns the command line's run adds after the standard ones.
+            write_outputs(tmp, a, None, names or [""] * a.n_frames)
 
         replace_dir(target, fill)
         return {role: target / path.name for role, path in written.items()}
