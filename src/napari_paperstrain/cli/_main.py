@@ -264,8 +264,7 @@ def cmd_analyze(args) -> int:
         ) from None
     if args.strain_axes == "load":
         run = dataclasses.replace(run, analysis=_on_load_axes(run.analysis))
-    record = {**inputs.roi_record, "strain_axes": args.strain_axes}
-    write_analysis(args, out, run, frames, nodes, record, outputs=outputs)
+    write_analysis(args, out, run, frames, nodes, inputs.roi_record, outputs=outputs)
     if project is not None:
         save_project(project)
         print(f"project saved to {project.path}")
@@ -310,6 +309,7 @@ def write_analysis(
     if outputs is not None:
         outputs.check(analysis)
     record = {**roi_record, "lens_from": args.lens_from, "raw_route": frames.raw_route}
+    record["strain_axes"] = args.strain_axes
     names = [p.name for p in frames.paths]
 
     def fill(folder: Path) -> None:

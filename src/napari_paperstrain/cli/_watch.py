@@ -35,7 +35,14 @@ from napari_paperstrain.cli._main import (
 from napari_paperstrain.cli._rig_flags import local_nodes, output_options, rig_options
 from napari_paperstrain.engine import Parameters, Tracks, measure
 from napari_paperstrain.engine.io import STDERR_LOCK, FrameSequence
-from napari_paperstrain.workflow import LiveFrames, LiveLog, check_rig_inputs, drain, iter_run
+from napari_paperstrain.workflow import (
+    LiveFrames,
+    LiveLog,
+    check_rig_inputs,
+    drain,
+    iter_run,
+    mark_results_folder,
+)
 
 __all__ = ["LIVE_COLUMNS", "add_watch_command"]
 
@@ -230,6 +237,7 @@ def cmd_watch(args) -> int:
             )  # fmt: skip
             corners, roi_record = choose_corners(roi, frames)
             out.mkdir(parents=True, exist_ok=True)
+            mark_results_folder(out)  # live.csv grows there: the folder is ours from now on
             lines = _Lines(args, frames, options, out / LIVE_FILE)
             try:
                 run = drain(iter_run(frames, corners, params, rig=options, on_tracked=lines))

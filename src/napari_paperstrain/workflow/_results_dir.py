@@ -50,6 +50,7 @@ __all__ = [
     "check_replaceable",
     "check_target",
     "default_mode",
+    "mark_results_folder",
     "one_line",
     "read_done",
     "replace_dir",
@@ -227,6 +228,21 @@ def replace_dir(target: Path, fill: Callable[[Path], None]) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     shutil.rmtree(old, ignore_errors=True)
+
+
+def mark_results_folder(folder: Path) -> None:
+    """Write the marker that makes ``folder`` a results folder of this program.
+
+    For a folder filled before it is replaced as a whole (``watch`` appends its live lines
+    there as the frames come); :func:`replace_dir` writes the marker itself. Call it only
+    on a folder :func:`check_target` accepted.
+
+    Parameters
+    ----------
+    folder : Path
+        An existing folder.
+    """
+    atomic_write(Path(folder) / MARKER_FILE, _marker_text().encode())
 
 
 def _marker_text() -> str:
