@@ -31,7 +31,8 @@ _TAGS, _EXIF_IFD = ((36867, 37521, 36881), (36868, 37522, 36882)), 34665
 _STAMP = re.compile(r"\s*(\d{4})[:-](\d\d)[:-](\d\d)[ T](\d\d):(\d\d):(\d\d)", re.ASCII)
 _OFFSET = re.compile(r"\s*([+-])(\d\d):?(\d\d)", re.ASCII)
 _TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"IIRO", b"IIRS", b"IIU\x00")  # + ORF and RW2 variants
-# What Pillow, tifffile and LibRaw raise on damaged files (Pillow: SyntaxError, EOFError too).
+#: What Pillow, tifffile and LibRaw raise on damaged files (Pillow: SyntaxError and
+#: EOFError too): what reading a file's capture time can raise, for callers to catch.
 READ_ERRORS = (OSError, ValueError, EOFError, SyntaxError, IndexError, KeyError, TypeError,
                 NotImplementedError, struct.error, zlib.error, rawpy.LibRawError)  # fmt: skip
 
